@@ -132,8 +132,9 @@ fn model_cells(data: &std::path::Path) {
         for r in 0..reps {
             let mut rng = SeedPath::new(r).rng();
             let prep = model::prepare(&rows, OversampleMode::Ours, &mut rng);
-            let (m, _) = model::fit_prepared(&rows, &prep, &visit, 10, &mut rng);
-            let _ = model::calibrate_prepared(&rows, &prep, &m, CalibrationRule::NotExceeding);
+            let (m, _) =
+                model::fit_prepared(&rows, &prep, &visit, 10, &Default::default(), &mut rng).unwrap();
+            let _ = model::calibrate_prepared(&rows, &prep, &m, CalibrationRule::Authors);
         }
         let secs = started.elapsed().as_secs_f64() / reps as f64;
         per_cell.push(secs);

@@ -157,7 +157,7 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
                  Parquet table with one numeric column per state component (Catcher: player_x, fruit_x,\n\
                  fruit_y; FlappyBird: next_pipe_bottom_y, next_pipe_dist_to_player, next_pipe_top_y,\n\
                  player_vel, player_y); other columns are ignored. Writes P(blind spot) and the decision\n\
-                 (ask for help when P > threshold) per state to --out.",
+                 (ask for help when P >= threshold) per state to --out.",
             );
         cmd = cmd.subcommand(predict);
     }

@@ -250,7 +250,7 @@ fn check_observation_counts(data: &Path) {
 }
 
 /// `predict` on a user's table: one prediction per row, the decision is
-/// P > the calibrated threshold, and a table without the state columns is
+/// P >= the calibrated threshold, and a table without the state columns is
 /// refused with the column named.
 fn check_predict(data: &Path) {
     use blindspots::table::{Column, DType, Frame, dynamic_spec, encode};
@@ -317,7 +317,7 @@ fn check_predict(data: &Path) {
     let threshold = t.f64("threshold")[row];
     for (p, b) in pred.f64("p_blind").iter().zip(pred.bool("blind_spot")) {
         assert!((0.0..=1.0).contains(p));
-        assert_eq!(*b, *p > threshold);
+        assert_eq!(*b, *p >= threshold);
     }
     // A table without the state columns.
     let bad_spec = dynamic_spec("bad", &[("player_x".to_string(), DType::I64, false)]);

@@ -11,10 +11,13 @@
 //! caller's RNG, so a seed fixes the model. Fitted trees are converted into
 //! node tables ([`Tree`]) and predict without linfa.
 //!
-//! A state is predicted "blind spot" when `P(blind spot) > t`.
+//! A state is predicted "blind spot" when `P(blind spot) >= t`.
 
 mod forest;
 mod metrics;
+pub mod rf;
+#[cfg(test)]
+mod rf_tests;
 mod roles;
 mod search;
 #[cfg(test)]
@@ -24,12 +27,15 @@ pub use forest::{
     Criterion, Forest, Grower, MIN_IMPURITY_DECREASE, Node, Tree, TreeParams, fit_forest, fit_forest_with,
     sample_configs, search_space,
 };
-pub use metrics::{CalibrationRule, calibrate, calibrate_with, predicted_rate, weighted_f1};
+pub use metrics::{CalibrationRule, calibrate_with, predicted_rate, weighted_f1};
+pub use rf::{Binned, ForestError, MaxFeatures, RandomForest, RandomForestParams, RandomForestValidParams};
 pub use roles::{
     CALIBRATION_FRACTION, CALIBRATION_FRACTION_FEW, MAX_FOLDS, MIN_POSITIVES_FOR_FULL_CV, OversampleMode,
     Roles, assign_roles, oversample_weights,
 };
-pub use search::{FoldWeights, SCORE_THRESHOLD, SearchResult, fold_weights, search, search_folds};
+pub use search::{
+    FoldWeights, SCORE_THRESHOLD, SearchResult, fold_weights, search, search_folds, search_folds_rf,
+};
 
 use rand::Rng;
 
@@ -114,9 +120,9 @@ impl Model {
         }
     }
 
-    /// Whether the model flags `x` as a blind spot (`p > threshold`).
+    /// Whether the model flags `x` as a blind spot (`P >= threshold`).
     pub fn is_blind_spot(&self, x: &[f64]) -> bool {
-        self.predict_proba(x) > self.threshold
+        self.predict_proba(x) >= self.threshold
     }
 }
 
@@ -154,6 +160,37 @@ pub struct LearnLog {
     pub calibration: Calibration,
 }
 
+/// Which tree learner fits the forests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+pub enum Learner {
+    /// The project's forest with scikit-learn's semantics ([`rf`]).
+    #[default]
+    #[serde(rename = "forest")]
+    Forest,
+    /// Bagged linfa-trees `DecisionTree`s, every feature at every split
+    /// ([`forest`](fit_forest_with)).
+    #[serde(rename = "linfa-trees")]
+    LinfaTrees,
+}
+
+impl Learner {
+    pub fn name(self) -> &'static str {
+        match self {
+            Learner::Forest => "forest",
+            Learner::LinfaTrees => "linfa-trees",
+        }
+    }
+}
+
+/// The learner and its one setting outside the search grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub struct LearnerSettings {
+    pub learner: Learner,
+    /// Features searched per split ([`Learner::Forest`] only; linfa-trees
+    /// always searches all).
+    pub max_features: MaxFeatures,
+}
+
 /// Settings of [`learn_with`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct LearnSettings {
@@ -161,6 +198,7 @@ pub struct LearnSettings {
     pub n_configs: usize,
     pub mode: OversampleMode,
     pub calibration: CalibrationRule,
+    pub learner: LearnerSettings,
 }
 
 impl Default for LearnSettings {
@@ -168,24 +206,25 @@ impl Default for LearnSettings {
         LearnSettings {
             n_configs: 10,
             mode: OversampleMode::Ours,
-            calibration: CalibrationRule::NotExceeding,
+            calibration: CalibrationRule::Authors,
+            learner: LearnerSettings::default(),
         }
     }
 }
 
-/// SPEC §6 end to end for one cell, with the SPEC's calibration rule
-/// ([`CalibrationRule::NotExceeding`]); see [`learn_with`].
+/// SPEC §6 end to end for one cell with the default settings but
+/// `n_configs` and `mode`; see [`learn_with`].
 pub fn learn<R: Rng + ?Sized>(
     rows: &Rows,
     visit_weight_of_row: &[f64],
     n_configs: usize,
     mode: OversampleMode,
     rng: &mut R,
-) -> (Model, LearnLog) {
+) -> Result<(Model, LearnLog), ForestError> {
     let settings = LearnSettings {
         n_configs,
         mode,
-        calibration: CalibrationRule::NotExceeding,
+        ..LearnSettings::default()
     };
     learn_with(rows, visit_weight_of_row, &settings, rng)
 }
@@ -267,38 +306,67 @@ pub fn prepare<R: Rng + ?Sized>(rows: &Rows, mode: OversampleMode, rng: &mut R) 
 
 /// The `fit` step: the randomised search over the prepared folds, then the
 /// best configuration fitted on the final multiplicities. The model's
-/// threshold is 0.5 until calibrated.
+/// threshold is 0.5 until calibrated. Fails only on rows the forest cannot
+/// learn from (a feature that is not a finite number).
 pub fn fit_prepared<R: Rng + ?Sized>(
     rows: &Rows,
     prep: &Prepared,
     visit_weight_of_row: &[f64],
     n_configs: usize,
+    learner: &LearnerSettings,
     rng: &mut R,
-) -> (Model, Option<SearchResult>) {
-    match prep.kind {
-        ModelKind::Constant(_) => (
-            Model {
-                forest: Forest::default(),
-                threshold: 0.5,
-                kind: prep.kind,
-                params: None,
-            },
-            None,
-        ),
-        ModelKind::SingleBlindSpot | ModelKind::Forest => {
-            let search = (prep.kind == ModelKind::Forest)
+) -> Result<(Model, Option<SearchResult>), ForestError> {
+    if let ModelKind::Constant(_) = prep.kind {
+        let model = Model {
+            forest: Forest::default(),
+            threshold: 0.5,
+            kind: prep.kind,
+            params: None,
+        };
+        return Ok((model, None));
+    }
+    let searched = prep.kind == ModelKind::Forest;
+    let (forest, search, params) = match learner.learner {
+        Learner::Forest => {
+            let data = Binned::from_rows(rows)?;
+            let search = searched.then(|| {
+                search::search_folds_rf(
+                    rows,
+                    &data,
+                    &prep.folds,
+                    visit_weight_of_row,
+                    n_configs,
+                    learner.max_features,
+                    rng,
+                )
+            });
+            let params = search.as_ref().map_or(TreeParams::DEFAULT, |r| *r.best_params());
+            let seed = rng.next_u64();
+            let forest = rf::fit(&data, &prep.final_mult, &params, learner.max_features, true, seed);
+            (forest, search, params)
+        }
+        Learner::LinfaTrees => {
+            if let Some((i, f)) = rows.x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(ForestError::NotFinite {
+                    row: i / rows.n_features,
+                    feature: i % rows.n_features,
+                    value: *f,
+                });
+            }
+            let search = searched
                 .then(|| search::search_folds(rows, &prep.folds, visit_weight_of_row, n_configs, rng));
             let params = search.as_ref().map_or(TreeParams::DEFAULT, |r| *r.best_params());
             let forest = fit_forest(rows, &prep.final_mult, &params, rng);
-            let model = Model {
-                forest,
-                threshold: 0.5,
-                kind: prep.kind,
-                params: Some(params),
-            };
-            (model, search)
+            (forest, search, params)
         }
-    }
+    };
+    let model = Model {
+        forest,
+        threshold: 0.5,
+        kind: prep.kind,
+        params: Some(params),
+    };
+    Ok((model, search))
 }
 
 /// The `calibrate` step: the threshold from the hold-out rows' predictions
@@ -339,14 +407,14 @@ pub fn learn_with<R: Rng + ?Sized>(
     visit_weight_of_row: &[f64],
     settings: &LearnSettings,
     rng: &mut R,
-) -> (Model, LearnLog) {
+) -> Result<(Model, LearnLog), ForestError> {
     rows.check();
     assert_eq!(visit_weight_of_row.len(), rows.len());
     let keep: Vec<usize> = (0..rows.len()).filter(|&i| rows.w[i] > 0.0).collect();
     let rows = rows.subset(|i| rows.w[i] > 0.0);
     let visit: Vec<f64> = keep.iter().map(|&i| visit_weight_of_row[i]).collect();
     let prep = prepare(&rows, settings.mode, rng);
-    let (mut model, search) = fit_prepared(&rows, &prep, &visit, settings.n_configs, rng);
+    let (mut model, search) = fit_prepared(&rows, &prep, &visit, settings.n_configs, &settings.learner, rng)?;
     let calibration = calibrate_prepared(&rows, &prep, &model, settings.calibration);
     model.threshold = calibration.threshold;
     let log = LearnLog {
@@ -354,5 +422,5 @@ pub fn learn_with<R: Rng + ?Sized>(
         search,
         calibration,
     };
-    (model, log)
+    Ok((model, log))
 }

@@ -7,10 +7,11 @@ use rand::Rng;
 use super::Rows;
 use super::forest::{TreeParams, fit_forest, sample_configs};
 use super::metrics::weighted_f1;
+use super::rf::{self, Binned, MaxFeatures};
 use super::roles::{OversampleMode, Roles, oversample_weights};
 
-/// Probability cut used to score folds (`p > 0.5`: scikit-learn's `predict`,
-/// which is what the authors' cross-validation scored).
+/// Probability cut used to score folds: a row is predicted a blind spot when
+/// `P >= 0.5` (SPEC §6).
 pub const SCORE_THRESHOLD: f64 = 0.5;
 
 /// The log of one search.
@@ -102,12 +103,7 @@ pub fn search<R: Rng + ?Sized>(
 ) -> SearchResult {
     assert_eq!(visit_weight_of_row.len(), rows.len());
     if roles.n_folds < 2 {
-        return SearchResult {
-            configs: vec![TreeParams::DEFAULT],
-            fold_scores: vec![Vec::new()],
-            mean_scores: vec![None],
-            best: 0,
-        };
+        return unsearched();
     }
     let folds = fold_weights(rows, roles, mode, rng);
     search_folds(rows, &folds, visit_weight_of_row, n_configs, rng)
@@ -125,16 +121,33 @@ pub fn search_folds<R: Rng + ?Sized>(
 ) -> SearchResult {
     assert_eq!(visit_weight_of_row.len(), rows.len());
     if folds.len() < 2 {
-        return SearchResult {
-            configs: vec![TreeParams::DEFAULT],
-            fold_scores: vec![Vec::new()],
-            mean_scores: vec![None],
-            best: 0,
-        };
+        return unsearched();
     }
     let configs = sample_configs(n_configs, rng);
-    // Per fold: the scored rows, their truth and their score weights.
-    let scored: Vec<(Vec<usize>, Vec<bool>, Vec<f64>)> = folds
+    let scored = scored_rows(rows, folds, visit_weight_of_row);
+    let mut fold_scores = Vec::with_capacity(configs.len());
+    for params in &configs {
+        let mut scores = Vec::with_capacity(folds.len());
+        for (fw, (idx, truth, weight)) in folds.iter().zip(&scored) {
+            let forest = fit_forest(rows, &fw.train, params, rng);
+            let pred: Vec<bool> = idx
+                .iter()
+                .map(|&i| forest.predict_proba(rows.row(i)) >= SCORE_THRESHOLD)
+                .collect();
+            scores.push(weighted_f1(&pred, truth, weight));
+        }
+        fold_scores.push(scores);
+    }
+    ranked(configs, fold_scores)
+}
+
+/// Per fold: the scored rows, their truth and their score weights.
+fn scored_rows(
+    rows: &Rows,
+    folds: &[FoldWeights],
+    visit_weight_of_row: &[f64],
+) -> Vec<(Vec<usize>, Vec<bool>, Vec<f64>)> {
+    folds
         .iter()
         .map(|fw| {
             let idx: Vec<usize> = (0..rows.len()).filter(|&i| fw.score[i] > 0).collect();
@@ -145,21 +158,58 @@ pub fn search_folds<R: Rng + ?Sized>(
                 .collect();
             (idx, truth, weight)
         })
-        .collect();
+        .collect()
+}
 
-    let mut fold_scores = Vec::with_capacity(configs.len());
-    for params in &configs {
-        let mut scores = Vec::with_capacity(folds.len());
-        for (fw, (idx, truth, weight)) in folds.iter().zip(&scored) {
-            let forest = fit_forest(rows, &fw.train, params, rng);
-            let pred: Vec<bool> = idx
-                .iter()
-                .map(|&i| forest.predict_proba(rows.row(i)) > SCORE_THRESHOLD)
-                .collect();
-            scores.push(weighted_f1(&pred, truth, weight));
-        }
-        fold_scores.push(scores);
+/// [`search_folds`] with the project's forest ([`super::rf`]): the same
+/// configuration draws, then one seed for every fold's bootstraps, shared by
+/// all configurations.
+pub fn search_folds_rf<R: Rng + ?Sized>(
+    rows: &Rows,
+    data: &Binned,
+    folds: &[FoldWeights],
+    visit_weight_of_row: &[f64],
+    n_configs: usize,
+    max_features: MaxFeatures,
+    rng: &mut R,
+) -> SearchResult {
+    assert_eq!(visit_weight_of_row.len(), rows.len());
+    if folds.len() < 2 {
+        return unsearched();
     }
+    let configs = sample_configs(n_configs, rng);
+    let seed = rng.next_u64();
+    let scored = scored_rows(rows, folds, visit_weight_of_row);
+    let mut fold_scores = vec![Vec::with_capacity(folds.len()); configs.len()];
+    for (f, (fw, (idx, truth, weight))) in folds.iter().zip(&scored).enumerate() {
+        let p = rf::cv_probabilities(
+            data,
+            &fw.train,
+            idx,
+            &configs,
+            max_features,
+            rf::derive(seed, f as u64),
+        );
+        for (c, pc) in p.iter().enumerate() {
+            let pred: Vec<bool> = pc.iter().map(|&v| v >= SCORE_THRESHOLD).collect();
+            fold_scores[c].push(weighted_f1(&pred, truth, weight));
+        }
+    }
+    ranked(configs, fold_scores)
+}
+
+fn unsearched() -> SearchResult {
+    SearchResult {
+        configs: vec![TreeParams::DEFAULT],
+        fold_scores: vec![Vec::new()],
+        mean_scores: vec![None],
+        best: 0,
+    }
+}
+
+/// Mean of the defined fold scores per configuration; best = highest mean,
+/// ties to the first drawn, a scored configuration above an unscored one.
+fn ranked(configs: Vec<TreeParams>, fold_scores: Vec<Vec<Option<f64>>>) -> SearchResult {
     let mean_scores: Vec<Option<f64>> = fold_scores
         .iter()
         .map(|s| {

@@ -83,7 +83,7 @@ fn planted_box_region_is_learned_perfectly() {
     let rows = catcher_rows(|px, fx, _| px >= 350.0 && fx >= 350.0);
     let visit = vec![1.0 / 900.0; rows.len()];
     for seed in [7, 8] {
-        let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(seed));
+        let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(seed)).unwrap();
         assert_eq!(model.kind, ModelKind::Forest);
         assert_eq!(
             perfect(&model, &rows),
@@ -103,17 +103,29 @@ fn planted_box_region_is_learned_perfectly() {
 fn planted_diagonal_region_calibration() {
     // Blind iff the player is under a right-half fruit: 45 states on a
     // diagonal. The hold-out gets 14 of 271 = 5.2% blind spots against 31 of
-    // 629 = 4.9% in training, so the SPEC rule must leave at least one
-    // held-out blind spot unflagged; it never exceeds the prior.
+    // 629 = 4.9% in training, so the not-exceeding rule must leave at least
+    // one held-out blind spot unflagged; it never exceeds the prior.
     let rows = catcher_rows(planted);
     let visit = vec![1.0 / 900.0; rows.len()];
-    let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(1));
+    let settings = LearnSettings {
+        calibration: CalibrationRule::NotExceeding,
+        learner: LearnerSettings {
+            learner: Learner::Forest,
+            max_features: MaxFeatures::All,
+        },
+        ..LearnSettings::default()
+    };
+    let (model, log) = learn_with(&rows, &visit, &settings, &mut rng(1)).unwrap();
     let c = log.calibration;
     assert_eq!((c.n_holdout, c.prior), (271, 31.0 / 629.0));
     assert!(c.predicted_rate <= c.prior && c.predicted_rate >= 12.0 / 271.0);
-    // Full-depth configurations exist in the search and score well.
+    // A diagonal generalises to held-out fruit heights only when a split
+    // can pick the player or fruit column: with every feature searched
+    // (scikit-learn's max_features=None scores 0.73 here over 5 seeds of
+    // 3-fold CV; with "sqrt", 1 of 3 features per split, 0.41) the search
+    // finds a configuration well above chance.
     let search = log.search.unwrap();
-    assert!(search.mean_scores[search.best].unwrap() > 0.8, "{search:?}");
+    assert!(search.mean_scores[search.best].unwrap() > 0.6, "{search:?}");
     assert!(perfect(&model, &rows) <= 10);
 }
 
@@ -273,44 +285,64 @@ fn max_leaf_nodes_caps_leaves_and_keeps_the_best_split_first() {
 }
 
 #[test]
-fn threshold_rule_on_hand_made_probabilities() {
-    let p = [0.9, 0.8, 0.8, 0.3, 0.1];
-    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
-    assert!(close(calibrate(&p, 0.2), 0.85)); // k = 1
-    assert!(close(calibrate(&p, 0.4), 0.85)); // k = 2 would split the 0.8 tie
-    assert!(close(calibrate(&p, 0.6), 0.55)); // k = 3
-    assert!(close(calibrate(&p, 0.0), 0.95)); // nothing predicted
-    assert!(close(calibrate(&p, 1.0), 0.05)); // everything
-    assert_eq!(calibrate(&[1.0, 1.0, 0.0], 0.0), 1.0);
-    assert_eq!(calibrate(&[1.0, 1.0, 0.0], 0.5), 1.0); // the 1.0 tie cannot be split
-    assert_eq!(calibrate(&[0.5, 0.0], 1.0), 0.25); // p = 0 is never predicted
-    assert_eq!(calibrate(&[], 0.3), 0.5);
-    // A tie group of confident blind spots slightly above the prior: the
-    // SPEC rule flags nothing, the nearest rule flags the group.
+fn threshold_rules_on_hand_made_probabilities() {
+    use CalibrationRule::{Authors, Nearest, NotExceeding};
+    let t = |p: &[f64], prior: f64, rule| calibrate_with(p, prior, rule);
+    // Held out, sorted: 0.9 | 0.8 0.8 | 0.3 | 0.1 (n = 5). Flagging P >= t
+    // can flag 0, 1, 3, 4 or 5 rows, with t = inf, 0.9, 0.8, 0.3, 0.1.
+    let p = [0.8, 0.1, 0.9, 0.3, 0.8];
+    // Authors: walk 0.9 (1/5), 0.8 (3/5), 0.3 (4/5), 0.1 (5/5) down and keep
+    // the lowest whose share is <= the prior; the top group when none is.
+    assert_eq!(t(&p, 0.2, Authors), 0.9); // 1/5 <= 0.2 < 3/5
+    assert_eq!(t(&p, 0.4, Authors), 0.9); // 3/5 would exceed 0.4
+    assert_eq!(t(&p, 0.6, Authors), 0.8); // 3/5 <= 0.6 < 4/5
+    assert_eq!(t(&p, 1.0, Authors), 0.1); // everything
+    assert_eq!(t(&p, 0.1, Authors), 0.9); // 1/5 > 0.1 already: the top group
+    assert_eq!(t(&p, 0.0, Authors), 0.9);
+    // Not exceeding: the same, except that it flags nothing (inf) when the
+    // top group already exceeds the prior.
+    assert_eq!(t(&p, 0.2, NotExceeding), 0.9);
+    assert_eq!(t(&p, 0.6, NotExceeding), 0.8);
+    assert_eq!(t(&p, 0.1, NotExceeding), f64::INFINITY);
+    assert_eq!(t(&p, 0.0, NotExceeding), f64::INFINITY);
+    // Nearest: prior 0.5 → 2.5 rows; 1 and 3 are 1.5 and 0.5 away → 3.
+    assert_eq!(t(&p, 0.5, Nearest), 0.8);
+    // 0.4 → 2 rows: 1 and 3 are equally far, ties to the smaller count.
+    assert_eq!(t(&p, 0.4, Nearest), 0.9);
+    assert_eq!(t(&p, 0.05, Nearest), f64::INFINITY); // 0.25 rows: 0 is nearest
+    // The case the authors' rule exists for: a confident forest ties 3 of
+    // 10 held-out rows at P = 1 with a prior of 0.29. Not-exceeding flags
+    // nothing; the authors' rule and nearest flag the tie group.
     let tied = [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-    assert_eq!(calibrate(&tied, 0.29), 1.0);
-    assert_eq!(calibrate_with(&tied, 0.29, CalibrationRule::Nearest), 0.5);
-    assert_eq!(calibrate_with(&tied, 0.1, CalibrationRule::Nearest), 1.0);
-    assert!(close(calibrate_with(&p, 0.5, CalibrationRule::Nearest), 0.55)); // 2.5 → k = 3 (2 unachievable)
+    assert_eq!(t(&tied, 0.29, NotExceeding), f64::INFINITY);
+    assert_eq!(t(&tied, 0.29, Authors), 1.0);
+    assert_eq!(t(&tied, 0.29, Nearest), 1.0);
+    // P = 0 can be flagged (P >= 0) when the prior allows everything.
+    assert_eq!(t(&[0.5, 0.0], 1.0, Authors), 0.0);
+    assert_eq!(t(&[], 0.3, Authors), 0.5);
     // prior * n just below an integer through rounding still allows k = 3.
     let ten: Vec<f64> = (0..10).map(|i| f64::from(i) / 10.0).collect();
-    assert_eq!(predicted_rate(&ten, calibrate(&ten, 0.1 + 0.2)), 0.3);
-    // Never exceeds the prior, and is the largest rate that does not.
+    assert_eq!(predicted_rate(&ten, t(&ten, 0.1 + 0.2, Authors)), 0.3);
+    // On random tie-heavy hold-outs: not-exceeding never exceeds the prior
+    // and reaches the largest share that does not; the authors' rule equals
+    // it whenever that share is positive, and flags the top group otherwise.
     let mut r = rng(4);
     for _ in 0..200 {
         let n = r.random_range(1..30);
         let p: Vec<f64> = (0..n).map(|_| f64::from(r.random_range(0..6u32)) / 5.0).collect();
         let prior = r.random_range(0.0..1.0);
-        let t = calibrate(&p, prior);
-        let rate = predicted_rate(&p, t);
+        let ne = t(&p, prior, NotExceeding);
+        let rate = predicted_rate(&p, ne);
         assert!(rate <= prior + 1e-12);
-        let better = p
+        let best = p
             .iter()
             .map(|&c| predicted_rate(&p, c))
             .filter(|&q| q <= prior + 1e-12)
             .fold(0.0, f64::max);
-        assert_eq!(rate, better, "p {p:?} prior {prior}");
-        assert!((0.0..=1.0).contains(&t));
+        assert_eq!(rate, best, "p {p:?} prior {prior}");
+        let top = p.iter().copied().fold(f64::MIN, f64::max);
+        let au = t(&p, prior, Authors);
+        assert_eq!(au, if rate > 0.0 { ne } else { top }, "p {p:?} prior {prior}");
     }
 }
 
@@ -319,14 +351,14 @@ fn degenerate_cells() {
     let visit = vec![1.0; 900];
     for b in [false, true] {
         let rows = catcher_rows(|_, _, _| b);
-        let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(1));
+        let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(1)).unwrap();
         assert_eq!(model.kind, ModelKind::Constant(b));
         assert!(model.forest.trees.is_empty() && log.search.is_none());
         assert!((0..900).all(|i| model.is_blind_spot(rows.row(i)) == b));
     }
     // Exactly one blind spot: default forest on all rows, t = 0.5.
     let rows = catcher_rows(|px, fx, fy| px == 100.0 && fx == 300.0 && fy == 150.0);
-    let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(1));
+    let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(1)).unwrap();
     assert_eq!(model.kind, ModelKind::SingleBlindSpot);
     assert_eq!(model.threshold, 0.5);
     assert_eq!(model.params, Some(TreeParams::DEFAULT));
@@ -340,7 +372,7 @@ fn degenerate_cells() {
     let mut rows = catcher_rows(|_, _, _| false);
     rows.y[0] = true;
     rows.w[0] = 0.0;
-    let (model, _) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(1));
+    let (model, _) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(1)).unwrap();
     assert_eq!(model.kind, ModelKind::Constant(false));
 }
 
@@ -462,10 +494,10 @@ fn same_seed_same_model() {
     let rows = noisy(catcher_rows(planted), 0.1, 12);
     let visit: Vec<f64> = (0..rows.len()).map(|i| 1.0 + (i % 7) as f64).collect();
     for mode in [OversampleMode::Ours, OversampleMode::Authors] {
-        let a = learn(&rows, &visit, 4, mode, &mut rng(99));
-        let b = learn(&rows, &visit, 4, mode, &mut rng(99));
+        let a = learn(&rows, &visit, 4, mode, &mut rng(99)).unwrap();
+        let b = learn(&rows, &visit, 4, mode, &mut rng(99)).unwrap();
         assert_eq!(a, b);
-        let c = learn(&rows, &visit, 4, mode, &mut rng(100));
+        let c = learn(&rows, &visit, 4, mode, &mut rng(100)).unwrap();
         assert_ne!(a.0.forest, c.0.forest);
     }
 }

@@ -135,7 +135,7 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
         .map(|key| {
             let m = &models[key];
             let p: Vec<f64> = features.iter().map(|x| m.predict_proba(x)).collect();
-            let pred: Vec<bool> = p.iter().map(|&p| p > m.threshold).collect();
+            let pred: Vec<bool> = p.iter().map(|&p| p >= m.threshold).collect();
             let none = vec![false; n_sim];
             let seen_cell = seen.get(key).unwrap_or(&none);
             let metrics = SUBSETS

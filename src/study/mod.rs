@@ -78,20 +78,18 @@ pub enum OversampleSetting {
     Authors,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CalibrationSetting {
-    NotExceeding,
-    Nearest,
-}
-
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelConfig {
     /// Configurations drawn by the randomised search.
     pub n_configs: Positive,
     pub oversample: OversampleSetting,
-    pub calibration: CalibrationSetting,
+    /// The threshold rule on the calibration hold-out.
+    pub calibration: crate::model::CalibrationRule,
+    /// The tree learner: the project's forest or linfa-trees.
+    pub learner: crate::model::Learner,
+    /// Features searched per split by the forest ("sqrt" or "all").
+    pub max_features: crate::model::MaxFeatures,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Deserialize, Serialize)]

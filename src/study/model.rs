@@ -17,8 +17,8 @@ use super::domains::{DomainName, spec_for};
 use super::{StudyConfig, tables};
 use crate::domain::Domain;
 use crate::model::{
-    self, CalibrationRule, Criterion, FoldWeights, Forest, Model, ModelKind, Node, OversampleMode, Prepared,
-    Roles, Rows, Tree, TreeParams,
+    self, Criterion, FoldWeights, Forest, Model, ModelKind, Node, OversampleMode, Prepared, Roles, Rows,
+    Tree, TreeParams,
 };
 use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
 use crate::table::{Column, Frame, TableSpec};
@@ -303,11 +303,12 @@ impl Stage<StudyConfig> for Fit {
         "fit"
     }
     fn about(&self) -> &'static str {
-        "Search 10 random-forest configurations by cross-validated, visit-weighted F1 and fit the best"
+        "Search random-forest configurations ([model] n_configs) by cross-validated, visit-weighted F1 and fit the best"
     }
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
-        2
+        // 3: the project's forest (scikit-learn semantics), `P >= 0.5` in CV.
+        3
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &KEYS
@@ -322,7 +323,11 @@ impl Stage<StudyConfig> for Fit {
         model_partitions(cfg)
     }
     fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
-        serde_json::json!({ "n_configs": cfg.model.n_configs.0 })
+        serde_json::json!({
+            "n_configs": cfg.model.n_configs.0,
+            "learner": cfg.model.learner,
+            "max_features": cfg.model.max_features,
+        })
     }
     fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
         vec![
@@ -357,17 +362,29 @@ fn fit<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<
     let preps = read_prepared(ctx, &cells)?;
     let visits = read_visit_weights(ctx, source)?;
     let n_configs = ctx.cfg.model.n_configs.0 as usize;
+    let learner = model::LearnerSettings {
+        learner: ctx.cfg.model.learner,
+        max_features: ctx.cfg.model.max_features,
+    };
     let bar = ctx.ui.bar(cells.len() as u64, &format!("fit {}", ctx.partition));
     let fitted: Vec<(Model, Option<model::SearchResult>)> = cells
         .par_iter()
         .zip(&preps)
         .map(|(c, p)| {
             let visit: Vec<f64> = c.rows.state.iter().map(|&s| visits[s as usize]).collect();
-            let out = model::fit_prepared(&c.rows, p, &visit, n_configs, &mut cell_seed(ctx, c.key));
+            let out = model::fit_prepared(
+                &c.rows,
+                p,
+                &visit,
+                n_configs,
+                &learner,
+                &mut cell_seed(ctx, c.key),
+            )
+            .with_context(|| format!("budget {} run {}", c.key.0, c.key.1));
             bar.inc(1);
             out
         })
-        .collect();
+        .collect::<anyhow::Result<_>>()?;
     bar.finish_and_clear();
     Ok(vec![
         search_log_frame(&cells, &fitted)?,
@@ -677,10 +694,7 @@ impl Stage<StudyConfig> for Calibrate {
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;
-        let rule = match ctx.cfg.model.calibration {
-            super::CalibrationSetting::NotExceeding => CalibrationRule::NotExceeding,
-            super::CalibrationSetting::Nearest => CalibrationRule::Nearest,
-        };
+        let rule = ctx.cfg.model.calibration;
         crate::with_domain!(d, |source, _target| {
             let cells = read_cells(ctx, &source)?;
             let preps = read_prepared(ctx, &cells)?;

@@ -100,7 +100,7 @@ fn predict_with<D: Domain>(
         }
         let prob = model.predict_proba(&x);
         p.push(prob);
-        blind.push(prob > model.threshold);
+        blind.push(prob >= model.threshold);
         let comps: Option<Vec<i32>> = x
             .iter()
             .map(|&v| (v.fract() == 0.0 && v.abs() < 1e9).then_some(v as i32))

@@ -535,7 +535,7 @@ pub static FOREST: TableSpec = TableSpec {
 
 pub static THRESHOLDS: TableSpec = TableSpec {
     name: "thresholds",
-    doc: "The calibrated threshold t per (run, budget) (stage `calibrate`; SPEC §6): a state is a predicted blind spot when P(blind spot) > t.",
+    doc: "The calibrated threshold t per (run, budget) (stage `calibrate`; SPEC §6): a state is a predicted blind spot when P(blind spot) >= t (+inf: none).",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),

@@ -1,0 +1,1143 @@
+//! The project's random forest: scikit-learn's `RandomForestClassifier`
+//! semantics (the learner the authors used), written for the small integer
+//! lattices of the study and exposed as a linfa estimator.
+//!
+//! What it does (SPEC §6, docs/METHOD.md):
+//! - **Bootstrap as weights.** Each tree draws `N` rows with replacement
+//!   from the `N` training rows (an oversampled copy is a row of its own).
+//!   A row's weight in the tree is (times drawn) × (its sample weight);
+//!   `min_samples_split`/`min_samples_leaf` count the rows drawn, each once
+//!   however often it was drawn. Identical rows (same features, label and
+//!   weight) are pooled into one row carrying their number of copies; the
+//!   draw is still over copies, so this changes nothing but the speed.
+//! - **Per-split feature sampling.** At every node the features are drawn
+//!   in random order; the first `max_features` are searched, and when none
+//!   of them has a valid split, drawing goes on one feature at a time until
+//!   one does or all were tried. The best split (lowest weighted child
+//!   impurity, Gini or entropy) wins; ties go to the feature drawn first and,
+//!   within it, to the lowest threshold.
+//! - **Zero-gain splits are taken**: a node is a leaf only when it is pure,
+//!   at `max_depth`, has fewer than `min_samples_split` (or
+//!   `2 × min_samples_leaf`) rows, or has no split leaving
+//!   `min_samples_leaf` rows on each side.
+//! - **Exact split search**: every feature value is replaced by its rank
+//!   among the feature's distinct values (a bin), and a node's candidate
+//!   thresholds are the midpoints between consecutive distinct values present
+//!   in the node, found from per-bin class-weight histograms (or a sort, when
+//!   a feature has many more distinct values than the node has rows).
+//! - **`max_leaf_nodes` by best-first growth**: expand the frontier node
+//!   with the largest weighted impurity decrease until that many leaves.
+//! - A leaf's value is its weighted blind-spot fraction; `P(blind spot)` is
+//!   the mean over trees.
+//!
+//! **What is shared between configurations.** Every node draws its features
+//! from its own random stream, derived from the tree's seed and the node's
+//! path from the root, never from growth order. A node's split therefore
+//! depends only on its rows, `criterion`, `min_samples_leaf`, `max_features`
+//! and its stream, not on `max_depth`, `min_samples_split` or
+//! `max_leaf_nodes`, which only decide whether a node is split at all. So
+//! one tree grown with the loosest of those limits, cut back per
+//! configuration ([`Grown::cut`]), *is* the tree each configuration would
+//! have grown. The search ([`search_scores`]) uses this: per fold and tree
+//! index there is one bootstrap, shared by all configurations; per
+//! (criterion, min_samples_leaf) group one tree is grown on it, and each
+//! configuration of the group reads its predictions off that tree.
+
+use std::fmt;
+
+use linfa::dataset::{AsSingleTargets, DatasetBase};
+use linfa::prelude::{Fit, ParamGuard, PredictInplace};
+use ndarray::{Array1, ArrayBase, Data, Ix2};
+
+use super::forest::{Criterion, Forest, Node, Tree, TreeParams};
+
+/// How many features a split searches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaxFeatures {
+    /// `max(1, floor(sqrt(d)))`, scikit-learn's default for classifiers.
+    #[default]
+    Sqrt,
+    /// Every feature at every split.
+    All,
+}
+
+impl MaxFeatures {
+    /// The number of features searched per split for `d` features.
+    pub fn count(self, d: usize) -> usize {
+        match self {
+            MaxFeatures::Sqrt => ((d as f64).sqrt().floor() as usize).max(1),
+            MaxFeatures::All => d,
+        }
+        .min(d)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            MaxFeatures::Sqrt => "sqrt",
+            MaxFeatures::All => "all",
+        }
+    }
+}
+
+/// Errors of the forest learner.
+#[derive(Debug, thiserror::Error)]
+pub enum ForestError {
+    #[error("invalid forest parameter: {0}")]
+    Param(String),
+    #[error("row {row}, feature {feature}: value {value} is not a finite number")]
+    NotFinite { row: usize, feature: usize, value: f64 },
+    #[error("row {row}: weight {weight} is not a finite number >= 0")]
+    BadWeight { row: usize, weight: f64 },
+    #[error("the data has {0} features; expected at least 1")]
+    NoFeatures(usize),
+    #[error(transparent)]
+    Linfa(#[from] linfa::Error),
+}
+
+// ---------------------------------------------------------------------------
+// Random streams.
+
+/// SplitMix64: the small, fast stream of each bootstrap and node. Its seeds
+/// come from the caller's seed, so a seed fixes the forest.
+#[derive(Clone, Debug)]
+pub(crate) struct Stream(u64);
+
+pub(crate) fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The seed of the stream `index` under `seed` (a tree under a fold, a node
+/// child under its parent).
+pub(crate) fn derive(seed: u64, index: u64) -> u64 {
+    mix(seed ^ mix(index.wrapping_add(0x9e37_79b9_7f4a_7c15)))
+}
+
+impl Stream {
+    pub(crate) fn new(seed: u64) -> Self {
+        Stream(seed)
+    }
+
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        mix(self.0)
+    }
+
+    /// Uniform in `0..n` (Lemire's multiply-and-reject, exact).
+    fn below(&mut self, n: u64) -> u64 {
+        debug_assert!(n > 0);
+        let threshold = n.wrapping_neg() % n;
+        loop {
+            let m = u128::from(self.next_u64()) * u128::from(n);
+            if (m as u64) >= threshold {
+                return (m >> 64) as u64;
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Training data.
+
+/// Rows pooled and binned once per cell; every tree of the cell reads them.
+#[derive(Clone, Debug)]
+pub struct Binned {
+    n_features: usize,
+    /// Number of pooled rows.
+    n: usize,
+    /// `codes[f * n + p]`: the bin (rank among the feature's distinct
+    /// values) of pooled row `p`.
+    codes: Vec<u32>,
+    /// Distinct values per feature, ascending.
+    values: Vec<Vec<f64>>,
+    y: Vec<bool>,
+    w: Vec<f64>,
+    /// Pooled row of every input row.
+    pool_of: Vec<u32>,
+}
+
+impl Binned {
+    /// Pools identical rows (features, label and weight bit for bit) and
+    /// bins the features. `x` is row-major, `n_rows × n_features`.
+    pub fn new(x: &[f64], n_features: usize, y: &[bool], w: &[f64]) -> Result<Binned, ForestError> {
+        if n_features == 0 {
+            return Err(ForestError::NoFeatures(0));
+        }
+        let n_rows = y.len();
+        assert_eq!(x.len(), n_rows * n_features, "x is not n_rows × n_features");
+        assert_eq!(w.len(), n_rows, "one weight per row");
+        for (i, row) in x.chunks_exact(n_features).enumerate() {
+            if let Some(f) = row.iter().position(|v| !v.is_finite()) {
+                return Err(ForestError::NotFinite {
+                    row: i,
+                    feature: f,
+                    value: row[f],
+                });
+            }
+            if !(w[i] >= 0.0 && w[i].is_finite()) {
+                return Err(ForestError::BadWeight { row: i, weight: w[i] });
+            }
+        }
+        // Pool: sort row indices by their bits, group equal rows; pooled
+        // rows are numbered by first occurrence.
+        let key = |i: usize| {
+            let row = &x[i * n_features..(i + 1) * n_features];
+            (
+                row.iter().map(|v| v.to_bits()).collect::<Vec<u64>>(),
+                y[i],
+                w[i].to_bits(),
+            )
+        };
+        let keys: Vec<_> = (0..n_rows).map(key).collect();
+        let mut order: Vec<usize> = (0..n_rows).collect();
+        order.sort_by(|&a, &b| keys[a].cmp(&keys[b]).then(a.cmp(&b)));
+        let mut first_of = vec![0usize; n_rows];
+        let mut k = 0;
+        while k < order.len() {
+            let mut j = k;
+            while j < order.len() && keys[order[j]] == keys[order[k]] {
+                first_of[order[j]] = order[k];
+                j += 1;
+            }
+            k = j;
+        }
+        let mut pool_of = vec![0u32; n_rows];
+        let mut reps: Vec<usize> = Vec::new();
+        let mut slot = vec![u32::MAX; n_rows];
+        for i in 0..n_rows {
+            let r = first_of[i];
+            if slot[r] == u32::MAX {
+                slot[r] = reps.len() as u32;
+                reps.push(r);
+            }
+            pool_of[i] = slot[r];
+        }
+        let n = reps.len();
+        let mut values = Vec::with_capacity(n_features);
+        let mut codes = vec![0u32; n_features * n];
+        for f in 0..n_features {
+            let mut v: Vec<f64> = reps.iter().map(|&r| x[r * n_features + f]).collect();
+            v.sort_by(f64::total_cmp);
+            v.dedup();
+            for (p, &r) in reps.iter().enumerate() {
+                let value = x[r * n_features + f];
+                codes[f * n + p] = v.partition_point(|&u| u < value) as u32;
+            }
+            values.push(v);
+        }
+        Ok(Binned {
+            n_features,
+            n,
+            codes,
+            values,
+            y: reps.iter().map(|&r| y[r]).collect(),
+            w: reps.iter().map(|&r| w[r]).collect(),
+            pool_of,
+        })
+    }
+
+    /// From the study's training rows.
+    pub fn from_rows(rows: &super::Rows) -> Result<Binned, ForestError> {
+        Binned::new(&rows.x, rows.n_features, &rows.y, &rows.w)
+    }
+
+    pub fn n_pooled(&self) -> usize {
+        self.n
+    }
+
+    /// The pooled row of input row `i`.
+    pub fn pooled(&self, i: usize) -> usize {
+        self.pool_of[i] as usize
+    }
+
+    /// Per pooled row, the summed multiplicity of its input rows.
+    pub fn pool_multiplicity(&self, multiplicity: &[u32]) -> Vec<u64> {
+        assert_eq!(multiplicity.len(), self.pool_of.len());
+        let mut m = vec![0u64; self.n];
+        for (i, &k) in multiplicity.iter().enumerate() {
+            m[self.pool_of[i] as usize] += u64::from(k);
+        }
+        m
+    }
+
+    fn code(&self, f: usize, p: usize) -> u32 {
+        self.codes[f * self.n + p]
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Bootstrap.
+
+/// The rows one tree is grown on: pooled rows drawn at least once.
+#[derive(Clone, Debug, Default)]
+pub struct Bag {
+    /// Pooled row indices.
+    rows: Vec<u32>,
+    /// Training weight: (times drawn) × sample weight.
+    weight: Vec<f64>,
+    /// Distinct copies drawn (what the sample-count limits count).
+    count: Vec<u32>,
+}
+
+impl Bag {
+    /// Total training weight and rows drawn (tests and diagnostics).
+    pub fn totals(&self) -> (f64, u64) {
+        (
+            self.weight.iter().sum(),
+            self.count.iter().map(|&c| u64::from(c)).sum(),
+        )
+    }
+}
+
+/// Draws bootstraps over pooled rows with multiplicities (copies).
+pub struct Bootstrap {
+    /// Pooled row of every copy.
+    copy_row: Vec<u32>,
+    times: Vec<u32>,
+    distinct: Vec<u32>,
+    seen: Vec<u64>,
+}
+
+impl Bootstrap {
+    pub fn new(pool_mult: &[u64]) -> Bootstrap {
+        let mut copy_row = Vec::with_capacity(pool_mult.iter().sum::<u64>() as usize);
+        for (p, &m) in pool_mult.iter().enumerate() {
+            copy_row.extend(std::iter::repeat_n(p as u32, m as usize));
+        }
+        let words = copy_row.len().div_ceil(64);
+        Bootstrap {
+            copy_row,
+            times: vec![0; pool_mult.len()],
+            distinct: vec![0; pool_mult.len()],
+            seen: vec![0; words],
+        }
+    }
+
+    /// `N` draws with replacement from the `N` copies, as scikit-learn's
+    /// bootstrap; `seed` fixes them.
+    pub fn draw(&mut self, data: &Binned, seed: u64, bag: &mut Bag) {
+        let n = self.copy_row.len() as u64;
+        self.times.iter_mut().for_each(|t| *t = 0);
+        self.distinct.iter_mut().for_each(|t| *t = 0);
+        self.seen.iter_mut().for_each(|t| *t = 0);
+        let mut s = Stream::new(seed);
+        for _ in 0..n {
+            let u = s.below(n) as usize;
+            let p = self.copy_row[u] as usize;
+            self.times[p] += 1;
+            let (word, bit) = (u / 64, 1u64 << (u % 64));
+            if self.seen[word] & bit == 0 {
+                self.seen[word] |= bit;
+                self.distinct[p] += 1;
+            }
+        }
+        bag.rows.clear();
+        bag.weight.clear();
+        bag.count.clear();
+        for p in 0..self.times.len() {
+            if self.times[p] > 0 && data.w[p] > 0.0 {
+                bag.rows.push(p as u32);
+                bag.weight.push(f64::from(self.times[p]) * data.w[p]);
+                bag.count.push(self.distinct[p]);
+            }
+        }
+    }
+
+    /// Every copy once (no bootstrap): weight = copies × sample weight.
+    pub fn all(&self, data: &Binned, bag: &mut Bag) {
+        let mut copies = vec![0u32; data.n];
+        for &p in &self.copy_row {
+            copies[p as usize] += 1;
+        }
+        bag.rows.clear();
+        bag.weight.clear();
+        bag.count.clear();
+        for (p, &c) in copies.iter().enumerate() {
+            if c > 0 && data.w[p] > 0.0 {
+                bag.rows.push(p as u32);
+                bag.weight.push(f64::from(c) * data.w[p]);
+                bag.count.push(c);
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Growing one tree.
+
+const LEAF: u32 = u32::MAX;
+
+/// Settings that decide a node's split (the rest only decide whether a
+/// node is split: see [`Cut`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GrowParams {
+    pub criterion: Criterion,
+    pub min_samples_leaf: u32,
+    pub max_features: usize,
+    /// Growth limits; [`Grown::cut`] can only tighten them.
+    pub min_samples_split: u32,
+    pub max_depth: Option<u32>,
+}
+
+/// One node of a grown tree, with what cutting and best-first need.
+#[derive(Clone, Copy, Debug)]
+struct GNode {
+    /// Split feature, [`LEAF`] for a leaf.
+    feature: u32,
+    /// Rows with a bin `<= bin` go left (`x < threshold`).
+    bin: u32,
+    threshold: f64,
+    left: u32,
+    right: u32,
+    depth: u32,
+    /// Rows drawn (the sample-count limits' unit).
+    count: u32,
+    pos: f64,
+    neg: f64,
+    /// Weighted impurity decrease of the split (0 for a leaf).
+    gain: f64,
+}
+
+impl GNode {
+    fn value(&self) -> f64 {
+        self.pos / (self.pos + self.neg)
+    }
+}
+
+/// A tree grown to its growth limits, in pre-order (root 0).
+#[derive(Clone, Debug, Default)]
+pub struct Grown {
+    nodes: Vec<GNode>,
+}
+
+/// A configuration's limits applied to a grown tree.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Cut {
+    pub max_depth: Option<u32>,
+    pub min_samples_split: u32,
+    pub max_leaf_nodes: Option<u32>,
+}
+
+#[derive(Clone, Copy, Default)]
+struct Totals {
+    count: u32,
+    pos: f64,
+    neg: f64,
+}
+
+impl Totals {
+    fn w(&self) -> f64 {
+        self.pos + self.neg
+    }
+}
+
+fn impurity(c: Criterion, t: Totals) -> f64 {
+    let w = t.w();
+    if w <= 0.0 {
+        return 0.0;
+    }
+    let (p, q) = (t.pos / w, t.neg / w);
+    match c {
+        Criterion::Gini => 1.0 - p * p - q * q,
+        Criterion::Entropy => {
+            let h = |v: f64| if v > 0.0 { -v * v.log2() } else { 0.0 };
+            h(p) + h(q)
+        }
+    }
+}
+
+/// Weighted impurity of a child (`w × impurity`), lower is better.
+fn child_cost(c: Criterion, t: Totals) -> f64 {
+    t.w() * impurity(c, t)
+}
+
+/// Scratch space reused by every tree of a cell.
+#[derive(Default)]
+pub struct Workspace {
+    idx: Vec<u32>,
+    /// Position in `bag` of every pooled row in `idx`.
+    slot_of: Vec<u32>,
+    hist: Vec<Totals>,
+    bins: Vec<(u32, Totals)>,
+    sorted: Vec<(u32, u32)>,
+    perm: Vec<usize>,
+    stack: Vec<(u32, u32, u32, u32, u64, u8)>,
+}
+
+struct Split {
+    feature: usize,
+    bin: u32,
+    threshold: f64,
+    cost: f64,
+}
+
+/// Grows one tree on `bag` with `seed` deciding every node's feature draws.
+pub fn grow(data: &Binned, bag: &Bag, params: &GrowParams, seed: u64, ws: &mut Workspace) -> Grown {
+    let mut nodes: Vec<GNode> = Vec::new();
+    if bag.rows.is_empty() {
+        return Grown { nodes };
+    }
+    ws.idx.clear();
+    ws.idx.extend(0..bag.rows.len() as u32);
+    ws.slot_of.clear();
+    // (start, end, depth, parent, seed, side): side 0 = root, 1 = left, 2 = right.
+    ws.stack.clear();
+    ws.stack.push((0, bag.rows.len() as u32, 0, 0, seed, 0));
+    let min_split = params.min_samples_split.max(2 * params.min_samples_leaf).max(2);
+    while let Some((start, end, depth, parent, node_seed, side)) = ws.stack.pop() {
+        let (s, e) = (start as usize, end as usize);
+        let mut tot = Totals::default();
+        for &k in &ws.idx[s..e] {
+            let k = k as usize;
+            tot.count += bag.count[k];
+            if data.y[bag.rows[k] as usize] {
+                tot.pos += bag.weight[k];
+            } else {
+                tot.neg += bag.weight[k];
+            }
+        }
+        let id = nodes.len() as u32;
+        match side {
+            1 => nodes[parent as usize].left = id,
+            2 => nodes[parent as usize].right = id,
+            _ => {}
+        }
+        nodes.push(GNode {
+            feature: LEAF,
+            bin: 0,
+            threshold: 0.0,
+            left: LEAF,
+            right: LEAF,
+            depth,
+            count: tot.count,
+            pos: tot.pos,
+            neg: tot.neg,
+            gain: 0.0,
+        });
+        let pure = tot.pos <= 0.0 || tot.neg <= 0.0;
+        if pure || tot.count < min_split || params.max_depth.is_some_and(|d| depth >= d) {
+            continue;
+        }
+        let Some(split) = best_split(data, bag, params, s, e, tot, node_seed, ws) else {
+            continue;
+        };
+        // Partition the node's rows: bin <= split.bin to the left.
+        let (mut i, mut j) = (s, e);
+        while i < j {
+            let p = bag.rows[ws.idx[i] as usize] as usize;
+            if data.code(split.feature, p) <= split.bin {
+                i += 1;
+            } else {
+                j -= 1;
+                ws.idx.swap(i, j);
+            }
+        }
+        let node = &mut nodes[id as usize];
+        node.feature = split.feature as u32;
+        node.bin = split.bin;
+        node.threshold = split.threshold;
+        node.gain = child_cost(params.criterion, tot) - split.cost;
+        // Right pushed first so the left subtree comes first in pre-order.
+        ws.stack
+            .push((i as u32, end, depth + 1, id, derive(node_seed, 2), 2));
+        ws.stack
+            .push((start, i as u32, depth + 1, id, derive(node_seed, 1), 1));
+    }
+    Grown { nodes }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn best_split(
+    data: &Binned,
+    bag: &Bag,
+    params: &GrowParams,
+    s: usize,
+    e: usize,
+    tot: Totals,
+    node_seed: u64,
+    ws: &mut Workspace,
+) -> Option<Split> {
+    let d = data.n_features;
+    ws.perm.clear();
+    ws.perm.extend(0..d);
+    let mut rng = Stream::new(node_seed);
+    let mut best: Option<Split> = None;
+    let msl = params.min_samples_leaf.max(1);
+    for i in 0..d {
+        let j = i + rng.below((d - i) as u64) as usize;
+        ws.perm.swap(i, j);
+        let f = ws.perm[i];
+        node_bins(data, bag, f, s, e, ws);
+        // Scan the thresholds between consecutive bins present in the node.
+        let mut left = Totals::default();
+        for k in 0..ws.bins.len().saturating_sub(1) {
+            let b = ws.bins[k].1;
+            left.count += b.count;
+            left.pos += b.pos;
+            left.neg += b.neg;
+            if left.count < msl {
+                continue;
+            }
+            let right = Totals {
+                count: tot.count - left.count,
+                pos: tot.pos - left.pos,
+                neg: tot.neg - left.neg,
+            };
+            if right.count < msl {
+                break;
+            }
+            let cost = child_cost(params.criterion, left) + child_cost(params.criterion, right);
+            if best.as_ref().is_none_or(|b| cost < b.cost) {
+                let v = &data.values[f];
+                let (lo, hi) = (v[ws.bins[k].0 as usize], v[ws.bins[k + 1].0 as usize]);
+                let mut threshold = 0.5 * (lo + hi);
+                if threshold <= lo {
+                    // Adjacent floats: the midpoint rounded down onto `lo`.
+                    threshold = hi;
+                }
+                // Rows go left when `x < threshold`: in bins, when the bin
+                // is at most the last one below the threshold. That is the
+                // node's `lo` bin for the node's rows, and decides the rows
+                // with values between `lo` and `hi` that the node lacks.
+                let bin = v.partition_point(|&u| u < threshold) as u32 - 1;
+                best = Some(Split {
+                    feature: f,
+                    bin,
+                    threshold,
+                    cost,
+                });
+            }
+        }
+        if i + 1 >= params.max_features && best.is_some() {
+            break;
+        }
+    }
+    best
+}
+
+/// The node's nonempty bins of feature `f`, ascending, into `ws.bins`.
+fn node_bins(data: &Binned, bag: &Bag, f: usize, s: usize, e: usize, ws: &mut Workspace) {
+    ws.bins.clear();
+    let n_bins = data.values[f].len();
+    let len = e - s;
+    let add = |t: &mut Totals, k: usize| {
+        t.count += bag.count[k];
+        if data.y[bag.rows[k] as usize] {
+            t.pos += bag.weight[k];
+        } else {
+            t.neg += bag.weight[k];
+        }
+    };
+    if n_bins <= 4 * len + 64 {
+        ws.hist.clear();
+        ws.hist.resize(n_bins, Totals::default());
+        for &k in &ws.idx[s..e] {
+            let k = k as usize;
+            let c = data.code(f, bag.rows[k] as usize) as usize;
+            add(&mut ws.hist[c], k);
+        }
+        for (c, t) in ws.hist.iter().enumerate() {
+            if t.count > 0 {
+                ws.bins.push((c as u32, *t));
+            }
+        }
+    } else {
+        // Many more values than rows: sort the node's rows by bin (and by
+        // position, so each bin sums its rows in the same order as above).
+        ws.sorted.clear();
+        for (pos, &k) in ws.idx[s..e].iter().enumerate() {
+            ws.sorted
+                .push((data.code(f, bag.rows[k as usize] as usize), pos as u32));
+        }
+        ws.sorted.sort_unstable();
+        for &(c, pos) in &ws.sorted {
+            let k = ws.idx[s + pos as usize] as usize;
+            match ws.bins.last_mut() {
+                Some((last, t)) if *last == c => add(t, k),
+                _ => {
+                    let mut t = Totals::default();
+                    add(&mut t, k);
+                    ws.bins.push((c, t));
+                }
+            }
+        }
+    }
+}
+
+impl Grown {
+    pub fn n_nodes(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Which nodes stay split under `cut`: within `max_depth` and
+    /// `min_samples_split`, and with `max_leaf_nodes` the first
+    /// `max_leaf_nodes - 1` expansions of best-first growth (largest gain
+    /// first, ties to the node first in pre-order).
+    pub fn cut(&self, cut: &Cut) -> Vec<bool> {
+        let n = self.nodes.len();
+        let mut expanded = vec![false; n];
+        if n == 0 {
+            return expanded;
+        }
+        let can = |i: usize| {
+            let g = &self.nodes[i];
+            g.feature != LEAF && cut.max_depth.is_none_or(|d| g.depth < d) && g.count >= cut.min_samples_split
+        };
+        match cut.max_leaf_nodes {
+            None => {
+                let mut reach = vec![false; n];
+                reach[0] = true;
+                for i in 0..n {
+                    if reach[i] && can(i) {
+                        expanded[i] = true;
+                        reach[self.nodes[i].left as usize] = true;
+                        reach[self.nodes[i].right as usize] = true;
+                    }
+                }
+            }
+            Some(max_leaves) => {
+                let mut frontier: Vec<usize> = Vec::new();
+                if can(0) {
+                    frontier.push(0);
+                }
+                let mut leaves = 1;
+                while leaves < max_leaves.max(1) && !frontier.is_empty() {
+                    let mut best = 0;
+                    for k in 1..frontier.len() {
+                        let (a, b) = (&self.nodes[frontier[k]], &self.nodes[frontier[best]]);
+                        if a.gain > b.gain || (a.gain == b.gain && frontier[k] < frontier[best]) {
+                            best = k;
+                        }
+                    }
+                    let i = frontier.swap_remove(best);
+                    expanded[i] = true;
+                    leaves += 1;
+                    for c in [self.nodes[i].left as usize, self.nodes[i].right as usize] {
+                        if can(c) {
+                            frontier.push(c);
+                        }
+                    }
+                }
+            }
+        }
+        expanded
+    }
+
+    /// Per node, the value a row reaching it would get under `expanded`:
+    /// its own value where it is a leaf or split, its cut-off ancestor's
+    /// value below a cut.
+    pub fn cut_values(&self, expanded: &[bool], out: &mut Vec<f64>) {
+        let n = self.nodes.len();
+        out.clear();
+        out.resize(n, 0.0);
+        if n == 0 {
+            return;
+        }
+        out[0] = self.nodes[0].value();
+        // open[i]: the row reaching node i is still walking.
+        let mut open = vec![true; n];
+        for i in 0..n {
+            let g = &self.nodes[i];
+            if g.feature == LEAF {
+                continue;
+            }
+            for c in [g.left as usize, g.right as usize] {
+                if open[i] && expanded[i] {
+                    out[c] = self.nodes[c].value();
+                } else {
+                    out[c] = out[i];
+                    open[c] = false;
+                }
+            }
+        }
+    }
+
+    /// The leaf of the full tree that pooled row `p` reaches.
+    pub fn leaf_of(&self, data: &Binned, p: usize) -> usize {
+        let mut i = 0;
+        loop {
+            let g = &self.nodes[i];
+            if g.feature == LEAF {
+                return i;
+            }
+            i = if data.code(g.feature as usize, p) <= g.bin {
+                g.left as usize
+            } else {
+                g.right as usize
+            };
+        }
+    }
+
+    /// The node table of the tree cut to `expanded`, in pre-order.
+    pub fn to_tree(&self, expanded: &[bool]) -> Tree {
+        let mut nodes = Vec::new();
+        if self.nodes.is_empty() {
+            return Tree { nodes };
+        }
+        let mut stack: Vec<(usize, usize, u8)> = vec![(0, 0, 0)];
+        while let Some((i, parent, side)) = stack.pop() {
+            let id = nodes.len() as i32;
+            match side {
+                1 => nodes[parent].left = id,
+                2 => nodes[parent].right = id,
+                _ => {}
+            }
+            let g = &self.nodes[i];
+            let split = expanded[i];
+            nodes.push(Node {
+                feature: if split { g.feature as i32 } else { -1 },
+                threshold: if split { g.threshold } else { 0.0 },
+                left: -1,
+                right: -1,
+                value: g.value(),
+            });
+            if split {
+                let me = id as usize;
+                stack.push((g.right as usize, me, 2));
+                stack.push((g.left as usize, me, 1));
+            }
+        }
+        Tree { nodes }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Forests for the study.
+
+/// The cut of a configuration.
+pub fn cut_of(p: &TreeParams) -> Cut {
+    Cut {
+        max_depth: p.max_depth.map(|d| d as u32),
+        min_samples_split: p.min_samples_split as u32,
+        max_leaf_nodes: p.max_leaf_nodes.map(|l| l as u32),
+    }
+}
+
+fn grow_params(p: &TreeParams, max_features: usize) -> GrowParams {
+    GrowParams {
+        criterion: p.criterion,
+        min_samples_leaf: p.min_samples_leaf as u32,
+        max_features,
+        min_samples_split: p.min_samples_split as u32,
+        max_depth: p.max_depth.map(|d| d as u32),
+    }
+}
+
+/// Fits the forest of `params` on the rows' `multiplicity` (copies; 0 =
+/// not trained on). Tree `t` uses the bootstrap and node streams of
+/// `derive(seed, t)`.
+pub fn fit(
+    data: &Binned,
+    multiplicity: &[u32],
+    params: &TreeParams,
+    max_features: MaxFeatures,
+    bootstrap: bool,
+    seed: u64,
+) -> Forest {
+    let mut boot = Bootstrap::new(&data.pool_multiplicity(multiplicity));
+    if boot.copy_row.is_empty() {
+        return Forest::default();
+    }
+    let gp = grow_params(params, max_features.count(data.n_features));
+    let cut = cut_of(params);
+    let (mut bag, mut ws) = (Bag::default(), Workspace::default());
+    let mut trees = Vec::with_capacity(params.n_estimators);
+    for t in 0..params.n_estimators {
+        let tree_seed = derive(seed, t as u64);
+        if bootstrap {
+            boot.draw(data, derive(tree_seed, 0), &mut bag);
+        } else {
+            boot.all(data, &mut bag);
+        }
+        let grown = grow(data, &bag, &gp, derive(tree_seed, 1), &mut ws);
+        if grown.nodes.is_empty() {
+            continue;
+        }
+        trees.push(grown.to_tree(&grown.cut(&cut)));
+    }
+    Forest { trees }
+}
+
+/// Cross-validation predictions of many configurations at once.
+///
+/// For fold `f` with training multiplicities `folds[f]`, returns per
+/// configuration `P(blind spot)` of every input row (the caller scores the
+/// rows it wants). Tree `t` of fold `f` uses the bootstrap of
+/// `derive(derive(seed, f), t)` whatever the configuration, and one tree is
+/// grown per (criterion, min_samples_leaf) group and cut back for each
+/// configuration of the group (see the module docs).
+pub fn cv_probabilities(
+    data: &Binned,
+    train: &[u32],
+    scored: &[usize],
+    configs: &[TreeParams],
+    max_features: MaxFeatures,
+    seed: u64,
+) -> Vec<Vec<f64>> {
+    let mtry = max_features.count(data.n_features);
+    let mut boot = Bootstrap::new(&data.pool_multiplicity(train));
+    let mut sums = vec![vec![0.0; scored.len()]; configs.len()];
+    if boot.copy_row.is_empty() {
+        return sums;
+    }
+    // Groups: configurations that share criterion and min_samples_leaf.
+    let mut groups: Vec<(Criterion, usize, Vec<usize>)> = Vec::new();
+    for (c, p) in configs.iter().enumerate() {
+        match groups
+            .iter_mut()
+            .find(|g| g.0 == p.criterion && g.1 == p.min_samples_leaf)
+        {
+            Some(g) => g.2.push(c),
+            None => groups.push((p.criterion, p.min_samples_leaf, vec![c])),
+        }
+    }
+    let group_params: Vec<(GrowParams, usize)> = groups
+        .iter()
+        .map(|(criterion, msl, members)| {
+            let loosest_split = members
+                .iter()
+                .map(|&c| configs[c].min_samples_split)
+                .min()
+                .unwrap_or(2);
+            let deepest = if members.iter().any(|&c| configs[c].max_depth.is_none()) {
+                None
+            } else {
+                members.iter().filter_map(|&c| configs[c].max_depth).max()
+            };
+            let trees = members
+                .iter()
+                .map(|&c| configs[c].n_estimators)
+                .max()
+                .unwrap_or(0);
+            (
+                GrowParams {
+                    criterion: *criterion,
+                    min_samples_leaf: *msl as u32,
+                    max_features: mtry,
+                    min_samples_split: loosest_split as u32,
+                    max_depth: deepest.map(|d| d as u32),
+                },
+                trees,
+            )
+        })
+        .collect();
+    let cuts: Vec<Cut> = configs.iter().map(cut_of).collect();
+    let scored_pool: Vec<usize> = scored.iter().map(|&i| data.pooled(i)).collect();
+    let max_trees = group_params.iter().map(|g| g.1).max().unwrap_or(0);
+    let (mut bag, mut ws) = (Bag::default(), Workspace::default());
+    let (mut leaf, mut values) = (Vec::new(), Vec::new());
+    for t in 0..max_trees {
+        let tree_seed = derive(seed, t as u64);
+        boot.draw(data, derive(tree_seed, 0), &mut bag);
+        for ((_, _, members), (gp, n_trees)) in groups.iter().zip(&group_params) {
+            if t >= *n_trees {
+                continue;
+            }
+            let grown = grow(data, &bag, gp, derive(tree_seed, 1), &mut ws);
+            if grown.nodes.is_empty() {
+                continue;
+            }
+            leaf.clear();
+            leaf.extend(scored_pool.iter().map(|&p| grown.leaf_of(data, p)));
+            for &c in members {
+                if t >= configs[c].n_estimators {
+                    continue;
+                }
+                grown.cut_values(&grown.cut(&cuts[c]), &mut values);
+                for (s, &l) in sums[c].iter_mut().zip(&leaf) {
+                    *s += values[l];
+                }
+            }
+        }
+    }
+    for (c, s) in sums.iter_mut().enumerate() {
+        let n = configs[c].n_estimators as f64;
+        s.iter_mut().for_each(|v| *v /= n);
+    }
+    sums
+}
+
+// ---------------------------------------------------------------------------
+// The linfa estimator.
+
+/// Validated settings of [`RandomForest`] (linfa's checked parameters).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RandomForestValidParams {
+    pub tree: TreeParams,
+    pub max_features: MaxFeatures,
+    pub bootstrap: bool,
+    pub seed: u64,
+}
+
+/// Settings of [`RandomForest`], checked on `fit` (linfa's `ParamGuard`).
+/// Defaults: scikit-learn's (`n_estimators = 10` as in the authors'
+/// version, Gini, no depth or leaf limit, `max_features = "sqrt"`,
+/// bootstrap on).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RandomForestParams(RandomForestValidParams);
+
+impl Default for RandomForestParams {
+    fn default() -> Self {
+        RandomForestParams(RandomForestValidParams {
+            tree: TreeParams::DEFAULT,
+            max_features: MaxFeatures::Sqrt,
+            bootstrap: true,
+            seed: 0,
+        })
+    }
+}
+
+impl RandomForestParams {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn criterion(mut self, c: Criterion) -> Self {
+        self.0.tree.criterion = c;
+        self
+    }
+    pub fn n_estimators(mut self, n: usize) -> Self {
+        self.0.tree.n_estimators = n;
+        self
+    }
+    pub fn max_depth(mut self, d: Option<usize>) -> Self {
+        self.0.tree.max_depth = d;
+        self
+    }
+    pub fn min_samples_split(mut self, n: usize) -> Self {
+        self.0.tree.min_samples_split = n;
+        self
+    }
+    pub fn min_samples_leaf(mut self, n: usize) -> Self {
+        self.0.tree.min_samples_leaf = n;
+        self
+    }
+    pub fn max_leaf_nodes(mut self, n: Option<usize>) -> Self {
+        self.0.tree.max_leaf_nodes = n;
+        self
+    }
+    pub fn max_features(mut self, m: MaxFeatures) -> Self {
+        self.0.max_features = m;
+        self
+    }
+    pub fn bootstrap(mut self, b: bool) -> Self {
+        self.0.bootstrap = b;
+        self
+    }
+    pub fn seed(mut self, s: u64) -> Self {
+        self.0.seed = s;
+        self
+    }
+    /// All of a [`TreeParams`] at once.
+    pub fn tree(mut self, p: TreeParams) -> Self {
+        self.0.tree = p;
+        self
+    }
+}
+
+impl ParamGuard for RandomForestParams {
+    type Checked = RandomForestValidParams;
+    type Error = ForestError;
+
+    fn check_ref(&self) -> Result<&Self::Checked, Self::Error> {
+        let t = &self.0.tree;
+        let bad = |m: &str| Err(ForestError::Param(m.to_string()));
+        if t.n_estimators < 1 {
+            return bad("n_estimators must be at least 1");
+        }
+        if t.min_samples_split < 2 {
+            return bad("min_samples_split must be at least 2");
+        }
+        if t.min_samples_leaf < 1 {
+            return bad("min_samples_leaf must be at least 1");
+        }
+        if t.max_depth == Some(0) {
+            return bad("max_depth must be at least 1 (or none)");
+        }
+        if t.max_leaf_nodes.is_some_and(|l| l < 2) {
+            return bad("max_leaf_nodes must be at least 2 (or none)");
+        }
+        if t.min_samples_split > u32::MAX as usize || t.min_samples_leaf > u32::MAX as usize {
+            return bad("min_samples_split and min_samples_leaf must fit in 32 bits");
+        }
+        Ok(&self.0)
+    }
+
+    fn check(self) -> Result<Self::Checked, Self::Error> {
+        self.check_ref()?;
+        Ok(self.0)
+    }
+}
+
+/// A fitted forest (node tables) and the number of features it expects.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RandomForest {
+    pub forest: Forest,
+    pub n_features: usize,
+}
+
+impl<D, T> Fit<ArrayBase<D, Ix2>, T, ForestError> for RandomForestValidParams
+where
+    D: Data<Elem = f64>,
+    T: AsSingleTargets<Elem = bool>,
+{
+    type Object = RandomForest;
+
+    /// Fits on the dataset's rows, weighted by its weights (1 when absent);
+    /// identical rows are pooled, which changes nothing but the speed.
+    fn fit(&self, dataset: &DatasetBase<ArrayBase<D, Ix2>, T>) -> Result<RandomForest, ForestError> {
+        let x = dataset.records();
+        let (n, d) = x.dim();
+        let flat: Vec<f64> = x.rows().into_iter().flat_map(|r| r.to_vec()).collect();
+        let y: Vec<bool> = dataset.as_single_targets().to_vec();
+        let w: Vec<f64> = (0..n).map(|i| f64::from(dataset.weight_for(i))).collect();
+        let data = Binned::new(&flat, d, &y, &w)?;
+        let forest = fit(
+            &data,
+            &vec![1; n],
+            &self.tree,
+            self.max_features,
+            self.bootstrap,
+            self.seed,
+        );
+        Ok(RandomForest {
+            forest,
+            n_features: d,
+        })
+    }
+}
+
+impl<D: Data<Elem = f64>> PredictInplace<ArrayBase<D, Ix2>, Array1<f64>> for RandomForest {
+    /// `P(blind spot)` of every row (scikit-learn's `predict_proba[:, 1]`).
+    fn predict_inplace(&self, x: &ArrayBase<D, Ix2>, y: &mut Array1<f64>) {
+        assert_eq!(x.ncols(), self.n_features, "wrong number of features");
+        assert_eq!(x.nrows(), y.len(), "one target per row");
+        for (row, out) in x.rows().into_iter().zip(y.iter_mut()) {
+            *out = self.forest.predict_proba(&row.to_vec());
+        }
+    }
+    fn default_target(&self, x: &ArrayBase<D, Ix2>) -> Array1<f64> {
+        Array1::zeros(x.nrows())
+    }
+}
+
+impl<D: Data<Elem = f64>> PredictInplace<ArrayBase<D, Ix2>, Array1<bool>> for RandomForest {
+    /// The class: blind spot when `P >= 0.5`.
+    fn predict_inplace(&self, x: &ArrayBase<D, Ix2>, y: &mut Array1<bool>) {
+        let mut p: Array1<f64> = Array1::zeros(x.nrows());
+        PredictInplace::<ArrayBase<D, Ix2>, Array1<f64>>::predict_inplace(self, x, &mut p);
+        for (o, &v) in y.iter_mut().zip(&p) {
+            *o = v >= super::SCORE_THRESHOLD;
+        }
+    }
+    fn default_target(&self, x: &ArrayBase<D, Ix2>) -> Array1<bool> {
+        Array1::from_elem(x.nrows(), false)
+    }
+}
+
+impl fmt::Display for MaxFeatures {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}

@@ -1,0 +1,477 @@
+//! Tests of the project's forest ([`super::rf`]): the semantics of SPEC §6
+//! on hand-made data, the cut-back equivalence the search relies on, and the
+//! linfa estimator interface.
+
+use linfa::prelude::{Fit, Predict};
+use linfa::{Dataset, ParamGuard};
+use ndarray::{Array1, Array2};
+
+use super::forest::{Criterion, TreeParams, fit_linfa_tree};
+use super::rf::*;
+use super::{Rows, Tree};
+
+fn rows(x: Vec<f64>, n_features: usize, y: Vec<bool>) -> Rows {
+    let n = y.len();
+    Rows {
+        x,
+        n_features,
+        y,
+        w: vec![1.0; n],
+        state: (0..n as u32).collect(),
+    }
+}
+
+/// A tree without bootstrap on every row once.
+fn tree_all(r: &Rows, p: &TreeParams, mf: MaxFeatures, seed: u64) -> Tree {
+    let data = Binned::from_rows(r).unwrap();
+    let f = fit(&data, &vec![1; r.len()], p, mf, false, seed);
+    f.trees[0].clone()
+}
+
+fn one_tree(p: TreeParams) -> TreeParams {
+    TreeParams { n_estimators: 1, ..p }
+}
+
+/// The 10 × 10 lattice, blind iff `x == y` (a diagonal: the first split of
+/// any tree keeps the class ratio of one side close to the parent's).
+fn diagonal() -> Rows {
+    let mut x = Vec::new();
+    let mut y = Vec::new();
+    for a in 0..10 {
+        for b in 0..10 {
+            x.extend([f64::from(a), f64::from(b)]);
+            y.push(a == b);
+        }
+    }
+    rows(x, 2, y)
+}
+
+#[test]
+fn zero_gain_splits_are_taken_and_xor_is_learned() {
+    // XOR on {0,1}²: every first split has zero impurity decrease. linfa
+    // (which needs a positive decrease) stops at the root; scikit-learn and
+    // our forest split anyway and then separate the classes exactly.
+    let r = rows(
+        vec![0., 0., 0., 1., 1., 0., 1., 1.],
+        2,
+        vec![false, true, true, false],
+    );
+    let t = tree_all(&r, &one_tree(TreeParams::DEFAULT), MaxFeatures::All, 1);
+    assert_eq!(t.n_leaves(), 4);
+    for i in 0..4 {
+        assert_eq!(t.predict(r.row(i)), f64::from(u8::from(r.y[i])));
+    }
+    let bag: Vec<(usize, f64)> = (0..4).map(|i| (i, 1.0)).collect();
+    let (linfa, _) = fit_linfa_tree(&r, &bag, &TreeParams::DEFAULT);
+    assert_eq!(linfa.n_leaves(), 1, "linfa-trees refuses the zero-gain split");
+}
+
+#[test]
+fn the_diagonal_is_fitted_exactly_with_every_feature_count() {
+    let r = diagonal();
+    for mf in [MaxFeatures::All, MaxFeatures::Sqrt] {
+        for seed in 0..5 {
+            let t = tree_all(&r, &one_tree(TreeParams::DEFAULT), mf, seed);
+            let wrong = (0..r.len())
+                .filter(|&i| (t.predict(r.row(i)) >= 0.5) != r.y[i])
+                .count();
+            assert_eq!(wrong, 0, "{mf:?} seed {seed}");
+        }
+    }
+}
+
+#[test]
+fn thresholds_are_midpoints_of_the_nodes_values() {
+    // Feature values 0, 4 and 10; blind iff x >= 10 → the split lies
+    // between 4 and 10 (the node's consecutive values), at 7.
+    let r = rows(
+        vec![0., 4., 10., 0., 4., 10.],
+        1,
+        vec![false, false, true, false, false, true],
+    );
+    let t = tree_all(&r, &one_tree(TreeParams::DEFAULT), MaxFeatures::All, 0);
+    assert_eq!(t.nodes[0].feature, 0);
+    assert_eq!(t.nodes[0].threshold, 7.0);
+    // Values 3 (unseen) and 7 go left, 7.5 goes right.
+    assert_eq!(t.predict(&[3.0]), 0.0);
+    assert_eq!(t.predict(&[7.5]), 1.0);
+}
+
+#[test]
+fn the_best_split_is_scikit_learns_by_hand() {
+    // Values 0, 1, 2, 3, 5, 5 with labels 0 0 1 0 1 1. Gini costs
+    // w_l·g_l + w_r·g_r of each threshold (midpoints of the node's values):
+    //   0.5: 0 + 5·(1 - (3/5)² - (2/5)²) = 2.4
+    //   1.5: 0 + 4·(1 - (3/4)² - (1/4)²) = 1.5
+    //   2.5: 3·(4/9) + 3·(4/9)          = 2.667
+    //   4.0: 4·(1 - (1/4)² - (3/4)²) + 0 = 1.5
+    // 1.5 and 4.0 tie exactly; the lower threshold wins, as in scikit-learn.
+    let r = rows(
+        vec![0., 1., 2., 3., 5., 5.],
+        1,
+        vec![false, false, true, false, true, true],
+    );
+    let t = tree_all(
+        &r,
+        &one_tree(TreeParams {
+            max_depth: Some(1),
+            ..TreeParams::DEFAULT
+        }),
+        MaxFeatures::All,
+        0,
+    );
+    assert_eq!(t.nodes[0].threshold, 1.5);
+    assert_eq!(t.nodes[t.nodes[0].right as usize].value, 0.75);
+}
+
+#[test]
+fn min_samples_leaf_counts_rows_not_weight() {
+    // Rows at 0 (safe, weight 10) and 1, 2 (blind, weight 1 each): with
+    // min_samples_leaf = 2 the only split leaving 2 rows a side does not
+    // exist (1 | 2 or 2 | 1), so the root stays a leaf however heavy the
+    // single row is; with 1 it splits.
+    let mut r = rows(vec![0., 1., 2.], 1, vec![false, true, true]);
+    r.w = vec![10.0, 1.0, 1.0];
+    let leafy = |msl| {
+        tree_all(
+            &r,
+            &one_tree(TreeParams {
+                min_samples_leaf: msl,
+                ..TreeParams::DEFAULT
+            }),
+            MaxFeatures::All,
+            0,
+        )
+    };
+    assert_eq!(leafy(1).n_leaves(), 2);
+    let t = leafy(2);
+    assert_eq!(t.n_leaves(), 1);
+    assert_eq!(t.nodes[0].value, 2.0 / 12.0, "the weighted blind-spot fraction");
+    // min_samples_split = 4 > 3 rows: a leaf, whatever the weights.
+    let t = tree_all(
+        &r,
+        &one_tree(TreeParams {
+            min_samples_split: 4,
+            ..TreeParams::DEFAULT
+        }),
+        MaxFeatures::All,
+        0,
+    );
+    assert_eq!(t.n_leaves(), 1);
+}
+
+#[test]
+fn copies_count_as_rows_and_pooling_changes_nothing() {
+    // Copies given as multiplicities or as repeated rows give the same
+    // forest bit for bit (the pooled draw is over copies either way).
+    let r = diagonal();
+    let mut mult = vec![1u32; r.len()];
+    for (i, m) in mult.iter_mut().enumerate() {
+        if r.y[i] {
+            *m = 9;
+        }
+    }
+    let data = Binned::from_rows(&r).unwrap();
+    let p = TreeParams {
+        n_estimators: 7,
+        ..TreeParams::DEFAULT
+    };
+    let a = fit(&data, &mult, &p, MaxFeatures::Sqrt, true, 42);
+    let expanded = r.subset(|_| true);
+    let mut big = Rows {
+        n_features: 2,
+        ..Rows::default()
+    };
+    for i in 0..expanded.len() {
+        for _ in 0..mult[i] {
+            big.x.extend_from_slice(expanded.row(i));
+            big.y.push(expanded.y[i]);
+            big.w.push(1.0);
+            big.state.push(i as u32);
+        }
+    }
+    let big_data = Binned::from_rows(&big).unwrap();
+    assert_eq!(big_data.n_pooled(), 100);
+    let b = fit(&big_data, &vec![1; big.len()], &p, MaxFeatures::Sqrt, true, 42);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn grown_loose_and_cut_equals_grown_tight() {
+    // The sharing the search relies on: a tree grown without depth or
+    // split-count limits and cut to a configuration is, node for node, the
+    // tree grown with that configuration's limits; max_leaf_nodes by the
+    // same best-first cut.
+    let mut r = diagonal();
+    for (i, w) in r.w.iter_mut().enumerate() {
+        *w = 0.5 + (i % 7) as f64 / 10.0;
+    }
+    let data = Binned::from_rows(&r).unwrap();
+    let mult: Vec<u32> = r.y.iter().map(|&b| if b { 9 } else { 1 }).collect();
+    for criterion in [Criterion::Gini, Criterion::Entropy] {
+        for msl in [1, 5] {
+            for (depth, mss, leaves) in [
+                (None, 2, None),
+                (Some(2), 2, None),
+                (Some(5), 10, Some(5)),
+                (None, 20, Some(10)),
+            ] {
+                let p = TreeParams {
+                    criterion,
+                    min_samples_split: mss,
+                    max_depth: depth,
+                    min_samples_leaf: msl,
+                    max_leaf_nodes: leaves,
+                    n_estimators: 4,
+                };
+                let tight = fit(&data, &mult, &p, MaxFeatures::Sqrt, true, 9);
+                // The loose trees, cut: as cv_probabilities does.
+                let loose = TreeParams {
+                    min_samples_split: 2,
+                    max_depth: None,
+                    max_leaf_nodes: None,
+                    ..p
+                };
+                let mut boot = Bootstrap::new(&data.pool_multiplicity(&mult));
+                let (mut bag, mut ws) = (Bag::default(), Workspace::default());
+                for (t, tight_tree) in tight.trees.iter().enumerate() {
+                    let ts = derive(9, t as u64);
+                    boot.draw(&data, derive(ts, 0), &mut bag);
+                    let gp = GrowParams {
+                        criterion,
+                        min_samples_leaf: msl as u32,
+                        max_features: 1,
+                        min_samples_split: loose.min_samples_split as u32,
+                        max_depth: None,
+                    };
+                    let grown = grow(&data, &bag, &gp, derive(ts, 1), &mut ws);
+                    let cut = grown.to_tree(&grown.cut(&cut_of(&p)));
+                    assert_eq!(&cut, tight_tree, "{p:?} tree {t}");
+                    if let Some(l) = leaves {
+                        assert!(cut.n_leaves() <= l);
+                    }
+                }
+                // And the search's probabilities are the forest's.
+                let scored: Vec<usize> = (0..r.len()).collect();
+                let probs = cv_probabilities(&data, &mult, &scored, &[p], MaxFeatures::Sqrt, 9);
+                for &i in &scored {
+                    assert!((probs[0][i] - tight.predict_proba(r.row(i))).abs() < 1e-12);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn best_first_keeps_the_largest_gains() {
+    // A noisy diagonal grown fully, then cut to L leaves: L leaves exactly
+    // (the full tree has more), the root split kept, and every kept split's
+    // gain at least that of every split left on the frontier.
+    let mut r = diagonal();
+    for i in (0..r.len()).step_by(7) {
+        r.y[i] = !r.y[i];
+    }
+    let data = Binned::from_rows(&r).unwrap();
+    let full = tree_all(&r, &one_tree(TreeParams::DEFAULT), MaxFeatures::All, 3);
+    assert!(full.n_leaves() > 20);
+    for cap in [2, 5, 10, 20] {
+        let p = one_tree(TreeParams {
+            max_leaf_nodes: Some(cap),
+            ..TreeParams::DEFAULT
+        });
+        let t = fit(&data, &vec![1; r.len()], &p, MaxFeatures::All, false, 3).trees[0].clone();
+        assert_eq!(t.n_leaves(), cap);
+        assert_eq!(t.nodes[0].feature, full.nodes[0].feature);
+        assert_eq!(t.nodes[0].threshold, full.nodes[0].threshold);
+    }
+}
+
+#[test]
+fn sqrt_draws_keep_going_past_features_without_a_split() {
+    // Feature 0 is constant, feature 1 separates: with max_features = 1 of
+    // 2, a node that draws feature 0 first must go on to feature 1, so every
+    // seed gives the perfect stump.
+    let r = rows(
+        vec![5., 0., 5., 0., 5., 1., 5., 1.],
+        2,
+        vec![false, false, true, true],
+    );
+    for seed in 0..20 {
+        let t = tree_all(&r, &one_tree(TreeParams::DEFAULT), MaxFeatures::Sqrt, seed);
+        assert_eq!(t.nodes[0].feature, 1, "seed {seed}");
+        assert_eq!(t.n_leaves(), 2);
+    }
+    assert_eq!(MaxFeatures::Sqrt.count(3), 1);
+    assert_eq!(MaxFeatures::Sqrt.count(5), 2);
+    assert_eq!(MaxFeatures::All.count(5), 5);
+}
+
+#[test]
+fn sqrt_sampling_changes_which_feature_splits() {
+    // Two informative features of unequal strength: with all features the
+    // root always takes the stronger one; with sqrt (1 of 2) the weaker one
+    // is the root in about half of the trees.
+    let mut x = Vec::new();
+    let mut y = Vec::new();
+    for a in 0..10 {
+        for b in 0..10 {
+            x.extend([f64::from(a), f64::from(b)]);
+            y.push(a >= 5 && (b >= 3 || a >= 8));
+        }
+    }
+    let r = rows(x, 2, y);
+    let data = Binned::from_rows(&r).unwrap();
+    let p = TreeParams {
+        n_estimators: 200,
+        ..TreeParams::DEFAULT
+    };
+    let root_feature_1 = |mf| {
+        fit(&data, &vec![1; 100], &p, mf, false, 5)
+            .trees
+            .iter()
+            .filter(|t| t.nodes[0].feature == 1)
+            .count()
+    };
+    assert_eq!(root_feature_1(MaxFeatures::All), 0);
+    let n = root_feature_1(MaxFeatures::Sqrt);
+    // Binomial(200, 1/2): 100 ± 7 (sd); ±30 is more than 4 sd.
+    assert!((70..=130).contains(&n), "{n}");
+}
+
+#[test]
+fn bootstrap_draws_n_copies_with_replacement() {
+    // Over many trees, a copy is drawn at least once with probability
+    // 1 - (1 - 1/N)^N; with N = 200 that is 0.6330.
+    let r = diagonal();
+    let mult: Vec<u32> = (0..100).map(|i| if i % 2 == 0 { 3 } else { 1 }).collect();
+    let data = Binned::from_rows(&r).unwrap();
+    let mut boot = Bootstrap::new(&data.pool_multiplicity(&mult));
+    let mut bag = Bag::default();
+    let n: f64 = 200.0;
+    let mut drawn_total = 0u64;
+    let mut distinct_total = 0u64;
+    let trees = 2000;
+    for t in 0..trees {
+        boot.draw(&data, derive(1, t), &mut bag);
+        let (w, c) = bag_totals(&bag);
+        drawn_total += w;
+        distinct_total += c;
+    }
+    // Every tree draws exactly N copies.
+    assert_eq!(drawn_total, 200 * trees);
+    let p = 1.0 - (1.0 - 1.0 / n).powf(n);
+    let mean = distinct_total as f64 / trees as f64 / n;
+    // sd of the mean share over 2000 trees is below 0.001.
+    assert!((mean - p).abs() < 0.004, "{mean} vs {p}");
+}
+
+fn bag_totals(bag: &Bag) -> (u64, u64) {
+    let (w, c) = bag.totals();
+    (w.round() as u64, c)
+}
+
+#[test]
+fn bad_data_gets_a_constant_or_an_error_never_a_panic() {
+    let p = TreeParams::DEFAULT;
+    // NaN in a feature: an error naming the row and feature.
+    let mut r = diagonal();
+    r.x[2 * 13 + 1] = f64::NAN;
+    let e = Binned::from_rows(&r).unwrap_err().to_string();
+    assert!(e.contains("row 13, feature 1"), "{e}");
+    // One row; all rows equal with both labels; zero weights: a forest of
+    // single-leaf trees (or none), predicting the weighted fraction.
+    let one = rows(vec![1.0, 2.0], 2, vec![true]);
+    let f = fit(
+        &Binned::from_rows(&one).unwrap(),
+        &[1],
+        &p,
+        MaxFeatures::Sqrt,
+        true,
+        0,
+    );
+    assert!(f.trees.iter().all(|t| t.n_leaves() == 1));
+    assert_eq!(f.predict_proba(&[0.0, 0.0]), 1.0);
+    let same = rows(vec![3.0; 8], 2, vec![true, false, false, false]);
+    let f = fit(
+        &Binned::from_rows(&same).unwrap(),
+        &[1; 4],
+        &p,
+        MaxFeatures::Sqrt,
+        false,
+        0,
+    );
+    assert!(f.trees.iter().all(|t| t.n_leaves() == 1));
+    assert_eq!(f.predict_proba(&[3.0, 3.0]), 0.25);
+    let mut zero = diagonal();
+    zero.w = vec![0.0; 100];
+    let f = fit(
+        &Binned::from_rows(&zero).unwrap(),
+        &[1; 100],
+        &p,
+        MaxFeatures::Sqrt,
+        true,
+        0,
+    );
+    assert!(f.trees.is_empty());
+    assert_eq!(f.predict_proba(&[1.0, 1.0]), 0.0);
+    // Nothing to train on.
+    let f = fit(
+        &Binned::from_rows(&diagonal()).unwrap(),
+        &[0; 100],
+        &p,
+        MaxFeatures::Sqrt,
+        true,
+        0,
+    );
+    assert!(f.trees.is_empty());
+}
+
+#[test]
+fn it_is_a_linfa_estimator() {
+    let r = diagonal();
+    let x = Array2::from_shape_vec((100, 2), r.x.clone()).unwrap();
+    let y = Array1::from(r.y.clone());
+    let ds = Dataset::new(x.clone(), y).with_weights(Array1::from_elem(100, 1.0f32));
+    let params = RandomForestParams::new().n_estimators(20).seed(3);
+    let model: RandomForest = params.fit(&ds).unwrap();
+    let p: Array1<f64> = model.predict(&x);
+    let c: Array1<bool> = model.predict(&x);
+    for i in 0..100 {
+        assert_eq!(c[i], p[i] >= 0.5);
+        assert!((0.0..=1.0).contains(&p[i]));
+    }
+    let wrong = (0..100).filter(|&i| c[i] != r.y[i]).count();
+    assert!(wrong <= 5, "{wrong} of 100 training rows misclassified");
+    // Same seed, same forest; parameters are checked.
+    let again: RandomForest = params.fit(&ds).unwrap();
+    assert_eq!(model, again);
+    let bad = RandomForestParams::new().min_samples_split(1);
+    assert!(bad.check_ref().is_err());
+    let e = Fit::<_, _, ForestError>::fit(&RandomForestParams::new().n_estimators(0), &ds);
+    assert!(matches!(e, Err(ForestError::Param(_))));
+    assert!(RandomForestParams::new().max_leaf_nodes(Some(1)).check().is_err());
+}
+
+#[test]
+fn it_agrees_with_linfa_trees_on_the_root_split() {
+    // Same weighted rows, every feature, no bootstrap: where the best split
+    // is unique and has a positive gain, linfa-trees and our forest choose
+    // the same root split.
+    let mut x = Vec::new();
+    let mut y = Vec::new();
+    for a in 0..10 {
+        for b in 0..10 {
+            for c in 0..3 {
+                x.extend([f64::from(a), f64::from(b), f64::from(c)]);
+                y.push(a >= 6 && b >= 2);
+            }
+        }
+    }
+    let r = rows(x, 3, y);
+    let ours = tree_all(&r, &one_tree(TreeParams::DEFAULT), MaxFeatures::All, 0);
+    let bag: Vec<(usize, f64)> = (0..r.len()).map(|i| (i, 1.0)).collect();
+    let (theirs, _) = fit_linfa_tree(&r, &bag, &TreeParams::DEFAULT);
+    assert_eq!(ours.nodes[0].feature, theirs.nodes[0].feature);
+    assert_eq!(ours.nodes[0].threshold, theirs.nodes[0].threshold);
+    assert_eq!((ours.nodes[0].feature, ours.nodes[0].threshold), (0, 5.5));
+}

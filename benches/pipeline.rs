@@ -34,7 +34,10 @@ fn main() {
     let cfg_path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipeline.toml");
     let cfg: StudyConfig =
         blindspots::config::load_with(&cfg_path, StudyConfig::finish).expect("pipeline.toml");
-    for w in [World::Source, World::Target] {
+    // BENCH_ONLY=model (with BENCH_DATA of an earlier run): only the model
+    // figures, for profiling.
+    let only_model = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "model");
+    for w in [World::Source, World::Target].into_iter().filter(|_| !only_model) {
         q_learning(&Catcher::new(w), &cfg.train.catcher.q_learning);
         q_learning(&Flappy::new(w), &cfg.train.flappy.q_learning);
     }
@@ -50,8 +53,15 @@ fn main() {
         steps as f64 / secs / 1e6
     );
 
-    let data = std::env::temp_dir().join(format!("blindspots-bench-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&data);
+    // BENCH_DATA=DIR keeps the study in DIR between runs (the stages are
+    // then timed only where they are stale); by default a scratch folder.
+    let keep = std::env::var_os("BENCH_DATA").map(std::path::PathBuf::from);
+    let data = keep
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("blindspots-bench-{}", std::process::id())));
+    if keep.is_none() {
+        let _ = std::fs::remove_dir_all(&data);
+    }
     let pipeline = study::pipeline().unwrap();
     let ui = Ui::silent();
     let session = Session {
@@ -94,59 +104,135 @@ fn main() {
         started.elapsed().as_secs_f64() * 1e3 / reps as f64,
         blindspots::manifest::files_hashed() - hashed_before
     );
-    model_cells(&data);
-    let _ = std::fs::remove_dir_all(&data);
+    model_cells(
+        &data,
+        cfg.collect.budgets.values().into_iter().max().unwrap() as i32,
+    );
+    if keep.is_none() {
+        let _ = std::fs::remove_dir_all(&data);
+    }
 }
 
-/// One model cell (oversample + search + refit + calibrate) at budgets 250
-/// and 7500, from the aggregated Catcher R-AM labels, extrapolated to the
-/// protocol's 90,000 cells on 2 cores.
-fn model_cells(data: &std::path::Path) {
-    use blindspots::model::{self, CalibrationRule, OversampleMode, Rows};
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Median seconds of `reps` calls of `f`.
+fn time_median(reps: usize, mut f: impl FnMut(usize)) -> f64 {
+    let mut t = Vec::with_capacity(reps);
+    for r in 0..reps {
+        let started = Instant::now();
+        f(r);
+        t.push(started.elapsed().as_secs_f64());
+    }
+    median(t)
+}
+
+/// The training rows of one (budget, run) cell of a `labels` partition,
+/// al copies expanded as the fit stage does.
+fn cell_rows(data: &std::path::Path, partition: &str, budget: i32) -> blindspots::model::Rows {
     use blindspots::study::tables;
     let comps = ["player_x", "fruit_x", "fruit_y"];
     let spec = tables::LABELS.with_components(&comps);
-    let f = blindspots::table::read(
-        &data.join("labels/domain=catcher/oracle=strict/type=R-AM/method=ds/part-0.parquet"),
-        spec,
-    )
-    .unwrap();
-    let mut per_cell = Vec::new();
-    for budget in [250, 7500] {
-        let idx: Vec<usize> = (0..f.len())
-            .filter(|&i| f.i32("budget")[i] == budget && f.i32("run")[i] == 0)
-            .collect();
-        let rows = Rows {
-            x: idx
-                .iter()
-                .flat_map(|&i| comps.map(|c| f64::from(f.i32(c)[i])))
-                .collect(),
-            n_features: 3,
-            y: idx.iter().map(|&i| f.i32("label")[i] == 1).collect(),
-            w: idx.iter().map(|&i| f.f64("weight")[i]).collect(),
-            state: idx.iter().map(|&i| f.i32("sim_state_id")[i] as u32).collect(),
-        };
-        let visit = vec![1.0 / rows.len() as f64; rows.len()];
-        let reps = 3;
-        let started = Instant::now();
-        for r in 0..reps {
-            let mut rng = SeedPath::new(r).rng();
-            let prep = model::prepare(&rows, OversampleMode::Ours, &mut rng);
-            let (m, _) =
-                model::fit_prepared(&rows, &prep, &visit, 10, &Default::default(), &mut rng).unwrap();
-            let _ = model::calibrate_prepared(&rows, &prep, &m, CalibrationRule::Authors);
+    let f = blindspots::table::read(&data.join(format!("labels/{partition}/part-0.parquet")), spec).unwrap();
+    let mut rows = blindspots::model::Rows {
+        n_features: 3,
+        ..Default::default()
+    };
+    for i in (0..f.len()).filter(|&i| f.i32("budget")[i] == budget && f.i32("run")[i] == 0) {
+        for _ in 0..f.i32("copies")[i] {
+            rows.x.extend(comps.map(|c| f64::from(f.i32(c)[i])));
+            rows.y.push(f.i32("label")[i] == 1);
+            rows.w.push(f.f64("weight")[i]);
+            rows.state.push(f.i32("sim_state_id")[i] as u32);
         }
-        let secs = started.elapsed().as_secs_f64() / reps as f64;
-        per_cell.push(secs);
-        println!(
-            "model cell, budget {budget}: {} rows, {:.1} ms per cell",
-            rows.len(),
-            secs * 1e3
-        );
     }
-    let mean = per_cell.iter().sum::<f64>() / per_cell.len() as f64;
+    rows
+}
+
+/// One tree and one model cell (oversample + search + refit + calibrate)
+/// on Catcher R-AM labels at the largest budget, the project's forest next
+/// to linfa-trees on the same rows in the same run.
+fn model_cells(data: &std::path::Path, budget: i32) {
+    use blindspots::model::{
+        self, CalibrationRule, Grower, Learner, LearnerSettings, MaxFeatures, OversampleMode, TreeParams, rf,
+    };
+    let ds = cell_rows(data, "domain=catcher/oracle=strict/type=R-AM/method=ds", budget);
+    let prep = model::prepare(&ds, OversampleMode::Ours, &mut SeedPath::new(1).rng());
+    // Per tree of a 100-tree forest (the search's forests are that size),
+    // so that scratch space is reused as in the stage.
+    let hundred = TreeParams {
+        n_estimators: 100,
+        ..TreeParams::DEFAULT
+    };
+    let binned = rf::Binned::from_rows(&ds).unwrap();
+    let reps = 21;
+    let ours = time_median(reps, |r| {
+        std::hint::black_box(rf::fit(
+            &binned,
+            &prep.final_mult,
+            &hundred,
+            MaxFeatures::Sqrt,
+            true,
+            r as u64,
+        ));
+    }) / 100.0;
+    let linfa = time_median(reps, |r| {
+        let mut rng = SeedPath::new(r as u64).rng();
+        std::hint::black_box(model::fit_forest_with(
+            &ds,
+            &prep.final_mult,
+            &hundred,
+            Grower::PerNode,
+            &mut rng,
+        ));
+    }) / 100.0;
     println!(
-        "projected model learning, 90,000 cells on 2 cores: {:.0} min (mean of the two cells)",
-        mean * 90_000.0 / 2.0 / 60.0
+        "one tree (bootstrap + grow, per tree of 100), Catcher R-AM ds budget {budget}, {} unique rows: forest {:.1} us, linfa-trees {:.1} us (median of {reps} forests; {:.0}x)",
+        binned.n_points(),
+        ours * 1e6,
+        linfa * 1e6,
+        linfa / ours
     );
+    for method in ["ds", "al"] {
+        let rows = cell_rows(
+            data,
+            &format!("domain=catcher/oracle=strict/type=R-AM/method={method}"),
+            budget,
+        );
+        let visit = vec![1.0 / rows.len() as f64; rows.len()];
+        let mut line = format!(
+            "model cell, Catcher R-AM {method} budget {budget}, {} rows:",
+            rows.len()
+        );
+        let mut times = Vec::new();
+        for learner in [Learner::Forest, Learner::LinfaTrees]
+            .into_iter()
+            .filter(|&l| l == Learner::Forest || std::env::var_os("BENCH_SKIP_LINFA").is_none())
+        {
+            let settings = LearnerSettings {
+                learner,
+                max_features: MaxFeatures::Sqrt,
+            };
+            let reps = if learner == Learner::Forest { 15 } else { 3 };
+            let t = time_median(reps, |r| {
+                let mut rng = SeedPath::new(r as u64).rng();
+                let prep = model::prepare(&rows, OversampleMode::Ours, &mut rng);
+                let (m, _) = model::fit_prepared(&rows, &prep, &visit, 10, &settings, &mut rng).unwrap();
+                std::hint::black_box(model::calibrate_prepared(
+                    &rows,
+                    &prep,
+                    &m,
+                    CalibrationRule::Authors,
+                ));
+            });
+            times.push(t);
+            line += &format!(" {} {:.1} ms (median of {reps});", learner.name(), t * 1e3);
+        }
+        if times.len() == 2 {
+            line += &format!(" {:.0}x", times[1] / times[0]);
+        }
+        println!("{line}");
+    }
 }

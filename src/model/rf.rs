@@ -128,13 +128,18 @@ impl Stream {
     /// Uniform in `0..n` (Lemire's multiply-and-reject, exact).
     fn below(&mut self, n: u64) -> u64 {
         debug_assert!(n > 0);
-        let threshold = n.wrapping_neg() % n;
-        loop {
-            let m = u128::from(self.next_u64()) * u128::from(n);
-            if (m as u64) >= threshold {
-                return (m >> 64) as u64;
+        let m = u128::from(self.next_u64()) * u128::from(n);
+        if (m as u64) < n {
+            // Rare (probability n / 2^64): only now is the exact rejection
+            // bound, a division, needed.
+            let threshold = n.wrapping_neg() % n;
+            let mut m = m;
+            while (m as u64) < threshold {
+                m = u128::from(self.next_u64()) * u128::from(n);
             }
+            return (m >> 64) as u64;
         }
+        (m >> 64) as u64
     }
 }
 
@@ -142,25 +147,64 @@ impl Stream {
 // Training data.
 
 /// Rows pooled and binned once per cell; every tree of the cell reads them.
+///
+/// Two levels: a **point** is a distinct feature vector (all the split
+/// search and prediction need), a **pooled row** a distinct (point, label,
+/// weight), whose copies the bootstrap draws from. All-labels cells hold
+/// several labels of one state: several pooled rows, one point.
 #[derive(Clone, Debug)]
 pub struct Binned {
     n_features: usize,
-    /// Number of pooled rows.
+    /// Number of points.
     n: usize,
     /// `codes[f * n + p]`: the bin (rank among the feature's distinct
-    /// values) of pooled row `p`.
+    /// values) of point `p`.
     codes: Vec<u32>,
     /// Distinct values per feature, ascending.
     values: Vec<Vec<f64>>,
+    /// Per pooled row: its point, label and weight.
+    point: Vec<u32>,
     y: Vec<bool>,
     w: Vec<f64>,
     /// Pooled row of every input row.
     pool_of: Vec<u32>,
 }
 
+/// Numbers the distinct keys of `0..n` by first occurrence: the id of
+/// every index and the first index of every id. `cmp` orders two indices'
+/// keys; equal keys share an id.
+fn first_occurrence(n: usize, cmp: impl Fn(usize, usize) -> std::cmp::Ordering) -> (Vec<u32>, Vec<usize>) {
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| cmp(a, b).then(a.cmp(&b)));
+    // The first index of each group (the smallest, by the tie-break above).
+    let mut first_of = vec![0usize; n];
+    let mut k = 0;
+    while k < n {
+        let mut j = k;
+        while j < n && cmp(order[j], order[k]).is_eq() {
+            first_of[order[j]] = order[k];
+            j += 1;
+        }
+        k = j;
+    }
+    let mut id = vec![0u32; n];
+    let mut reps = Vec::new();
+    let mut slot = vec![u32::MAX; n];
+    for i in 0..n {
+        let r = first_of[i];
+        if slot[r] == u32::MAX {
+            slot[r] = reps.len() as u32;
+            reps.push(r);
+        }
+        id[i] = slot[r];
+    }
+    (id, reps)
+}
+
 impl Binned {
-    /// Pools identical rows (features, label and weight bit for bit) and
-    /// bins the features. `x` is row-major, `n_rows × n_features`.
+    /// Pools identical rows and bins the features. `x` is row-major,
+    /// `n_rows × n_features`; rows are equal when their features, label and
+    /// weight are equal bit for bit.
     pub fn new(x: &[f64], n_features: usize, y: &[bool], w: &[f64]) -> Result<Binned, ForestError> {
         if n_features == 0 {
             return Err(ForestError::NoFeatures(0));
@@ -180,48 +224,26 @@ impl Binned {
                 return Err(ForestError::BadWeight { row: i, weight: w[i] });
             }
         }
-        // Pool: sort row indices by their bits, group equal rows; pooled
-        // rows are numbered by first occurrence.
-        let key = |i: usize| {
-            let row = &x[i * n_features..(i + 1) * n_features];
-            (
-                row.iter().map(|v| v.to_bits()).collect::<Vec<u64>>(),
-                y[i],
-                w[i].to_bits(),
-            )
-        };
-        let keys: Vec<_> = (0..n_rows).map(key).collect();
-        let mut order: Vec<usize> = (0..n_rows).collect();
-        order.sort_by(|&a, &b| keys[a].cmp(&keys[b]).then(a.cmp(&b)));
-        let mut first_of = vec![0usize; n_rows];
-        let mut k = 0;
-        while k < order.len() {
-            let mut j = k;
-            while j < order.len() && keys[order[j]] == keys[order[k]] {
-                first_of[order[j]] = order[k];
-                j += 1;
-            }
-            k = j;
-        }
-        let mut pool_of = vec![0u32; n_rows];
-        let mut reps: Vec<usize> = Vec::new();
-        let mut slot = vec![u32::MAX; n_rows];
-        for i in 0..n_rows {
-            let r = first_of[i];
-            if slot[r] == u32::MAX {
-                slot[r] = reps.len() as u32;
-                reps.push(r);
-            }
-            pool_of[i] = slot[r];
-        }
-        let n = reps.len();
+        let row = |i: usize| &x[i * n_features..(i + 1) * n_features];
+        let (point_of_row, point_reps) = first_occurrence(n_rows, |a, b| {
+            row(a)
+                .iter()
+                .zip(row(b))
+                .map(|(u, v)| u.total_cmp(v))
+                .find(|o| o.is_ne())
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        let (pool_of, pool_reps) = first_occurrence(n_rows, |a, b| {
+            (point_of_row[a], y[a], w[a].to_bits()).cmp(&(point_of_row[b], y[b], w[b].to_bits()))
+        });
+        let n = point_reps.len();
         let mut values = Vec::with_capacity(n_features);
         let mut codes = vec![0u32; n_features * n];
         for f in 0..n_features {
-            let mut v: Vec<f64> = reps.iter().map(|&r| x[r * n_features + f]).collect();
+            let mut v: Vec<f64> = point_reps.iter().map(|&r| x[r * n_features + f]).collect();
             v.sort_by(f64::total_cmp);
             v.dedup();
-            for (p, &r) in reps.iter().enumerate() {
+            for (p, &r) in point_reps.iter().enumerate() {
                 let value = x[r * n_features + f];
                 codes[f * n + p] = v.partition_point(|&u| u < value) as u32;
             }
@@ -232,8 +254,9 @@ impl Binned {
             n,
             codes,
             values,
-            y: reps.iter().map(|&r| y[r]).collect(),
-            w: reps.iter().map(|&r| w[r]).collect(),
+            point: pool_reps.iter().map(|&r| point_of_row[r]).collect(),
+            y: pool_reps.iter().map(|&r| y[r]).collect(),
+            w: pool_reps.iter().map(|&r| w[r]).collect(),
             pool_of,
         })
     }
@@ -243,19 +266,25 @@ impl Binned {
         Binned::new(&rows.x, rows.n_features, &rows.y, &rows.w)
     }
 
-    pub fn n_pooled(&self) -> usize {
+    /// Number of distinct feature vectors.
+    pub fn n_points(&self) -> usize {
         self.n
     }
 
-    /// The pooled row of input row `i`.
-    pub fn pooled(&self, i: usize) -> usize {
-        self.pool_of[i] as usize
+    /// Number of distinct (features, label, weight) rows.
+    pub fn n_pooled(&self) -> usize {
+        self.y.len()
+    }
+
+    /// The point (distinct feature vector) of input row `i`.
+    pub fn point_of(&self, i: usize) -> usize {
+        self.point[self.pool_of[i] as usize] as usize
     }
 
     /// Per pooled row, the summed multiplicity of its input rows.
     pub fn pool_multiplicity(&self, multiplicity: &[u32]) -> Vec<u64> {
         assert_eq!(multiplicity.len(), self.pool_of.len());
-        let mut m = vec![0u64; self.n];
+        let mut m = vec![0u64; self.y.len()];
         for (i, &k) in multiplicity.iter().enumerate() {
             m[self.pool_of[i] as usize] += u64::from(k);
         }
@@ -270,14 +299,14 @@ impl Binned {
 // ---------------------------------------------------------------------------
 // Bootstrap.
 
-/// The rows one tree is grown on: pooled rows drawn at least once.
+/// What one tree is grown on: per point drawn at least once, the weight of
+/// its blind-spot and safe rows ((times drawn) × sample weight) and the
+/// number of distinct copies drawn (what the sample-count limits count).
 #[derive(Clone, Debug, Default)]
 pub struct Bag {
-    /// Pooled row indices.
-    rows: Vec<u32>,
-    /// Training weight: (times drawn) × sample weight.
-    weight: Vec<f64>,
-    /// Distinct copies drawn (what the sample-count limits count).
+    points: Vec<u32>,
+    pos: Vec<f64>,
+    neg: Vec<f64>,
     count: Vec<u32>,
 }
 
@@ -285,9 +314,43 @@ impl Bag {
     /// Total training weight and rows drawn (tests and diagnostics).
     pub fn totals(&self) -> (f64, u64) {
         (
-            self.weight.iter().sum(),
+            self.pos.iter().chain(&self.neg).sum(),
             self.count.iter().map(|&c| u64::from(c)).sum(),
         )
+    }
+
+    /// Fills the bag from per-pooled-row draw counts (`times`) and distinct
+    /// copies; points in ascending order. `slot` is scratch, one entry per
+    /// point, all `u32::MAX` on entry and on return.
+    fn fill(&mut self, data: &Binned, times: &[u32], distinct: &[u32], slot: &mut [u32]) {
+        self.points.clear();
+        self.pos.clear();
+        self.neg.clear();
+        self.count.clear();
+        for r in 0..times.len() {
+            if times[r] == 0 || data.w[r] <= 0.0 {
+                continue;
+            }
+            let p = data.point[r] as usize;
+            if slot[p] == u32::MAX {
+                slot[p] = self.points.len() as u32;
+                self.points.push(p as u32);
+                self.pos.push(0.0);
+                self.neg.push(0.0);
+                self.count.push(0);
+            }
+            let k = slot[p] as usize;
+            let w = f64::from(times[r]) * data.w[r];
+            if data.y[r] {
+                self.pos[k] += w;
+            } else {
+                self.neg[k] += w;
+            }
+            self.count[k] += distinct[r];
+        }
+        for &p in &self.points {
+            slot[p as usize] = u32::MAX;
+        }
     }
 }
 
@@ -298,10 +361,11 @@ pub struct Bootstrap {
     times: Vec<u32>,
     distinct: Vec<u32>,
     seen: Vec<u64>,
+    slot: Vec<u32>,
 }
 
 impl Bootstrap {
-    pub fn new(pool_mult: &[u64]) -> Bootstrap {
+    pub fn new(data: &Binned, pool_mult: &[u64]) -> Bootstrap {
         let mut copy_row = Vec::with_capacity(pool_mult.iter().sum::<u64>() as usize);
         for (p, &m) in pool_mult.iter().enumerate() {
             copy_row.extend(std::iter::repeat_n(p as u32, m as usize));
@@ -312,6 +376,7 @@ impl Bootstrap {
             times: vec![0; pool_mult.len()],
             distinct: vec![0; pool_mult.len()],
             seen: vec![0; words],
+            slot: vec![u32::MAX; data.n],
         }
     }
 
@@ -325,42 +390,28 @@ impl Bootstrap {
         let mut s = Stream::new(seed);
         for _ in 0..n {
             let u = s.below(n) as usize;
-            let p = self.copy_row[u] as usize;
-            self.times[p] += 1;
+            let r = self.copy_row[u] as usize;
+            self.times[r] += 1;
             let (word, bit) = (u / 64, 1u64 << (u % 64));
             if self.seen[word] & bit == 0 {
                 self.seen[word] |= bit;
-                self.distinct[p] += 1;
+                self.distinct[r] += 1;
             }
         }
-        bag.rows.clear();
-        bag.weight.clear();
-        bag.count.clear();
-        for p in 0..self.times.len() {
-            if self.times[p] > 0 && data.w[p] > 0.0 {
-                bag.rows.push(p as u32);
-                bag.weight.push(f64::from(self.times[p]) * data.w[p]);
-                bag.count.push(self.distinct[p]);
-            }
-        }
+        bag.fill(data, &self.times, &self.distinct, &mut self.slot);
     }
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
-    pub fn all(&self, data: &Binned, bag: &mut Bag) {
-        let mut copies = vec![0u32; data.n];
-        for &p in &self.copy_row {
-            copies[p as usize] += 1;
+    pub fn all(&mut self, data: &Binned, bag: &mut Bag) {
+        self.times.iter_mut().for_each(|t| *t = 0);
+        for &r in &self.copy_row {
+            self.times[r as usize] += 1;
         }
-        bag.rows.clear();
-        bag.weight.clear();
-        bag.count.clear();
-        for (p, &c) in copies.iter().enumerate() {
-            if c > 0 && data.w[p] > 0.0 {
-                bag.rows.push(p as u32);
-                bag.weight.push(f64::from(c) * data.w[p]);
-                bag.count.push(c);
-            }
-        }
+        bag.fill(data, &self.times, &self.times, &mut self.slot);
+    }
+
+    fn is_empty(&self) -> bool {
+        self.copy_row.is_empty()
     }
 }
 
@@ -456,14 +507,32 @@ fn child_cost(c: Criterion, t: Totals) -> f64 {
 /// Scratch space reused by every tree of a cell.
 #[derive(Default)]
 pub struct Workspace {
+    /// Bag positions, permuted so that every node's rows are contiguous.
     idx: Vec<u32>,
-    /// Position in `bag` of every pooled row in `idx`.
-    slot_of: Vec<u32>,
+    /// Bag-local copies of what the split search reads, feature-major
+    /// codes and per-row class weights, so that it never leaves L1/L2.
+    codes: Vec<u32>,
+    pos: Vec<f64>,
+    neg: Vec<f64>,
+    count: Vec<u32>,
     hist: Vec<Totals>,
     bins: Vec<(u32, Totals)>,
     sorted: Vec<(u32, u32)>,
     perm: Vec<usize>,
-    stack: Vec<(u32, u32, u32, u32, u64, u8)>,
+    stack: Vec<Pending>,
+}
+
+/// A node waiting to be grown.
+#[derive(Clone, Copy)]
+struct Pending {
+    start: u32,
+    end: u32,
+    depth: u32,
+    parent: u32,
+    /// 0 = root, 1 = left child, 2 = right child.
+    side: u8,
+    seed: u64,
+    tot: Totals,
 }
 
 struct Split {
@@ -471,37 +540,52 @@ struct Split {
     bin: u32,
     threshold: f64,
     cost: f64,
+    left: Totals,
 }
 
 /// Grows one tree on `bag` with `seed` deciding every node's feature draws.
 pub fn grow(data: &Binned, bag: &Bag, params: &GrowParams, seed: u64, ws: &mut Workspace) -> Grown {
     let mut nodes: Vec<GNode> = Vec::new();
-    if bag.rows.is_empty() {
+    let m = bag.points.len();
+    if m == 0 {
         return Grown { nodes };
     }
+    let d = data.n_features;
     ws.idx.clear();
-    ws.idx.extend(0..bag.rows.len() as u32);
-    ws.slot_of.clear();
-    // (start, end, depth, parent, seed, side): side 0 = root, 1 = left, 2 = right.
+    ws.idx.extend(0..m as u32);
+    ws.codes.clear();
+    for f in 0..d {
+        let col = &data.codes[f * data.n..(f + 1) * data.n];
+        ws.codes.extend(bag.points.iter().map(|&p| col[p as usize]));
+    }
+    ws.pos.clear();
+    ws.pos.extend_from_slice(&bag.pos);
+    ws.neg.clear();
+    ws.neg.extend_from_slice(&bag.neg);
+    ws.count.clear();
+    ws.count.extend_from_slice(&bag.count);
+    let root = Totals {
+        count: bag.count.iter().sum(),
+        pos: bag.pos.iter().sum(),
+        neg: bag.neg.iter().sum(),
+    };
     ws.stack.clear();
-    ws.stack.push((0, bag.rows.len() as u32, 0, 0, seed, 0));
+    ws.stack.push(Pending {
+        start: 0,
+        end: m as u32,
+        depth: 0,
+        parent: 0,
+        side: 0,
+        seed,
+        tot: root,
+    });
     let min_split = params.min_samples_split.max(2 * params.min_samples_leaf).max(2);
-    while let Some((start, end, depth, parent, node_seed, side)) = ws.stack.pop() {
-        let (s, e) = (start as usize, end as usize);
-        let mut tot = Totals::default();
-        for &k in &ws.idx[s..e] {
-            let k = k as usize;
-            tot.count += bag.count[k];
-            if data.y[bag.rows[k] as usize] {
-                tot.pos += bag.weight[k];
-            } else {
-                tot.neg += bag.weight[k];
-            }
-        }
+    while let Some(node) = ws.stack.pop() {
+        let tot = node.tot;
         let id = nodes.len() as u32;
-        match side {
-            1 => nodes[parent as usize].left = id,
-            2 => nodes[parent as usize].right = id,
+        match node.side {
+            1 => nodes[node.parent as usize].left = id,
+            2 => nodes[node.parent as usize].right = id,
             _ => {}
         }
         nodes.push(GNode {
@@ -510,48 +594,68 @@ pub fn grow(data: &Binned, bag: &Bag, params: &GrowParams, seed: u64, ws: &mut W
             threshold: 0.0,
             left: LEAF,
             right: LEAF,
-            depth,
+            depth: node.depth,
             count: tot.count,
             pos: tot.pos,
             neg: tot.neg,
             gain: 0.0,
         });
         let pure = tot.pos <= 0.0 || tot.neg <= 0.0;
-        if pure || tot.count < min_split || params.max_depth.is_some_and(|d| depth >= d) {
+        let (s, e) = (node.start as usize, node.end as usize);
+        // One point (all rows share their features) has no split on any
+        // feature: a leaf without searching.
+        if pure || e - s < 2 || tot.count < min_split || params.max_depth.is_some_and(|d| node.depth >= d) {
             continue;
         }
-        let Some(split) = best_split(data, bag, params, s, e, tot, node_seed, ws) else {
+        let Some(split) = best_split(data, params, s, e, tot, node.seed, ws) else {
             continue;
         };
         // Partition the node's rows: bin <= split.bin to the left.
+        let col = &ws.codes[split.feature * m..(split.feature + 1) * m];
         let (mut i, mut j) = (s, e);
         while i < j {
-            let p = bag.rows[ws.idx[i] as usize] as usize;
-            if data.code(split.feature, p) <= split.bin {
+            if col[ws.idx[i] as usize] <= split.bin {
                 i += 1;
             } else {
                 j -= 1;
                 ws.idx.swap(i, j);
             }
         }
-        let node = &mut nodes[id as usize];
-        node.feature = split.feature as u32;
-        node.bin = split.bin;
-        node.threshold = split.threshold;
-        node.gain = child_cost(params.criterion, tot) - split.cost;
+        let g = &mut nodes[id as usize];
+        g.feature = split.feature as u32;
+        g.bin = split.bin;
+        g.threshold = split.threshold;
+        g.gain = child_cost(params.criterion, tot) - split.cost;
+        let right = Totals {
+            count: tot.count - split.left.count,
+            pos: tot.pos - split.left.pos,
+            neg: tot.neg - split.left.neg,
+        };
         // Right pushed first so the left subtree comes first in pre-order.
-        ws.stack
-            .push((i as u32, end, depth + 1, id, derive(node_seed, 2), 2));
-        ws.stack
-            .push((start, i as u32, depth + 1, id, derive(node_seed, 1), 1));
+        ws.stack.push(Pending {
+            start: i as u32,
+            end: node.end,
+            depth: node.depth + 1,
+            parent: id,
+            side: 2,
+            seed: derive(node.seed, 2),
+            tot: right,
+        });
+        ws.stack.push(Pending {
+            start: node.start,
+            end: i as u32,
+            depth: node.depth + 1,
+            parent: id,
+            side: 1,
+            seed: derive(node.seed, 1),
+            tot: split.left,
+        });
     }
     Grown { nodes }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn best_split(
     data: &Binned,
-    bag: &Bag,
     params: &GrowParams,
     s: usize,
     e: usize,
@@ -569,7 +673,7 @@ fn best_split(
         let j = i + rng.below((d - i) as u64) as usize;
         ws.perm.swap(i, j);
         let f = ws.perm[i];
-        node_bins(data, bag, f, s, e, ws);
+        node_bins(data, f, s, e, ws);
         // Scan the thresholds between consecutive bins present in the node.
         let mut left = Totals::default();
         for k in 0..ws.bins.len().saturating_sub(1) {
@@ -607,6 +711,7 @@ fn best_split(
                     bin,
                     threshold,
                     cost,
+                    left,
                 });
             }
         }
@@ -618,25 +723,21 @@ fn best_split(
 }
 
 /// The node's nonempty bins of feature `f`, ascending, into `ws.bins`.
-fn node_bins(data: &Binned, bag: &Bag, f: usize, s: usize, e: usize, ws: &mut Workspace) {
+fn node_bins(data: &Binned, f: usize, s: usize, e: usize, ws: &mut Workspace) {
     ws.bins.clear();
     let n_bins = data.values[f].len();
+    let m = ws.pos.len();
+    let col = &ws.codes[f * m..(f + 1) * m];
     let len = e - s;
-    let add = |t: &mut Totals, k: usize| {
-        t.count += bag.count[k];
-        if data.y[bag.rows[k] as usize] {
-            t.pos += bag.weight[k];
-        } else {
-            t.neg += bag.weight[k];
-        }
-    };
-    if n_bins <= 4 * len + 64 {
+    if n_bins <= 2 * len {
         ws.hist.clear();
         ws.hist.resize(n_bins, Totals::default());
         for &k in &ws.idx[s..e] {
             let k = k as usize;
-            let c = data.code(f, bag.rows[k] as usize) as usize;
-            add(&mut ws.hist[c], k);
+            let h = &mut ws.hist[col[k] as usize];
+            h.count += ws.count[k];
+            h.pos += ws.pos[k];
+            h.neg += ws.neg[k];
         }
         for (c, t) in ws.hist.iter().enumerate() {
             if t.count > 0 {
@@ -644,24 +745,23 @@ fn node_bins(data: &Binned, bag: &Bag, f: usize, s: usize, e: usize, ws: &mut Wo
             }
         }
     } else {
-        // Many more values than rows: sort the node's rows by bin (and by
-        // position, so each bin sums its rows in the same order as above).
+        // More bins than half the rows (small nodes, or features with many
+        // values): sort the node's rows by bin (and by position, so each bin
+        // sums its rows in the same order as the histogram does).
         ws.sorted.clear();
-        for (pos, &k) in ws.idx[s..e].iter().enumerate() {
-            ws.sorted
-                .push((data.code(f, bag.rows[k as usize] as usize), pos as u32));
+        for (at, &k) in ws.idx[s..e].iter().enumerate() {
+            ws.sorted.push((col[k as usize], at as u32));
         }
         ws.sorted.sort_unstable();
-        for &(c, pos) in &ws.sorted {
-            let k = ws.idx[s + pos as usize] as usize;
-            match ws.bins.last_mut() {
-                Some((last, t)) if *last == c => add(t, k),
-                _ => {
-                    let mut t = Totals::default();
-                    add(&mut t, k);
-                    ws.bins.push((c, t));
-                }
+        for &(c, at) in &ws.sorted {
+            let k = ws.idx[s + at as usize] as usize;
+            if ws.bins.last().is_none_or(|b| b.0 != c) {
+                ws.bins.push((c, Totals::default()));
             }
+            let t = &mut ws.bins.last_mut().expect("pushed above").1;
+            t.count += ws.count[k];
+            t.pos += ws.pos[k];
+            t.neg += ws.neg[k];
         }
     }
 }
@@ -676,10 +776,17 @@ impl Grown {
     /// `max_leaf_nodes - 1` expansions of best-first growth (largest gain
     /// first, ties to the node first in pre-order).
     pub fn cut(&self, cut: &Cut) -> Vec<bool> {
+        let mut expanded = Vec::new();
+        self.cut_into(cut, &mut expanded, &mut Vec::new());
+        expanded
+    }
+
+    fn cut_into(&self, cut: &Cut, expanded: &mut Vec<bool>, frontier: &mut Vec<usize>) {
         let n = self.nodes.len();
-        let mut expanded = vec![false; n];
+        expanded.clear();
+        expanded.resize(n, false);
         if n == 0 {
-            return expanded;
+            return;
         }
         let can = |i: usize| {
             let g = &self.nodes[i];
@@ -687,18 +794,19 @@ impl Grown {
         };
         match cut.max_leaf_nodes {
             None => {
-                let mut reach = vec![false; n];
-                reach[0] = true;
+                // Pre-order: a parent comes before its children, so one pass
+                // marks every split node reachable through split nodes.
+                expanded[0] = can(0);
                 for i in 0..n {
-                    if reach[i] && can(i) {
-                        expanded[i] = true;
-                        reach[self.nodes[i].left as usize] = true;
-                        reach[self.nodes[i].right as usize] = true;
+                    if expanded[i] {
+                        for c in [self.nodes[i].left as usize, self.nodes[i].right as usize] {
+                            expanded[c] = can(c);
+                        }
                     }
                 }
             }
             Some(max_leaves) => {
-                let mut frontier: Vec<usize> = Vec::new();
+                frontier.clear();
                 if can(0) {
                     frontier.push(0);
                 }
@@ -722,13 +830,12 @@ impl Grown {
                 }
             }
         }
-        expanded
     }
 
-    /// Per node, the value a row reaching it would get under `expanded`:
-    /// its own value where it is a leaf or split, its cut-off ancestor's
-    /// value below a cut.
-    pub fn cut_values(&self, expanded: &[bool], out: &mut Vec<f64>) {
+    /// Per node, the value a row reaching it gets under `expanded`: its own
+    /// value where it is reached, its cut-off ancestor's value below a cut.
+    /// `expanded` holds only nodes reachable through expanded nodes.
+    fn cut_values(&self, expanded: &[bool], out: &mut Vec<f64>) {
         let n = self.nodes.len();
         out.clear();
         out.resize(n, 0.0);
@@ -736,25 +843,23 @@ impl Grown {
             return;
         }
         out[0] = self.nodes[0].value();
-        // open[i]: the row reaching node i is still walking.
-        let mut open = vec![true; n];
         for i in 0..n {
             let g = &self.nodes[i];
             if g.feature == LEAF {
                 continue;
             }
-            for c in [g.left as usize, g.right as usize] {
-                if open[i] && expanded[i] {
-                    out[c] = self.nodes[c].value();
-                } else {
-                    out[c] = out[i];
-                    open[c] = false;
-                }
+            let (l, r) = (g.left as usize, g.right as usize);
+            if expanded[i] {
+                out[l] = self.nodes[l].value();
+                out[r] = self.nodes[r].value();
+            } else {
+                out[l] = out[i];
+                out[r] = out[i];
             }
         }
     }
 
-    /// The leaf of the full tree that pooled row `p` reaches.
+    /// The leaf of the full tree that point `p` reaches.
     pub fn leaf_of(&self, data: &Binned, p: usize) -> usize {
         let mut i = 0;
         loop {
@@ -836,8 +941,8 @@ pub fn fit(
     bootstrap: bool,
     seed: u64,
 ) -> Forest {
-    let mut boot = Bootstrap::new(&data.pool_multiplicity(multiplicity));
-    if boot.copy_row.is_empty() {
+    let mut boot = Bootstrap::new(data, &data.pool_multiplicity(multiplicity));
+    if boot.is_empty() {
         return Forest::default();
     }
     let gp = grow_params(params, max_features.count(data.n_features));
@@ -877,10 +982,9 @@ pub fn cv_probabilities(
     seed: u64,
 ) -> Vec<Vec<f64>> {
     let mtry = max_features.count(data.n_features);
-    let mut boot = Bootstrap::new(&data.pool_multiplicity(train));
-    let mut sums = vec![vec![0.0; scored.len()]; configs.len()];
-    if boot.copy_row.is_empty() {
-        return sums;
+    let mut boot = Bootstrap::new(data, &data.pool_multiplicity(train));
+    if boot.is_empty() {
+        return vec![vec![0.0; scored.len()]; configs.len()];
     }
     // Groups: configurations that share criterion and min_samples_leaf.
     let mut groups: Vec<(Criterion, usize, Vec<usize>)> = Vec::new();
@@ -924,10 +1028,15 @@ pub fn cv_probabilities(
         })
         .collect();
     let cuts: Vec<Cut> = configs.iter().map(cut_of).collect();
-    let scored_pool: Vec<usize> = scored.iter().map(|&i| data.pooled(i)).collect();
+    // Scored rows with equal features share a prediction: predict each
+    // point once.
+    let mut distinct: Vec<usize> = scored.iter().map(|&i| data.point_of(i)).collect();
+    distinct.sort_unstable();
+    distinct.dedup();
+    let mut sums = vec![vec![0.0; distinct.len()]; configs.len()];
     let max_trees = group_params.iter().map(|g| g.1).max().unwrap_or(0);
     let (mut bag, mut ws) = (Bag::default(), Workspace::default());
-    let (mut leaf, mut values) = (Vec::new(), Vec::new());
+    let (mut leaf, mut values, mut expanded, mut frontier) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for t in 0..max_trees {
         let tree_seed = derive(seed, t as u64);
         boot.draw(data, derive(tree_seed, 0), &mut bag);
@@ -940,23 +1049,35 @@ pub fn cv_probabilities(
                 continue;
             }
             leaf.clear();
-            leaf.extend(scored_pool.iter().map(|&p| grown.leaf_of(data, p)));
+            leaf.extend(distinct.iter().map(|&p| grown.leaf_of(data, p)));
             for &c in members {
                 if t >= configs[c].n_estimators {
                     continue;
                 }
-                grown.cut_values(&grown.cut(&cuts[c]), &mut values);
+                grown.cut_into(&cuts[c], &mut expanded, &mut frontier);
+                grown.cut_values(&expanded, &mut values);
                 for (s, &l) in sums[c].iter_mut().zip(&leaf) {
                     *s += values[l];
                 }
             }
         }
     }
-    for (c, s) in sums.iter_mut().enumerate() {
-        let n = configs[c].n_estimators as f64;
-        s.iter_mut().for_each(|v| *v /= n);
-    }
-    sums
+    scored
+        .iter()
+        .map(|&i| {
+            distinct
+                .binary_search(&data.point_of(i))
+                .expect("a scored row's point")
+        })
+        .fold(
+            vec![Vec::with_capacity(scored.len()); configs.len()],
+            |mut out, k| {
+                for (c, o) in out.iter_mut().enumerate() {
+                    o.push(sums[c][k] / configs[c].n_estimators as f64);
+                }
+                out
+            },
+        )
 }
 
 // ---------------------------------------------------------------------------

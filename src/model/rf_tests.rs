@@ -191,7 +191,7 @@ fn copies_count_as_rows_and_pooling_changes_nothing() {
         }
     }
     let big_data = Binned::from_rows(&big).unwrap();
-    assert_eq!(big_data.n_pooled(), 100);
+    assert_eq!((big_data.n_pooled(), big_data.n_points()), (100, 100));
     let b = fit(&big_data, &vec![1; big.len()], &p, MaxFeatures::Sqrt, true, 42);
     assert_eq!(a, b);
 }
@@ -232,7 +232,7 @@ fn grown_loose_and_cut_equals_grown_tight() {
                     max_leaf_nodes: None,
                     ..p
                 };
-                let mut boot = Bootstrap::new(&data.pool_multiplicity(&mult));
+                let mut boot = Bootstrap::new(&data, &data.pool_multiplicity(&mult));
                 let (mut bag, mut ws) = (Bag::default(), Workspace::default());
                 for (t, tight_tree) in tight.trees.iter().enumerate() {
                     let ts = derive(9, t as u64);
@@ -345,7 +345,7 @@ fn bootstrap_draws_n_copies_with_replacement() {
     let r = diagonal();
     let mult: Vec<u32> = (0..100).map(|i| if i % 2 == 0 { 3 } else { 1 }).collect();
     let data = Binned::from_rows(&r).unwrap();
-    let mut boot = Bootstrap::new(&data.pool_multiplicity(&mult));
+    let mut boot = Bootstrap::new(&data, &data.pool_multiplicity(&mult));
     let mut bag = Bag::default();
     let n: f64 = 200.0;
     let mut drawn_total = 0u64;

@@ -29,7 +29,8 @@ $(VENV)/.installed: tests/python/requirements.txt
 
 test-python: $(VENV)/.installed
 	$(CARGO) build --locked --bin blindspots
-	$(PY) -m pytest -q tests/python
+	$(CARGO) build --locked --release --example forest
+	BLINDSPOTS_FOREST_BIN=target/release/examples/forest $(PY) -m pytest -q tests/python
 
 # Benchmarks are run on purpose, never as part of `make test`.
 bench:

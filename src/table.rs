@@ -89,7 +89,7 @@ pub const fn col_null(name: &'static str, dtype: DType, doc: &'static str) -> Co
 }
 
 /// The name of the placeholder column that stands for a domain's state
-/// components (one Int32 column each, named as in SPEC §2).
+/// components (one Int32 column each, named as in docs/METHOD.md §2).
 pub const COMPONENTS: &str = "<state components>";
 
 /// A table's fixed schema. `name` is also the table's folder under the data
@@ -138,7 +138,7 @@ impl TableSpec {
                     columns.extend(
                         names
                             .iter()
-                            .map(|&n| col(n, DType::I32, "state component (SPEC §2)")),
+                            .map(|&n| col(n, DType::I32, "state component (docs/METHOD.md §2)")),
                     );
                 } else {
                     columns.push(*c);

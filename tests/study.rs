@@ -1,5 +1,5 @@
 //! The study's stages through the real `blindspots` binary: the policies
-//! make sense, the authors' tables import and give SPEC §9's blind-spot
+//! make sense, the authors' tables import and give docs/METHOD.md §9's blind-spot
 //! counts, tables are bit-identical whatever the thread count, and bad
 //! input gets a clear error with exit code 2.
 
@@ -81,7 +81,7 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
     let dir = Dir::new("authors");
     run_ok(&fixture("authors.toml"), &dir.0);
     let counts = blind_counts(&dir.0);
-    // SPEC §9: 450 strict and 121 lenient simulator blind spots of 900.
+    // docs/METHOD.md §9: 450 strict and 121 lenient simulator blind spots of 900.
     assert_eq!(counts["catcher strict"], 450, "{counts:?}");
     assert_eq!(counts["catcher lenient"], 121, "{counts:?}");
     let truth = read(
@@ -95,7 +95,7 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
     let v = read(&dir.0, &tables::VISITS, Some(CATCHER_SOURCE), "domain=catcher");
     assert_eq!(v.i64("count").iter().sum::<i64>() % 9, 0);
     assert!((v.f64("weight").iter().sum::<f64>() - 1.0).abs() < 1e-9);
-    // The imported FlappyBird policies behave as SPEC §9 says: pi_real
+    // The imported FlappyBird policies behave as docs/METHOD.md §9 says: pi_real
     // passes the pipe (+10, and some altitude reward).
     let s = read(&dir.0, &tables::TRAIN_SUMMARY, None, "domain=flappy/world=target");
     assert_eq!(s.str("method")[0], "import");
@@ -208,7 +208,7 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
         "domain=flappy/world=source",
     );
     assert!(!curve.is_empty());
-    // Ground truth from our own Catcher policies equals the authors' (SPEC §9).
+    // Ground truth from our own Catcher policies equals the authors' (docs/METHOD.md §9).
     let counts = blind_counts(&one.0);
     assert_eq!(
         (counts["catcher strict"], counts["catcher lenient"]),
@@ -409,7 +409,7 @@ fn bad_imported_tables_are_named_with_the_line() {
     let dir = Dir::new("badimport");
     let data = dir.0.join("data");
     let authors = fs::read_to_string(fixture("authors.toml")).unwrap();
-    let reference = repo().join("../shared/reference");
+    let reference = repo().join("reference/authors");
     let good = fs::read_to_string(reference.join("catcher/source/Q.csv")).unwrap();
     let mut lines: Vec<&str> = good.lines().collect();
     lines[4] = "[0, 0, 0],9,1.5";
@@ -417,27 +417,27 @@ fn bad_imported_tables_are_named_with_the_line() {
     let abs = |p: &str| reference.join(p).display().to_string();
     let cfg = authors
         .replace(
-            "../../../shared/reference/catcher/source/Q.csv",
+            "../../reference/authors/catcher/source/Q.csv",
             &dir.0.join("Q.csv").display().to_string(),
         )
         .replace(
-            "../../../shared/reference/catcher/target/Q.csv",
+            "../../reference/authors/catcher/target/Q.csv",
             &abs("catcher/target/Q.csv"),
         )
         .replace(
-            "../../../shared/reference/flappy/source/Q.csv",
+            "../../reference/authors/flappy/source/Q.csv",
             &abs("flappy/source/Q.csv"),
         )
         .replace(
-            "../../../shared/reference/flappy/target/Q.csv",
+            "../../reference/authors/flappy/target/Q.csv",
             &abs("flappy/target/Q.csv"),
         )
         .replace(
-            "../../../shared/reference/catcher/visits/state_counts.csv",
+            "../../reference/authors/catcher/visits/state_counts.csv",
             &abs("catcher/visits/state_counts.csv"),
         )
         .replace(
-            "../../../shared/reference/flappy/visits/state_counts.csv",
+            "../../reference/authors/flappy/visits/state_counts.csv",
             &abs("flappy/visits/state_counts.csv"),
         );
     let cfg = write(&dir.0, "import.toml", &cfg);

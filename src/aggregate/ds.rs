@@ -1,6 +1,6 @@
 //! Dawid-Skene EM (Dawid & Skene 1979) for K classes and several observers,
 //! plus the constrained variant used for feedback without action-mismatch
-//! noise (SPEC §5).
+//! noise (docs/METHOD.md §5).
 //!
 //! Model: item `i` has a hidden class `j` drawn from `prior`; observer `o`
 //! reports label `l` with probability `confusion[o][j][l]`, independently
@@ -29,7 +29,7 @@
 
 use super::counts::Counts;
 
-/// Options of [`dawid_skene`]. `Default` gives SPEC §5's classic DS.
+/// Options of [`dawid_skene`]. `Default` gives docs/METHOD.md §5's classic DS.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DsOptions {
     /// Maximum number of EM iterations (one M-step + one E-step each).
@@ -201,7 +201,7 @@ pub fn dawid_skene(counts: &Counts, reviewed_positive: &[bool], opts: &DsOptions
         }
     }
 
-    // Initial posterior: pooled label fractions (SPEC §5, DS 1979 eq. 3.1).
+    // Initial posterior: pooled label fractions (docs/METHOD.md §5, DS 1979 eq. 3.1).
     let mut post = vec![0.0f64; n_pat * k];
     for (p, row) in post.chunks_exact_mut(k).enumerate() {
         let (cells, cnts) = counts.pattern_row(p);

@@ -1,4 +1,4 @@
-//! Label aggregation (SPEC §5): turns per-item lists of noisy labels into one
+//! Label aggregation (docs/METHOD.md §5): turns per-item lists of noisy labels into one
 //! estimated label, a confidence and, for Dawid-Skene, the estimated class
 //! prior and per-observer confusion matrices.
 //!

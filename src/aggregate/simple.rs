@@ -1,4 +1,4 @@
-//! The two baseline aggregators of SPEC §5 — majority vote (MV) and all
+//! The two baseline aggregators of docs/METHOD.md §5 — majority vote (MV) and all
 //! labels (AL) — and the estimation-quality summary used to compare any
 //! aggregator with the ground truth of the seen states.
 //!

@@ -10,7 +10,7 @@
 //! public copies of the table agree with it.
 //!
 //! Expected values: produced by running that implementation (numpy, float64)
-//! on the data with its defaults, which are the paper's method and SPEC §5's:
+//! on the data with its defaults, which are the paper's method and docs/METHOD.md §5's:
 //! initialisation by pooled label fractions (paper eq. 3.1), M-step eqs.
 //! 2.3-2.4, E-step eq. 2.5, stop when the summed absolute change of both the
 //! class marginals and the error rates is below 1e-5. It reports the

@@ -1,4 +1,4 @@
-//! Catcher (SPEC §2.1): a paddle at the bottom catches a fruit falling one
+//! Catcher (docs/METHOD.md §2.1): a paddle at the bottom catches a fruit falling one
 //! 50-px cell per step. The target world adds the fruit type; bad fruit
 //! (only ever started in the right half) rewards keeping away. This file
 //! holds the dynamics, rewards, state enumeration, start-column split and the
@@ -133,7 +133,7 @@ impl Domain for Catcher {
         COLS
     }
 
-    /// SPEC §4.1: `floor(percent_data * 5)` of the five left and of the five
+    /// docs/METHOD.md §4.1: `floor(percent_data * 5)` of the five left and of the five
     /// right columns (4 of each at 0.8). At least one per half is kept so an
     /// episode can always start.
     fn split_starts<R: Rng + ?Sized>(&self, percent_data: f64, rng: &mut R) -> Vec<usize> {

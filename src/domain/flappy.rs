@@ -1,10 +1,10 @@
-//! FlappyBird (SPEC §2.2): the pixel physics of the PLE game as modified by
+//! FlappyBird (docs/METHOD.md §2.2): the pixel physics of the PLE game as modified by
 //! the authors (one pipe per episode, a win on passing it, altitude rewards),
 //! and the binning of its continuous quantities into the 420 / 630 lattice
 //! states. The target world adds the pipe material: a low-gap pipe may be
 //! copper, which turns the altitude rewards around. No learning, no IO.
 //!
-//! Order of one step (SPEC §2.2, as in PLE's `FlappyBird.step` followed by
+//! Order of one step (docs/METHOD.md §2.2, as in PLE's `FlappyBird.step` followed by
 //! the authors' `SourceFlappyBird.step`): apply the action; pipe collisions
 //! at the current positions; ground and ceiling at the current height; move
 //! the bird; move the pipe; the win check on the moved pipe; the altitude
@@ -61,7 +61,7 @@ const TARGET_COMPONENTS: &[&str] = &[
     "type",
 ];
 
-/// What a value below a component's first bin edge maps to. SPEC says "the
+/// What a value below a component's first bin edge maps to. docs/METHOD.md §2.2 says "the
 /// largest edge not above the value", which does not exist there. Only
 /// `player_y` can get there (after the bird rises through the ceiling at
 /// the end of a step; the crash comes on the next step whatever the action):
@@ -157,7 +157,7 @@ impl Flappy {
         }
     }
 
-    /// The episode state right after a reset with the given pipe (SPEC §2.2:
+    /// The episode state right after a reset with the given pipe (docs/METHOD.md §2.2:
     /// y 156, velocity 0, a pending flap). Exposed so tests and tools can
     /// set up a chosen pipe without searching seeds.
     pub fn start_episode(&self, gap_start: f64, copper: bool) -> FlappyEpisode {
@@ -279,7 +279,7 @@ impl Domain for Flappy {
         1
     }
 
-    /// SPEC §4.1: FlappyBird has no start split; its one option is open.
+    /// docs/METHOD.md §4.1: FlappyBird has no start split; its one option is open.
     fn split_starts<R: Rng + ?Sized>(&self, _percent_data: f64, _rng: &mut R) -> Vec<usize> {
         vec![0]
     }

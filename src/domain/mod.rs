@@ -1,4 +1,4 @@
-//! The two benchmark domains (Catcher and FlappyBird, SPEC §2) behind one
+//! The two benchmark domains (Catcher and FlappyBird, docs/METHOD.md §2) behind one
 //! `Domain` trait, plus the pieces every domain shares: the enumerated state
 //! lattice, the projection from target (real-world) states to source
 //! (simulator) states, and the exact tabular model where one is known.
@@ -50,7 +50,7 @@ pub struct Step {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Outcome {
     pub prob: f64,
-    /// `None` when the outcome is terminal (value 0 by SPEC §3).
+    /// `None` when the outcome is terminal (value 0 by docs/METHOD.md §3).
     pub next: Option<usize>,
     pub reward: f64,
 }
@@ -83,7 +83,7 @@ pub trait Domain: Send + Sync {
     /// "catcher" or "flappy".
     fn name(&self) -> &'static str;
     fn world(&self) -> World;
-    /// Names of the state components in SPEC order; the target world has the
+    /// Names of the state components in docs/METHOD.md §2 order; the target world has the
     /// hidden feature ("type") last.
     fn component_names(&self) -> &'static [&'static str];
     fn n_actions(&self) -> usize;
@@ -96,7 +96,7 @@ pub trait Domain: Send + Sync {
     /// How many start options the world has (Catcher: 10 fruit columns,
     /// FlappyBird: 1).
     fn n_start_options(&self) -> usize;
-    /// The start options available during data collection (SPEC §4.1),
+    /// The start options available during data collection (docs/METHOD.md §4.1),
     /// sorted ascending.
     fn split_starts<R: Rng + ?Sized>(&self, percent_data: f64, rng: &mut R) -> Vec<usize>;
     /// Every start option, for evaluation from all starts.
@@ -104,7 +104,7 @@ pub trait Domain: Send + Sync {
         (0..self.n_start_options()).collect()
     }
 
-    /// Start an episode from one of `allowed_starts` (SPEC §2).
+    /// Start an episode from one of `allowed_starts` (docs/METHOD.md §2).
     fn reset<R: Rng + ?Sized>(&self, allowed_starts: &[usize], rng: &mut R) -> Self::Episode;
     /// The id, in this world, of the state the episode is in. Only meaningful
     /// before the episode has ended.

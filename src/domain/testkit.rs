@@ -10,14 +10,15 @@ pub fn rng(seed: u64) -> Pcg64 {
     Pcg64::seed_from_u64(seed)
 }
 
-/// The authors' reference tables, shipped beside the repository in
-/// `../shared/reference` (SPEC §9). Tests that check against them fail loudly
-/// when the folder is missing rather than skip, so a green run means checked.
+/// The authors' reference tables, shipped in the repository under
+/// `reference/authors` (docs/METHOD.md §9). Tests that check against them
+/// fail loudly when the folder is missing rather than skip, so a green run
+/// means checked.
 pub fn reference_dir() -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference");
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("reference/authors");
     assert!(
         dir.is_dir(),
-        "{} not found: the reference tests need shared/ beside the repository",
+        "{} not found: the repository is incomplete",
         dir.display()
     );
     dir

@@ -1,4 +1,4 @@
-//! The paper's claims (SPEC §8) as checks over summarised numbers, each
+//! The paper's claims (docs/METHOD.md §8) as checks over summarised numbers, each
 //! giving a verdict and the numbers it compared, so the report can show why
 //! a claim held or not rather than a bare yes/no.
 //!

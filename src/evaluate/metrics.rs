@@ -1,5 +1,5 @@
 //! Visit-weighted classifier metrics over a subset of simulator states
-//! (SPEC §7: seen and unseen states, every score weighted by how often
+//! (docs/METHOD.md §7: seen and unseen states, every score weighted by how often
 //! `pi_sim` visits the state in the target world). A state contributes its
 //! weight, not 1, to every count, so a blind spot the agent never reaches
 //! costs nothing and one it meets on every episode costs a lot.

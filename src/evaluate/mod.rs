@@ -1,5 +1,5 @@
-//! Evaluation of a learned blind-spot model (SPEC §7) and the checks of the
-//! paper's claims (SPEC §8), all pure: no IO, no clock, and every random draw
+//! Evaluation of a learned blind-spot model (docs/METHOD.md §7) and the checks of the
+//! paper's claims (docs/METHOD.md §8), all pure: no IO, no clock, and every random draw
 //! comes from the caller's RNG. `metrics` scores a classifier against the
 //! ground truth with visit weights; `oil` runs the oracle-in-the-loop
 //! simulation; `stats` summarises runs as mean and standard error; `claims`

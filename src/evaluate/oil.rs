@@ -1,4 +1,4 @@
-//! Oracle-in-the-loop simulation (SPEC §7): the agent plays in the target
+//! Oracle-in-the-loop simulation (docs/METHOD.md §7): the agent plays in the target
 //! world, sees only the simulator state (the projection of the real one),
 //! and wherever its model says "blind spot" asks the oracle, who acts with
 //! `pi_real` in the real state; elsewhere it acts with `pi_sim`. The two

@@ -1,4 +1,4 @@
-//! Summaries over runs for the report (SPEC §7: every figure is a mean with
+//! Summaries over runs for the report (docs/METHOD.md §7: every figure is a mean with
 //! its standard error over 50 runs). The standard error is the sample
 //! standard deviation (divisor `n - 1`) over `sqrt(n)`.
 //!

@@ -1,31 +1,15 @@
-//! Oracle-in-the-loop tests on the authors' Q tables (SPEC §9): a model that
+//! Oracle-in-the-loop tests on the authors' Q tables (docs/METHOD.md §9): a model that
 //! queries exactly at the strict blind spots plays like always-query, one
 //! that never queries plays like never-query, and the baselines earn what the
-//! paper reports. The tables are read from `shared/reference` beside the
-//! repository (or beside the scratch crate's parent); a missing folder fails
-//! loudly so that a green run means checked.
+//! paper reports. The tables are the repository's `reference/authors`.
 
 use super::*;
+use crate::domain::testkit::reference_dir;
 use crate::domain::{Catcher, Domain, Flappy, World, projection_table};
 use crate::oracle::{acceptable, delta_cutoff, ground_truth};
 use crate::rl::{greedy, parse_reference_q};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
-use std::path::PathBuf;
-
-fn reference_dir() -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    ["../shared/reference", "../../shared/reference"]
-        .iter()
-        .map(|rel| root.join(rel))
-        .find(|d| d.is_dir())
-        .unwrap_or_else(|| {
-            panic!(
-                "shared/reference not found at {0}/../shared/reference or {0}/../../shared/reference",
-                root.display()
-            )
-        })
-}
 
 /// Everything OIL needs for one domain, from the authors' tables.
 struct Setup<D> {
@@ -217,7 +201,7 @@ fn all_safe_model_equals_never_query_and_baselines_have_exact_rates() {
 
 #[test]
 fn flappy_baselines_match_the_paper() {
-    // SPEC §8: AQ 12.69, NQ -318.77 (strict table; the baselines do not
+    // docs/METHOD.md §8: AQ 12.69, NQ -318.77 (strict table; the baselines do not
     // depend on the oracle).
     let f = flappy();
     for (episodes, tol_aq, nq_range) in [(100, 2.0, -420.0..-220.0), (10_000, 1.0, -350.0..-285.0)] {

@@ -1,4 +1,4 @@
-//! Oracle feedback collection (SPEC §4): the per-run train/test split of the
+//! Oracle feedback collection (docs/METHOD.md §4): the per-run train/test split of the
 //! world (§4.1) and the five feedback types R-A, R-AM, D-A, D-AM and C
 //! (§4.2), each turning a budget into a list of `Observation`s about real
 //! states as the agent sees them (its simulator state), with a label
@@ -16,7 +16,7 @@ mod trajectory;
 use crate::domain::Domain;
 use rand::Rng;
 
-/// The five feedback types of SPEC §4.2.
+/// The five feedback types of docs/METHOD.md §4.2.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum FeedbackType {
     /// Random states; mismatches are checked with `A(s, pi_sim)`.
@@ -64,7 +64,7 @@ impl FeedbackType {
         matches!(self, FeedbackType::RA | FeedbackType::RAM)
     }
 
-    /// Mismatches become unreviewed 1s (SPEC §4.2's "AM noise" column).
+    /// Mismatches become unreviewed 1s (docs/METHOD.md §4.2's "AM noise" column).
     pub fn has_am_noise(self) -> bool {
         matches!(self, FeedbackType::RAM | FeedbackType::DAM)
     }
@@ -81,7 +81,7 @@ impl std::fmt::Display for FeedbackType {
     }
 }
 
-/// What of the world one run may use during data collection (SPEC §4.1).
+/// What of the world one run may use during data collection (docs/METHOD.md §4.1).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Split {
     /// Start options feedback episodes may start from, sorted ascending.

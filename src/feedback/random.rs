@@ -1,4 +1,4 @@
-//! Random feedback (R-A, R-AM; SPEC §4.1–4.2): independent draws of real
+//! Random feedback (R-A, R-AM; docs/METHOD.md §4.1–4.2): independent draws of real
 //! states under which every simulator state is equally likely, capped at
 //! `Split::max_sim_states` distinct simulator states per cell. Labelling is
 //! `OracleView::compare`; this file only decides which states are asked
@@ -11,11 +11,11 @@ use rand::Rng;
 ///
 /// A draw picks a simulator state uniformly among the drawable ones, then
 /// one of its real preimages uniformly, so a simulator state with two real
-/// states gives each half its mass (SPEC §4.2). Drawing the real state
+/// states gives each half its mass (docs/METHOD.md §4.2). Drawing the real state
 /// uniformly instead would weight simulator states by their preimage count.
 ///
 /// The cap: while fewer than `max_sim_states` distinct simulator states have
-/// come up, draws are free; after that SPEC §4.1 redraws until an already
+/// come up, draws are free; after that docs/METHOD.md §4.1 redraws until an already
 /// seen state comes up. We draw uniformly from the seen set instead, which is
 /// the same distribution: conditioning the uniform simulator draw on landing
 /// in the seen set `S` gives each member mass `(1/n) / (|S|/n) = 1/|S|`, and

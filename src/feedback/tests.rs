@@ -1,5 +1,5 @@
 //! Property tests of `crate::feedback` on both benchmark domains with the
-//! authors' Q tables (SPEC §9) and both oracles: labels against the ground
+//! authors' Q tables (docs/METHOD.md §9) and both oracles: labels against the ground
 //! truth, the states each type may visit (computed independently of
 //! `collect`), the random sampler's distribution and cap, budgets, start
 //! columns and determinism. The `#[ignore]`d tests at the end are the speed
@@ -7,38 +7,20 @@
 
 use super::*;
 use crate::domain::catcher::CatcherEpisode;
+use crate::domain::testkit::reference_dir;
 use crate::domain::{Catcher, Flappy, World, projection_table};
 use crate::oracle::{GroundTruth, acceptable, delta_cutoff, ground_truth};
 use crate::rl::{greedy, parse_reference_q};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use std::collections::{HashMap, HashSet};
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
-/// Step cap of the study's episodes (SPEC §3's 100).
+/// Step cap of the study's episodes (docs/METHOD.md §3's 100).
 const MAX_STEPS: usize = 100;
 
 fn rng(seed: u64) -> Pcg64 {
     Pcg64::seed_from_u64(seed)
-}
-
-/// `shared/reference` beside the repository: one level up from the main
-/// crate, two from this module's scratch crate. Missing tables fail loudly
-/// rather than skip, so a green run means the properties were checked.
-fn reference_dir() -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    for rel in ["../shared/reference", "../../shared/reference"] {
-        let dir = root.join(rel);
-        if dir.is_dir() {
-            return dir;
-        }
-    }
-    panic!(
-        "the authors' tables were not found at {0}/../shared/reference or \
-         {0}/../../shared/reference: the feedback tests need shared/ beside the repository",
-        root.display()
-    );
 }
 
 fn reference_q<D: Domain>(d: &D, dom: &str, world: &str) -> Vec<f64> {
@@ -778,7 +760,7 @@ fn random_draws_make_every_simulator_state_equally_likely() {
 }
 
 /// With the cap reached, the draws that follow are uniform over the seen
-/// simulator states (SPEC's "resample until a seen one comes up").
+/// simulator states (docs/METHOD.md §4.1: draws are repeated until a seen state comes up).
 #[test]
 fn capped_draws_are_uniform_over_the_seen_states() {
     let f = catcher();

@@ -1,4 +1,4 @@
-//! Trajectory feedback (D-A, D-AM, C; SPEC §4.2): whole episodes in the
+//! Trajectory feedback (D-A, D-AM, C; docs/METHOD.md §4.2): whole episodes in the
 //! target world from the run's open start options, observing every state in
 //! which an action is taken (terminal states, and the state an episode is
 //! cut in, are never observed). Demonstrations execute the oracle's action;
@@ -10,7 +10,7 @@ use crate::domain::Domain;
 use rand::Rng;
 
 /// Play episodes until at least `budget` states have been observed; the
-/// episode that crosses the budget is completed (SPEC §4), so the count
+/// episode that crosses the budget is completed (docs/METHOD.md §4), so the count
 /// lands in `[budget, budget + one episode)`. Episode and step indices count
 /// from 0 within this call.
 #[allow(clippy::too_many_arguments)]

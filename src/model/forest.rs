@@ -66,7 +66,7 @@ pub enum Criterion {
     Entropy,
 }
 
-/// One random-forest configuration of the SPEC §6 grid, in scikit-learn's
+/// One random-forest configuration of the docs/METHOD.md §6 grid, in scikit-learn's
 /// terms; the module docs say how each maps onto linfa.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct TreeParams {
@@ -91,7 +91,7 @@ impl TreeParams {
     };
 }
 
-/// The full SPEC §6 grid (2 × 3 × 4 × 3 × 4 × 2 = 576 configurations), in a
+/// The full docs/METHOD.md §6 grid (2 × 3 × 4 × 3 × 4 × 2 = 576 configurations), in a
 /// fixed order so that draws from it are reproducible.
 pub fn search_space() -> Vec<TreeParams> {
     let mut out = Vec::with_capacity(576);
@@ -497,7 +497,11 @@ fn impurity(criterion: Criterion, s: Stat) -> f64 {
         return 0.0;
     }
     let p = s.positive / s.total;
-    let q = 1.0 - p;
+    two_class_impurity(criterion, p, 1.0 - p)
+}
+
+/// Gini or entropy (bits) of a node with class shares `p` and `q`.
+pub(crate) fn two_class_impurity(criterion: Criterion, p: f64, q: f64) -> f64 {
     match criterion {
         Criterion::Gini => 1.0 - p * p - q * q,
         Criterion::Entropy => {

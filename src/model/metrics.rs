@@ -3,7 +3,7 @@
 //! predicted blind-spot rate on held-out rows match the training prior.
 //!
 //! Convention used throughout: a row is predicted "blind spot" when
-//! `P >= t` (SPEC §6); `t = +inf` predicts nothing.
+//! `P >= t` (docs/METHOD.md §6); `t = +inf` predicts nothing.
 
 /// F1 of `pred` against `truth` with per-row weights: TP, FP and FN are sums
 /// of weights, F1 = 2 TP / (2 TP + FP + FN). `None` when that denominator is
@@ -30,7 +30,7 @@ pub fn weighted_f1(pred: &[bool], truth: &[bool], weight: &[f64]) -> Option<f64>
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CalibrationRule {
-    /// SPEC §6, the authors' rule: walk the distinct held-out probabilities
+    /// docs/METHOD.md §6, the authors' rule: walk the distinct held-out probabilities
     /// from the highest down and keep the lowest at which the flagged share
     /// does not exceed the prior; when already the highest one exceeds it,
     /// the highest one (the top tie group is flagged rather than nothing).

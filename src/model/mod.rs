@@ -1,4 +1,4 @@
-//! Model learning (SPEC §6): from the aggregated rows of one (run, budget)
+//! Model learning (docs/METHOD.md §6): from the aggregated rows of one (run, budget)
 //! cell to a blind-spot model `M = {C, t}`, a bagged forest of linfa
 //! decision trees plus a calibrated threshold.
 //!
@@ -194,7 +194,7 @@ pub struct LearnerSettings {
 /// Settings of [`learn_with`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct LearnSettings {
-    /// Configurations drawn by the search (SPEC: 10).
+    /// Configurations drawn by the search (docs/METHOD.md §6: 10).
     pub n_configs: usize,
     pub mode: OversampleMode,
     pub calibration: CalibrationRule,
@@ -212,7 +212,7 @@ impl Default for LearnSettings {
     }
 }
 
-/// SPEC §6 end to end for one cell with the default settings but
+/// docs/METHOD.md §6 end to end for one cell with the default settings but
 /// `n_configs` and `mode`; see [`learn_with`].
 pub fn learn<R: Rng + ?Sized>(
     rows: &Rows,
@@ -229,7 +229,7 @@ pub fn learn<R: Rng + ?Sized>(
     learn_with(rows, visit_weight_of_row, &settings, rng)
 }
 
-/// What kind of cell this is, decided by its labels alone (SPEC §6's
+/// What kind of cell this is, decided by its labels alone (docs/METHOD.md §6's
 /// degenerate cases).
 pub fn cell_kind(y: &[bool]) -> ModelKind {
     let n_pos = y.iter().filter(|&&b| b).count();
@@ -397,7 +397,7 @@ pub fn calibrate_prepared(rows: &Rows, prep: &Prepared, model: &Model, rule: Cal
     }
 }
 
-/// SPEC §6 end to end for one cell: [`prepare`], [`fit_prepared`],
+/// docs/METHOD.md §6 end to end for one cell: [`prepare`], [`fit_prepared`],
 /// [`calibrate_prepared`] on the rows with positive weight.
 /// `visit_weight_of_row[i]` is the visit weight of row `i`'s state;
 /// `settings.mode` affects only the search (the final fit never trains on

@@ -2,7 +2,7 @@
 //! semantics (the learner the authors used), written for the small integer
 //! lattices of the study and exposed as a linfa estimator.
 //!
-//! What it does (SPEC §6, docs/METHOD.md):
+//! What it does (docs/METHOD.md §6, docs/METHOD.md):
 //! - **Bootstrap as weights.** Each tree draws `N` rows with replacement
 //!   from the `N` training rows (an oversampled copy is a row of its own).
 //!   A row's weight in the tree is (times drawn) × (its sample weight);
@@ -49,7 +49,7 @@ use linfa::dataset::{AsSingleTargets, DatasetBase};
 use linfa::prelude::{Fit, ParamGuard, PredictInplace};
 use ndarray::{Array1, ArrayBase, Data, Ix2};
 
-use super::forest::{Criterion, Forest, Node, Tree, TreeParams};
+use super::forest::{Criterion, Forest, Node, Tree, TreeParams, two_class_impurity};
 
 /// How many features a split searches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
@@ -489,14 +489,7 @@ fn impurity(c: Criterion, t: Totals) -> f64 {
     if w <= 0.0 {
         return 0.0;
     }
-    let (p, q) = (t.pos / w, t.neg / w);
-    match c {
-        Criterion::Gini => 1.0 - p * p - q * q,
-        Criterion::Entropy => {
-            let h = |v: f64| if v > 0.0 { -v * v.log2() } else { 0.0 };
-            h(p) + h(q)
-        }
-    }
+    two_class_impurity(c, t.pos / w, t.neg / w)
 }
 
 /// Weighted impurity of a child (`w × impurity`), lower is better.

@@ -1,4 +1,4 @@
-//! Tests of the project's forest ([`super::rf`]): the semantics of SPEC §6
+//! Tests of the project's forest ([`super::rf`]): the semantics of docs/METHOD.md §6
 //! on hand-made data, the cut-back equivalence the search relies on, and the
 //! linfa estimator interface.
 

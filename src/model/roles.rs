@@ -8,10 +8,10 @@
 use rand::Rng;
 use rand::seq::SliceRandom;
 
-/// Fraction of rows held out for calibration (SPEC §6).
+/// Fraction of rows held out for calibration (docs/METHOD.md §6).
 pub const CALIBRATION_FRACTION: f64 = 0.3;
 /// Hold-out fraction when there are fewer than [`MIN_POSITIVES_FOR_FULL_CV`]
-/// blind spots (SPEC §6).
+/// blind spots (docs/METHOD.md §6).
 pub const CALIBRATION_FRACTION_FEW: f64 = 0.5;
 /// Number of cross-validation folds when there are enough blind spots.
 pub const MAX_FOLDS: usize = 3;
@@ -35,7 +35,7 @@ pub struct Roles {
 pub enum OversampleMode {
     /// Only the rows that are trained on (`member`) are balanced; every other
     /// row gets multiplicity 0 (it is not trained on) and is scored with its
-    /// plain weight. This is what SPEC §6 asks for.
+    /// plain weight. This is what docs/METHOD.md §6 asks for.
     Ours,
     /// Reproduces the authors' code, which oversampled the whole search set
     /// before cross-validation, so the validation fold was oversampled too:
@@ -109,7 +109,7 @@ pub fn assign_roles<R: Rng + ?Sized>(y: &[bool], rng: &mut R) -> Roles {
 /// 1 plus the number of times they were drawn; rows outside the pool get 0.
 ///
 /// Balance is by **row count**, not by total weight: the authors oversampled
-/// rows (copies), and SPEC §6 says "until the classes are 50/50", i.e. counts.
+/// rows (copies), and docs/METHOD.md §6 says "until the classes are 50/50", i.e. counts.
 /// The minority class is oversampled whichever it is (normally the blind
 /// spots; the authors' oversampler balanced "not majority" classes the same
 /// way). A pool with one class only is returned unbalanced.

@@ -11,7 +11,7 @@ use super::rf::{self, Binned, MaxFeatures};
 use super::roles::{OversampleMode, Roles, oversample_weights};
 
 /// Probability cut used to score folds: a row is predicted a blind spot when
-/// `P >= 0.5` (SPEC §6).
+/// `P >= 0.5` (docs/METHOD.md §6).
 pub const SCORE_THRESHOLD: f64 = 0.5;
 
 /// The log of one search.

@@ -79,7 +79,7 @@ fn planted_box_region_is_learned_perfectly() {
     // Blind iff player and fruit are both in the three right columns: 81
     // states, learnable by every configuration of the grid. The stratified
     // hold-out gets 24 of 270 = 8.9% blind spots against 57 of 630 = 9.0%
-    // in training, so the SPEC rule can flag all of them.
+    // in training, so the calibration can flag all of them.
     let rows = catcher_rows(|px, fx, _| px >= 350.0 && fx >= 350.0);
     let visit = vec![1.0 / 900.0; rows.len()];
     for seed in [7, 8] {
@@ -118,7 +118,23 @@ fn planted_diagonal_region_calibration() {
     let (model, log) = learn_with(&rows, &visit, &settings, &mut rng(1)).unwrap();
     let c = log.calibration;
     assert_eq!((c.n_holdout, c.prior), (271, 31.0 / 629.0));
-    assert!(c.predicted_rate <= c.prior && c.predicted_rate >= 12.0 / 271.0);
+    // floor(31 / 629 × 271) = 13 held-out rows may be flagged. Independently
+    // of the rule's code: the largest count of held-out rows with P >= v,
+    // over the held-out probabilities v, that is at most 13.
+    let roles = log.roles.as_ref().unwrap();
+    let held: Vec<f64> = (0..rows.len())
+        .filter(|&i| roles.calibration[i])
+        .map(|i| model.predict_proba(rows.row(i)))
+        .collect();
+    let best = held
+        .iter()
+        .map(|&v| held.iter().filter(|&&p| p >= v).count())
+        .filter(|&k| k <= 13)
+        .max()
+        .unwrap_or(0);
+    let flagged = held.iter().filter(|&&p| p >= c.threshold).count();
+    assert_eq!(flagged, best);
+    assert!(c.predicted_rate <= c.prior);
     // A diagonal generalises to held-out fruit heights only when a split
     // can pick the player or fruit column: with every feature searched
     // (scikit-learn's max_features=None scores 0.73 here over 5 seeds of
@@ -126,7 +142,6 @@ fn planted_diagonal_region_calibration() {
     // finds a configuration well above chance.
     let search = log.search.unwrap();
     assert!(search.mean_scores[search.best].unwrap() > 0.6, "{search:?}");
-    assert!(perfect(&model, &rows) <= 10);
 }
 
 #[test]

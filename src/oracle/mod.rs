@@ -1,5 +1,5 @@
 //! The oracle's acceptable-action function and the ground truth of blind
-//! spots (SPEC §3), computed from the real world's Q table, the simulator
+//! spots (docs/METHOD.md §3), computed from the real world's Q table, the simulator
 //! policy and the target-to-source projection. Pure table arithmetic: it
 //! neither learns nor runs episodes (see `crate::rl`) and does no IO.
 //!
@@ -64,7 +64,7 @@ impl GroundTruth {
     }
 }
 
-/// SPEC §3 ground truth. `acceptable` is per (real state, action),
+/// docs/METHOD.md §3 ground truth. `acceptable` is per (real state, action),
 /// `pi_sim` per simulator state, `projection` maps real to simulator ids.
 pub fn ground_truth(
     acceptable: &[bool],

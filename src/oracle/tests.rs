@@ -1,5 +1,5 @@
 //! Unit tests of `crate::oracle`: the cutoff and tie rules on small tables,
-//! and the blind-spot counts on the authors' tables (SPEC §9) and on this
+//! and the blind-spot counts on the authors' tables (docs/METHOD.md §9) and on this
 //! crate's own learned tables.
 
 use super::*;

@@ -1,4 +1,4 @@
-//! The paper's claims (SPEC §8), each checked on our rows through
+//! The paper's claims (docs/METHOD.md §8), each checked on our rows through
 //! `crate::evaluate`'s claim functions with standard errors, part by part
 //! (one part per domain, oracle, subset and comparison), so the report shows
 //! exactly which numbers were compared and how each came out. A claim is

@@ -1,4 +1,4 @@
-//! The study's report (SPEC §7–§8): from the evaluation rows of every run to
+//! The study's report (docs/METHOD.md §7–§8): from the evaluation rows of every run to
 //! REPORT.md text, the paper's figures as SVG and PNG, and the summarised
 //! data behind every table and figure, ready to be written as Parquet. The
 //! module is pure: no IO, no clock, no randomness, so the same rows always
@@ -25,7 +25,7 @@ mod tests;
 
 use serde::{Deserialize, Serialize};
 
-/// One classifier score of one run (SPEC §7): a domain, oracle, feedback
+/// One classifier score of one run (docs/METHOD.md §7): a domain, oracle, feedback
 /// type, aggregation method, run, budget and subset of simulator states.
 /// Undefined scores (e.g. precision with nothing predicted) are `None`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -49,7 +49,7 @@ pub struct MetricRow {
     pub mse: Option<f64>,
 }
 
-/// One oracle-in-the-loop result of one run (SPEC §7).
+/// One oracle-in-the-loop result of one run (docs/METHOD.md §7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OilRow {
     pub domain: String,

@@ -1,4 +1,4 @@
-//! The values the paper publishes (SPEC §8; Tables 2 and 3 of the paper),
+//! The values the paper publishes (docs/METHOD.md §8; Tables 2 and 3 of the paper),
 //! shown beside ours. The paper gives Table 2 (F1 by feedback type, DS) for
 //! Catcher only and Table 3 (oracle-in-the-loop) for FlappyBird only; every
 //! other cell is `None` and prints as "—". These are the only numbers in the

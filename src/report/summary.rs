@@ -2,7 +2,7 @@
 //! standard error over runs (`crate::evaluate::Estimate`). A run counts
 //! once per cell: rows of one run in one cell (e.g. always-query repeated
 //! for every feedback type) are averaged first, so `n` is the number of
-//! runs and the standard error is over runs, as SPEC §7 asks. Undefined
+//! runs and the standard error is over runs, as docs/METHOD.md §7 asks. Undefined
 //! (`None`) and non-finite values are left out rather than counted as 0.
 //! Also fixes the order and display names of domains, oracles and types.
 

@@ -1,5 +1,5 @@
 //! Tabular reinforcement learning on any `crate::domain::Domain`: Q-learning
-//! as in the paper (SPEC §3), exact value iteration on a known model, reading
+//! as in the paper (docs/METHOD.md §3), exact value iteration on a known model, reading
 //! a greedy policy off a Q table, and running a fixed policy to collect
 //! rewards or visit counts. Parsing the authors' CSV tables lives in
 //! `reference`. Everything is pure: randomness comes from the caller's `rng`,
@@ -12,7 +12,7 @@ pub use reference::{parse_reference_q, parse_reference_visits};
 use crate::domain::{Domain, TabularModel, projection_table};
 use rand::Rng;
 
-/// Q-learning settings. `Default` gives SPEC §3's values and a stopping rule
+/// Q-learning settings. `Default` gives docs/METHOD.md §3's values and a stopping rule
 /// that both benchmark domains meet (see `q_learning`).
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
@@ -106,7 +106,7 @@ pub struct QLearned {
 }
 
 /// The greedy action of every state; ties go to the highest action index
-/// (SPEC §3), so a never-visited all-zero row picks the last action.
+/// (docs/METHOD.md §3), so a never-visited all-zero row picks the last action.
 pub fn greedy(q: &[f64], n_actions: usize) -> Vec<usize> {
     q.chunks_exact(n_actions).map(argmax_last).collect()
 }
@@ -152,7 +152,7 @@ fn argmax_random<R: Rng + ?Sized>(row: &[f64], rng: &mut R) -> usize {
     unreachable!("tie count matches the row")
 }
 
-/// Tabular epsilon-greedy Q-learning (SPEC §3) from the given start options.
+/// Tabular epsilon-greedy Q-learning (docs/METHOD.md §3) from the given start options.
 ///
 /// Learning rate and epsilon are annealed by update count, terminal states
 /// have value 0, and an episode is cut after `max_steps` steps (the cut
@@ -331,7 +331,7 @@ pub fn run_policy<D: Domain, R: Rng + ?Sized>(
 }
 
 /// Visits per source state when `pi_sim` (indexed by source state) plays
-/// greedily in the target world from every start option (SPEC §3: the
+/// greedily in the target world from every start option (docs/METHOD.md §3: the
 /// weights of every F1). Each state the agent acts in counts once.
 pub fn visit_counts<D: Domain, R: Rng + ?Sized>(
     source: &D,

@@ -1,4 +1,4 @@
-//! Parsers for the authors' published tables (SPEC §9): `Q.csv` lines
+//! Parsers for the authors' published tables (docs/METHOD.md §9): `Q.csv` lines
 //! `[c0, c1, ...],action,q` and `state_counts.csv` lines `[c0, c1, ...],count`.
 //! They map states onto a domain's dense ids and reject anything that does
 //! not fit the domain, naming the line. Parsing only: reading the file is the

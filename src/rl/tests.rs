@@ -1,6 +1,6 @@
 //! Unit tests of `crate::rl`: tie rules, the reference parsers, value
 //! iteration against the authors' Catcher tables, and Q-learning on both
-//! domains checked against SPEC §9's facts. Trained tables are cached per
+//! domains checked against docs/METHOD.md §9's facts. Trained tables are cached per
 //! process so the oracle tests can reuse them without training twice.
 
 use super::*;
@@ -264,7 +264,7 @@ fn flappy_q_learning_meets_spec_section_9() {
     println!("flappy: source passes {passed}/{n}, AQ {aq:.2}, NQ {nq:.2}");
     assert!(passed as f64 >= 0.95 * n as f64, "passed {passed}/{n}");
     assert!((12.0..15.0).contains(&aq), "AQ {aq}");
-    // SPEC §9 expects about -300..-400, but how high pi_sim flies over a
+    // docs/METHOD.md §9 expects about -300..-400, but how high pi_sim flies over a
     // copper pipe varies between equally good source policies (-136 to
     // -604 over seeds); that it is far worse than AQ is the robust fact.
     assert!(nq < -100.0, "NQ {nq}");

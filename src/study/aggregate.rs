@@ -1,6 +1,6 @@
 //! Stage `aggregate`: from each cell's noisy labels to one training set per
 //! (run, budget), by Dawid-Skene (classic or constrained), majority vote or
-//! all-labels (SPEC §5); with the DS estimates and the estimation quality
+//! all-labels (docs/METHOD.md §5); with the DS estimates and the estimation quality
 //! against the ground truth of the seen states.
 //!
 //! Deterministic (no random draws). Cells are independent and run in

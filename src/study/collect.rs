@@ -1,5 +1,5 @@
 //! Stage `collect`: oracle feedback of one type, for every budget and run
-//! (SPEC §4), per domain × oracle × feedback type.
+//! (docs/METHOD.md §4), per domain × oracle × feedback type.
 //!
 //! Each (budget, run) cell is its own seeded draw on the run's split, so
 //! cells run in parallel and the table is the same whatever the thread

@@ -1,4 +1,4 @@
-//! Stage `evaluate`: every calibrated model against the ground truth (SPEC
+//! Stage `evaluate`: every calibrated model against the ground truth (docs/METHOD.md
 //! §7): visit-weighted metrics on seen, unseen and all simulator states, and
 //! oracle-in-the-loop episodes for the ds models with the always-query and
 //! never-query baselines. The metrics and OIL code is `crate::evaluate`.

@@ -130,7 +130,7 @@ pub struct AggregateConfig {
     pub max_iter: Positive,
     /// EM stops when prior and confusion change by less than this.
     pub tol: f64,
-    /// DS variant per feedback type; types not listed follow SPEC §5
+    /// DS variant per feedback type; types not listed follow docs/METHOD.md §5
     /// (constrained without action-mismatch noise, classic with it).
     #[serde(default)]
     pub ds_variant: BTreeMap<FeedbackName, DsVariant>,
@@ -164,14 +164,14 @@ impl AggregateConfig {
 pub struct SplitConfig {
     /// Independent runs of the protocol, each with its own split and draws.
     pub runs: Positive,
-    /// Fraction of the world open while feedback is collected (SPEC §4.1).
+    /// Fraction of the world open while feedback is collected (docs/METHOD.md §4.1).
     pub percent_data: Fraction,
 }
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CollectConfig {
-    /// Feedback types collected (SPEC §4.2).
+    /// Feedback types collected (docs/METHOD.md §4.2).
     pub types: Vec<FeedbackName>,
     pub budgets: Budgets,
     /// Steps per feedback episode at most.

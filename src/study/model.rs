@@ -1,5 +1,5 @@
 //! Stages `oversample`, `fit` and `calibrate`: the blind-spot model of every
-//! (run, budget) cell (SPEC §6), per domain × oracle × type × method.
+//! (run, budget) cell (docs/METHOD.md §6), per domain × oracle × type × method.
 //!
 //! `oversample` assigns each training row its roles (CV fold, calibration
 //! hold-out) and multiplicities; `fit` runs the randomised search on those

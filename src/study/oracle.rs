@@ -1,5 +1,5 @@
 //! Stage `oracle`: the acceptable function and the ground-truth blind spots
-//! (SPEC §3), per domain and oracle (strict or lenient).
+//! (docs/METHOD.md §3), per domain and oracle (strict or lenient).
 //!
 //! Deterministic: reads the source and target Q tables of `train`, draws no
 //! random numbers. The computation itself is `crate::oracle`.

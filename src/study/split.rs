@@ -1,5 +1,5 @@
 //! Stage `split`: the per-run split of the world into what feedback may see
-//! and what only evaluation sees (SPEC §4.1), stored so that collection,
+//! and what only evaluation sees (docs/METHOD.md §4.1), stored so that collection,
 //! seen/unseen evaluation and oracle-in-the-loop all use the same split.
 //!
 //! A run's split is drawn from the global seed and the run number alone, so

@@ -20,7 +20,7 @@ pub static Q: TableSpec = TableSpec {
         col(
             COMPONENTS,
             DType::I32,
-            "the state's components in SPEC §2 order; target states end with `type`",
+            "the state's components in docs/METHOD.md §2 order; target states end with `type`",
         ),
         col(
             "action",
@@ -31,7 +31,7 @@ pub static Q: TableSpec = TableSpec {
         col(
             "greedy_action",
             DType::I32,
-            "the state's greedy action, ties to the highest index (SPEC §3)",
+            "the state's greedy action, ties to the highest index (docs/METHOD.md §3)",
         ),
         col("is_greedy", DType::Bool, "action == greedy_action"),
     ],
@@ -220,7 +220,7 @@ pub fn all() -> Vec<&'static TableSpec> {
 
 pub static SPLITS: TableSpec = TableSpec {
     name: "splits",
-    doc: "The per-run split of the world (stage `split`, partition domain; SPEC §4.1): which start options are open while feedback is collected, and the cap on distinct simulator states for random feedback. Drawn from the global seed and the run alone, so every feedback type and budget of a run shares it.",
+    doc: "The per-run split of the world (stage `split`, partition domain; docs/METHOD.md §4.1): which start options are open while feedback is collected, and the cap on distinct simulator states for random feedback. Drawn from the global seed and the run alone, so every feedback type and budget of a run shares it.",
     columns: &[
         col("run", DType::I32, "run number, 0-based"),
         col(
@@ -243,7 +243,7 @@ pub static SPLITS: TableSpec = TableSpec {
 
 pub static OBSERVATIONS: TableSpec = TableSpec {
     name: "observations",
-    doc: "Oracle feedback (stage `collect`, partition domain × oracle × type; SPEC §4): one row per observation, for every budget and run.",
+    doc: "Oracle feedback (stage `collect`, partition domain × oracle × type; docs/METHOD.md §4): one row per observation, for every budget and run.",
     columns: &[
         col("run", DType::I32, "run number"),
         col(
@@ -293,7 +293,7 @@ pub static OBSERVATIONS: TableSpec = TableSpec {
 
 pub static LABELS: TableSpec = TableSpec {
     name: "labels",
-    doc: "Aggregated labels (stage `aggregate`, partition domain × oracle × type × method; SPEC §5): the model's training rows. ds and mv give one row per (run, budget, seen simulator state). al makes every label a training row (a state with a reviewed 1 becomes a single row labelled 1); identical rows are stored once, `copies` saying how many they stand for.",
+    doc: "Aggregated labels (stage `aggregate`, partition domain × oracle × type × method; docs/METHOD.md §5): the model's training rows. ds and mv give one row per (run, budget, seen simulator state). al makes every label a training row (a state with a reviewed 1 becomes a single row labelled 1); identical rows are stored once, `copies` saying how many they stand for.",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),
@@ -389,7 +389,7 @@ pub static AGGREGATE_QUALITY: TableSpec = TableSpec {
 
 pub static ROLES: TableSpec = TableSpec {
     name: "roles",
-    doc: "Row roles and oversampling (stage `oversample`, partition domain × oracle × type × method; SPEC §6): one row per training row of each (run, budget) cell, in the order of `labels` with al copies expanded. Multiplicities say how often a row is trained on (oversampled blind spots > 1, rows not trained on 0) and how much it weighs when scored; under the default `oversample = \"ours\"` a scored row is never oversampled.",
+    doc: "Row roles and oversampling (stage `oversample`, partition domain × oracle × type × method; docs/METHOD.md §6): one row per training row of each (run, budget) cell, in the order of `labels` with al copies expanded. Multiplicities say how often a row is trained on (oversampled blind spots > 1, rows not trained on 0) and how much it weighs when scored; under the default `oversample = \"ours\"` a scored row is never oversampled.",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),
@@ -445,13 +445,13 @@ pub static SEARCH_LOG: TableSpec = TableSpec {
         col(
             "min_samples_split",
             DType::I32,
-            "SPEC grid value (linfa: min_weight_split)",
+            "grid value of the search (docs/METHOD.md §6)",
         ),
         col("max_depth", DType::I32, "-1 = none"),
         col(
             "min_samples_leaf",
             DType::I32,
-            "SPEC grid value (linfa: min_weight_leaf)",
+            "grid value of the search (docs/METHOD.md §6)",
         ),
         col(
             "max_leaf_nodes",
@@ -535,7 +535,7 @@ pub static FOREST: TableSpec = TableSpec {
 
 pub static THRESHOLDS: TableSpec = TableSpec {
     name: "thresholds",
-    doc: "The calibrated threshold t per (run, budget) (stage `calibrate`; SPEC §6): a state is a predicted blind spot when P(blind spot) >= t (+inf: none).",
+    doc: "The calibrated threshold t per (run, budget) (stage `calibrate`; docs/METHOD.md §6): a state is a predicted blind spot when P(blind spot) >= t (+inf: none).",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),
@@ -556,7 +556,7 @@ pub static THRESHOLDS: TableSpec = TableSpec {
 
 pub static METRICS: TableSpec = TableSpec {
     name: "metrics",
-    doc: "Classifier quality per (run, budget) and subset (stage `evaluate`, partition domain × oracle × type × method; SPEC §7), against the ground truth of every simulator state, visit-weighted. `seen` = states present in the cell's feedback. A subset with zero weight, or a metric with a zero denominator, is null.",
+    doc: "Classifier quality per (run, budget) and subset (stage `evaluate`, partition domain × oracle × type × method; docs/METHOD.md §7), against the ground truth of every simulator state, visit-weighted. `seen` = states present in the cell's feedback. A subset with zero weight, or a metric with a zero denominator, is null.",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),
@@ -586,7 +586,7 @@ pub static METRICS: TableSpec = TableSpec {
 
 pub static OIL: TableSpec = TableSpec {
     name: "oil",
-    doc: "Oracle-in-the-loop (stage `evaluate`; SPEC §7): target episodes from all start states; the model agent queries the oracle (and executes pi_real) where the model predicts a blind spot. Computed for the ds method; empty for mv and al. always and never are the AQ and NQ baselines, played on the same episodes.",
+    doc: "Oracle-in-the-loop (stage `evaluate`; docs/METHOD.md §7): target episodes from all start states; the model agent queries the oracle (and executes pi_real) where the model predicts a blind spot. Computed for the ds method; empty for mv and al. always and never are the AQ and NQ baselines, played on the same episodes.",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),

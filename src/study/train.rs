@@ -1,7 +1,7 @@
 //! Stage `train`: the Q tables of every domain's source and target worlds.
 //!
 //! Per (domain, world) partition, the policy comes from tabular Q-learning
-//! (SPEC §3), exact value iteration (Catcher only, whose model is known), or
+//! (docs/METHOD.md §3), exact value iteration (Catcher only, whose model is known), or
 //! a user's Q table (the authors' CSV format or our own `q` Parquet schema).
 //! For Catcher both learning methods always run so that the summary can say
 //! how far Q-learning is from the exact answer. The RL itself lives in
@@ -236,7 +236,7 @@ fn compare(q: &[f64], vi: &[f64], na: usize) -> (f64, f64, f64) {
 }
 
 /// Reads a user's Q table: our `q` Parquet schema (by extension) or the
-/// authors' CSV format (SPEC §9).
+/// authors' CSV format (docs/METHOD.md §9).
 fn import_q<D: Domain>(ctx: &Ctx<'_, StudyConfig>, d: &D, path: &Path) -> anyhow::Result<Vec<f64>> {
     let bytes = ctx.read_file(path)?;
     let origin = path.display().to_string();

@@ -1,5 +1,5 @@
 //! Stage `visits`: how often pi_sim visits each simulator state when it acts
-//! in the real (target) world, the weights of every F1 in the study (SPEC §3).
+//! in the real (target) world, the weights of every F1 in the study (docs/METHOD.md §3).
 //!
 //! Per domain: pi_sim, read off the source Q table, runs greedily in the
 //! target world from all starts; or the counts come from a user's file in

@@ -1228,7 +1228,10 @@ impl<D: Data<Elem = f64>> PredictInplace<ArrayBase<D, Ix2>, Array1<f64>> for Ran
         assert_eq!(x.ncols(), self.n_features, "wrong number of features");
         assert_eq!(x.nrows(), y.len(), "one target per row");
         for (row, out) in x.rows().into_iter().zip(y.iter_mut()) {
-            *out = self.forest.predict_proba(&row.to_vec());
+            *out = match row.as_slice() {
+                Some(r) => self.forest.predict_proba(r),
+                None => self.forest.predict_proba(&row.to_vec()),
+            };
         }
     }
     fn default_target(&self, x: &ArrayBase<D, Ix2>) -> Array1<f64> {

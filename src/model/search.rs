@@ -119,26 +119,45 @@ pub fn search_folds<R: Rng + ?Sized>(
     n_configs: usize,
     rng: &mut R,
 ) -> SearchResult {
-    assert_eq!(visit_weight_of_row.len(), rows.len());
-    if folds.len() < 2 {
+    let Some((configs, scored)) = begin(rows, folds, visit_weight_of_row, n_configs, rng) else {
         return unsearched();
-    }
-    let configs = sample_configs(n_configs, rng);
-    let scored = scored_rows(rows, folds, visit_weight_of_row);
+    };
     let mut fold_scores = Vec::with_capacity(configs.len());
     for params in &configs {
         let mut scores = Vec::with_capacity(folds.len());
         for (fw, (idx, truth, weight)) in folds.iter().zip(&scored) {
             let forest = fit_forest(rows, &fw.train, params, rng);
-            let pred: Vec<bool> = idx
-                .iter()
-                .map(|&i| forest.predict_proba(rows.row(i)) >= SCORE_THRESHOLD)
-                .collect();
-            scores.push(weighted_f1(&pred, truth, weight));
+            let p = idx.iter().map(|&i| forest.predict_proba(rows.row(i)));
+            scores.push(fold_f1(p, truth, weight));
         }
         fold_scores.push(scores);
     }
     ranked(configs, fold_scores)
+}
+
+/// What both learners' searches start from: the drawn configurations and
+/// each fold's scored rows; `None` (and no draws) with fewer than 2 folds.
+#[allow(clippy::type_complexity)]
+fn begin<R: Rng + ?Sized>(
+    rows: &Rows,
+    folds: &[FoldWeights],
+    visit_weight_of_row: &[f64],
+    n_configs: usize,
+    rng: &mut R,
+) -> Option<(Vec<TreeParams>, Vec<(Vec<usize>, Vec<bool>, Vec<f64>)>)> {
+    assert_eq!(visit_weight_of_row.len(), rows.len());
+    if folds.len() < 2 {
+        return None;
+    }
+    let configs = sample_configs(n_configs, rng);
+    Some((configs, scored_rows(rows, folds, visit_weight_of_row)))
+}
+
+/// A fold's F1 from its scored rows' probabilities (blind spot at
+/// `P >= 0.5`).
+fn fold_f1(p: impl Iterator<Item = f64>, truth: &[bool], weight: &[f64]) -> Option<f64> {
+    let pred: Vec<bool> = p.map(|v| v >= SCORE_THRESHOLD).collect();
+    weighted_f1(&pred, truth, weight)
 }
 
 /// Per fold: the scored rows, their truth and their score weights.
@@ -173,13 +192,10 @@ pub fn search_folds_rf<R: Rng + ?Sized>(
     max_features: MaxFeatures,
     rng: &mut R,
 ) -> SearchResult {
-    assert_eq!(visit_weight_of_row.len(), rows.len());
-    if folds.len() < 2 {
+    let Some((configs, scored)) = begin(rows, folds, visit_weight_of_row, n_configs, rng) else {
         return unsearched();
-    }
-    let configs = sample_configs(n_configs, rng);
+    };
     let seed = rng.next_u64();
-    let scored = scored_rows(rows, folds, visit_weight_of_row);
     let mut fold_scores = vec![Vec::with_capacity(folds.len()); configs.len()];
     for (f, (fw, (idx, truth, weight))) in folds.iter().zip(&scored).enumerate() {
         let p = rf::cv_probabilities(
@@ -191,8 +207,7 @@ pub fn search_folds_rf<R: Rng + ?Sized>(
             rf::derive(seed, f as u64),
         );
         for (c, pc) in p.iter().enumerate() {
-            let pred: Vec<bool> = pc.iter().map(|&v| v >= SCORE_THRESHOLD).collect();
-            fold_scores[c].push(weighted_f1(&pred, truth, weight));
+            fold_scores[c].push(fold_f1(pc.iter().copied(), truth, weight));
         }
     }
     ranked(configs, fold_scores)

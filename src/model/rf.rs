@@ -36,11 +36,14 @@
 //! depends only on its rows, `criterion`, `min_samples_leaf`, `max_features`
 //! and its stream, not on `max_depth`, `min_samples_split` or
 //! `max_leaf_nodes`, which only decide whether a node is split at all. So
-//! one tree grown with the loosest of those limits, cut back per
-//! configuration ([`Grown::cut`]), *is* the tree each configuration would
-//! have grown. The search ([`search_scores`]) uses this: per fold and tree
-//! index there is one bootstrap, shared by all configurations; per
-//! (criterion, min_samples_leaf) group one tree is grown on it, and each
+//! one tree, cut back per configuration ([`Growing::cut_into`]), *is* the
+//! tree each configuration would have grown, and the tree is grown lazily:
+//! a node is searched the first time some configuration's cut reaches it
+//! (a depth-2 or 5-leaf configuration never pays for the full tree). The
+//! search ([`cv_probabilities`]) uses this: per fold and tree index there
+//! is one bootstrap, shared by all configurations; per (criterion,
+//! min_samples_leaf) group one tree is grown on it, as far as the group's
+//! cuts reach, and each
 //! configuration of the group reads its predictions off that tree.
 
 use std::fmt;
@@ -427,21 +430,23 @@ pub struct GrowParams {
     pub criterion: Criterion,
     pub min_samples_leaf: u32,
     pub max_features: usize,
-    /// Growth limits; [`Grown::cut`] can only tighten them.
-    pub min_samples_split: u32,
-    pub max_depth: Option<u32>,
 }
 
-/// One node of a grown tree, with what cutting and best-first need.
+/// One node of a tree being grown, with what cutting and best-first need.
 #[derive(Clone, Copy, Debug)]
 struct GNode {
-    /// Split feature, [`LEAF`] for a leaf.
+    /// Split feature, [`LEAF`] for a leaf or a node not searched yet.
     feature: u32,
+    /// Whether the split search ran on the node.
+    searched: bool,
     /// Rows with a bin `<= bin` go left (`x < threshold`).
     bin: u32,
     threshold: f64,
     left: u32,
     right: u32,
+    parent: u32,
+    /// 0 = root, 1 = left child, 2 = right child.
+    side: u8,
     depth: u32,
     /// Rows drawn (the sample-count limits' unit).
     count: u32,
@@ -449,6 +454,11 @@ struct GNode {
     neg: f64,
     /// Weighted impurity decrease of the split (0 for a leaf).
     gain: f64,
+    /// The node's bag positions, `ws.idx[start..end]`.
+    start: u32,
+    end: u32,
+    /// The node's feature-draw stream.
+    seed: u64,
 }
 
 impl GNode {
@@ -457,7 +467,8 @@ impl GNode {
     }
 }
 
-/// A tree grown to its growth limits, in pre-order (root 0).
+/// A tree grown as far as some cuts needed it; parents before children
+/// (node ids in the order nodes were created, root 0).
 #[derive(Clone, Debug, Default)]
 pub struct Grown {
     nodes: Vec<GNode>,
@@ -512,20 +523,6 @@ pub struct Workspace {
     bins: Vec<(u32, Totals)>,
     sorted: Vec<(u32, u32)>,
     perm: Vec<usize>,
-    stack: Vec<Pending>,
-}
-
-/// A node waiting to be grown.
-#[derive(Clone, Copy)]
-struct Pending {
-    start: u32,
-    end: u32,
-    depth: u32,
-    parent: u32,
-    /// 0 = root, 1 = left child, 2 = right child.
-    side: u8,
-    seed: u64,
-    tot: Totals,
 }
 
 struct Split {
@@ -536,115 +533,213 @@ struct Split {
     left: Totals,
 }
 
-/// Grows one tree on `bag` with `seed` deciding every node's feature draws.
-pub fn grow(data: &Binned, bag: &Bag, params: &GrowParams, seed: u64, ws: &mut Workspace) -> Grown {
-    let mut nodes: Vec<GNode> = Vec::new();
-    let m = bag.points.len();
-    if m == 0 {
-        return Grown { nodes };
-    }
-    let d = data.n_features;
-    ws.idx.clear();
-    ws.idx.extend(0..m as u32);
-    ws.codes.clear();
-    for f in 0..d {
-        let col = &data.codes[f * data.n..(f + 1) * data.n];
-        ws.codes.extend(bag.points.iter().map(|&p| col[p as usize]));
-    }
-    ws.pos.clear();
-    ws.pos.extend_from_slice(&bag.pos);
-    ws.neg.clear();
-    ws.neg.extend_from_slice(&bag.neg);
-    ws.count.clear();
-    ws.count.extend_from_slice(&bag.count);
-    let root = Totals {
-        count: bag.count.iter().sum(),
-        pos: bag.pos.iter().sum(),
-        neg: bag.neg.iter().sum(),
-    };
-    ws.stack.clear();
-    ws.stack.push(Pending {
-        start: 0,
-        end: m as u32,
-        depth: 0,
-        parent: 0,
-        side: 0,
-        seed,
-        tot: root,
-    });
-    let min_split = params.min_samples_split.max(2 * params.min_samples_leaf).max(2);
-    while let Some(node) = ws.stack.pop() {
-        let tot = node.tot;
-        let id = nodes.len() as u32;
-        match node.side {
-            1 => nodes[node.parent as usize].left = id,
-            2 => nodes[node.parent as usize].right = id,
-            _ => {}
+/// A tree on one bag, grown on demand: a node's split is searched the
+/// first time a cut asks whether it is split. A node's split depends only
+/// on its rows and its stream, so the order in which cuts grow the tree
+/// changes nothing (docs in the module header).
+pub struct Growing<'a> {
+    data: &'a Binned,
+    params: GrowParams,
+    ws: &'a mut Workspace,
+    tree: Grown,
+}
+
+impl<'a> Growing<'a> {
+    /// The root of a tree on `bag`, with `seed` deciding every node's
+    /// feature draws; nothing searched yet.
+    pub fn new(data: &'a Binned, bag: &Bag, params: &GrowParams, seed: u64, ws: &'a mut Workspace) -> Self {
+        let m = bag.points.len();
+        let d = data.n_features;
+        ws.idx.clear();
+        ws.idx.extend(0..m as u32);
+        ws.codes.clear();
+        for f in 0..d {
+            let col = &data.codes[f * data.n..(f + 1) * data.n];
+            ws.codes.extend(bag.points.iter().map(|&p| col[p as usize]));
         }
-        nodes.push(GNode {
-            feature: LEAF,
-            bin: 0,
-            threshold: 0.0,
-            left: LEAF,
-            right: LEAF,
-            depth: node.depth,
-            count: tot.count,
-            pos: tot.pos,
-            neg: tot.neg,
-            gain: 0.0,
-        });
-        let pure = tot.pos <= 0.0 || tot.neg <= 0.0;
-        let (s, e) = (node.start as usize, node.end as usize);
-        // One point (all rows share their features) has no split on any
-        // feature: a leaf without searching.
-        if pure || e - s < 2 || tot.count < min_split || params.max_depth.is_some_and(|d| node.depth >= d) {
-            continue;
+        ws.pos.clear();
+        ws.pos.extend_from_slice(&bag.pos);
+        ws.neg.clear();
+        ws.neg.extend_from_slice(&bag.neg);
+        ws.count.clear();
+        ws.count.extend_from_slice(&bag.count);
+        let mut tree = Grown::default();
+        if m > 0 {
+            tree.nodes.push(GNode {
+                feature: LEAF,
+                searched: false,
+                bin: 0,
+                threshold: 0.0,
+                left: LEAF,
+                right: LEAF,
+                parent: 0,
+                side: 0,
+                depth: 0,
+                count: bag.count.iter().sum(),
+                pos: bag.pos.iter().sum(),
+                neg: bag.neg.iter().sum(),
+                gain: 0.0,
+                start: 0,
+                end: m as u32,
+                seed,
+            });
         }
-        let Some(split) = best_split(data, params, s, e, tot, node.seed, ws) else {
-            continue;
+        Growing {
+            data,
+            params: *params,
+            ws,
+            tree,
+        }
+    }
+
+    /// The tree as grown so far.
+    pub fn tree(&self) -> &Grown {
+        &self.tree
+    }
+
+    pub fn into_tree(self) -> Grown {
+        self.tree
+    }
+
+    /// Whether node `i` is split under `cut`, searching it if needed.
+    fn can_split(&mut self, i: usize, cut: &Cut) -> bool {
+        let g = &self.tree.nodes[i];
+        if cut.max_depth.is_some_and(|d| g.depth >= d) || g.count < cut.min_samples_split {
+            return false;
+        }
+        search(&mut self.tree, i, self.data, &self.params, self.ws);
+        self.tree.nodes[i].feature != LEAF
+    }
+
+    /// Which nodes stay split under `cut`, growing the tree where the cut
+    /// reaches nodes not searched yet: the nodes within `max_depth` and
+    /// `min_samples_split`, and with `max_leaf_nodes` the first
+    /// `max_leaf_nodes - 1` expansions of best-first growth (largest gain
+    /// first, ties to the node first in pre-order). `expanded` is sized to
+    /// the tree as grown when this returns.
+    pub fn cut_into(&mut self, cut: &Cut, expanded: &mut Vec<bool>, frontier: &mut Vec<usize>) {
+        expanded.clear();
+        frontier.clear();
+        if self.tree.nodes.is_empty() {
+            return;
+        }
+        let mark = |expanded: &mut Vec<bool>, n: usize, i: usize| {
+            if expanded.len() < n {
+                expanded.resize(n, false);
+            }
+            expanded[i] = true;
         };
-        // Partition the node's rows: bin <= split.bin to the left.
-        let col = &ws.codes[split.feature * m..(split.feature + 1) * m];
-        let (mut i, mut j) = (s, e);
-        while i < j {
-            if col[ws.idx[i] as usize] <= split.bin {
-                i += 1;
-            } else {
-                j -= 1;
-                ws.idx.swap(i, j);
+        match cut.max_leaf_nodes {
+            None => {
+                // Depth first; a node's children exist once it is split.
+                frontier.push(0);
+                while let Some(i) = frontier.pop() {
+                    if self.can_split(i, cut) {
+                        mark(expanded, self.tree.nodes.len(), i);
+                        let g = &self.tree.nodes[i];
+                        frontier.push(g.right as usize);
+                        frontier.push(g.left as usize);
+                    }
+                }
+            }
+            Some(max_leaves) => {
+                if self.can_split(0, cut) {
+                    frontier.push(0);
+                }
+                let mut leaves = 1;
+                while leaves < max_leaves.max(1) && !frontier.is_empty() {
+                    let tree = &self.tree;
+                    let mut best = 0;
+                    for k in 1..frontier.len() {
+                        let (a, b) = (&tree.nodes[frontier[k]], &tree.nodes[frontier[best]]);
+                        if a.gain > b.gain || (a.gain == b.gain && tree.preorder_before(frontier[k], frontier[best])) {
+                            best = k;
+                        }
+                    }
+                    let i = frontier.swap_remove(best);
+                    mark(expanded, self.tree.nodes.len(), i);
+                    leaves += 1;
+                    let g = self.tree.nodes[i];
+                    for c in [g.left as usize, g.right as usize] {
+                        if self.can_split(c, cut) {
+                            frontier.push(c);
+                        }
+                    }
+                }
             }
         }
-        let g = &mut nodes[id as usize];
-        g.feature = split.feature as u32;
-        g.bin = split.bin;
-        g.threshold = split.threshold;
-        g.gain = child_cost(params.criterion, tot) - split.cost;
-        let right = Totals {
-            count: tot.count - split.left.count,
-            pos: tot.pos - split.left.pos,
-            neg: tot.neg - split.left.neg,
-        };
-        // Right pushed first so the left subtree comes first in pre-order.
-        ws.stack.push(Pending {
-            start: i as u32,
-            end: node.end,
-            depth: node.depth + 1,
-            parent: id,
-            side: 2,
-            seed: derive(node.seed, 2),
-            tot: right,
-        });
-        ws.stack.push(Pending {
-            start: node.start,
-            end: i as u32,
-            depth: node.depth + 1,
-            parent: id,
-            side: 1,
-            seed: derive(node.seed, 1),
-            tot: split.left,
-        });
+        expanded.resize(self.tree.nodes.len(), false);
     }
-    Grown { nodes }
+}
+
+/// Searches node `i` of `tree` once: a split, with its two children
+/// created (not searched), or a leaf.
+fn search(tree: &mut Grown, i: usize, data: &Binned, params: &GrowParams, ws: &mut Workspace) {
+    let node = tree.nodes[i];
+    if node.searched {
+        return;
+    }
+    tree.nodes[i].searched = true;
+    let tot = Totals {
+        count: node.count,
+        pos: node.pos,
+        neg: node.neg,
+    };
+    let (s, e) = (node.start as usize, node.end as usize);
+    let min_split = (2 * params.min_samples_leaf).max(2);
+    // Pure, or one point (all rows share their features, so no feature
+    // splits it), or too few rows for two leaves: a leaf.
+    if tot.pos <= 0.0 || tot.neg <= 0.0 || e - s < 2 || tot.count < min_split {
+        return;
+    }
+    let Some(split) = best_split(data, params, s, e, tot, node.seed, ws) else {
+        return;
+    };
+    // Partition the node's rows: bin <= split.bin to the left.
+    let m = ws.pos.len();
+    let col = &ws.codes[split.feature * m..(split.feature + 1) * m];
+    let (mut a, mut b) = (s, e);
+    while a < b {
+        if col[ws.idx[a] as usize] <= split.bin {
+            a += 1;
+        } else {
+            b -= 1;
+            ws.idx.swap(a, b);
+        }
+    }
+    let right = Totals {
+        count: tot.count - split.left.count,
+        pos: tot.pos - split.left.pos,
+        neg: tot.neg - split.left.neg,
+    };
+    let id = tree.nodes.len() as u32;
+    let child = |side: u8, t: Totals, start: usize, end: usize| GNode {
+        feature: LEAF,
+        searched: false,
+        bin: 0,
+        threshold: 0.0,
+        left: LEAF,
+        right: LEAF,
+        parent: i as u32,
+        side,
+        depth: node.depth + 1,
+        count: t.count,
+        pos: t.pos,
+        neg: t.neg,
+        gain: 0.0,
+        start: start as u32,
+        end: end as u32,
+        seed: derive(node.seed, u64::from(side)),
+    };
+    tree.nodes.push(child(1, split.left, s, a));
+    tree.nodes.push(child(2, right, a, e));
+    let g = &mut tree.nodes[i];
+    g.feature = split.feature as u32;
+    g.bin = split.bin;
+    g.threshold = split.threshold;
+    g.gain = child_cost(params.criterion, tot) - split.cost;
+    g.left = id;
+    g.right = id + 1;
 }
 
 fn best_split(
@@ -764,65 +859,33 @@ impl Grown {
         self.nodes.len()
     }
 
-    /// Which nodes stay split under `cut`: within `max_depth` and
-    /// `min_samples_split`, and with `max_leaf_nodes` the first
-    /// `max_leaf_nodes - 1` expansions of best-first growth (largest gain
-    /// first, ties to the node first in pre-order).
-    pub fn cut(&self, cut: &Cut) -> Vec<bool> {
-        let mut expanded = Vec::new();
-        self.cut_into(cut, &mut expanded, &mut Vec::new());
-        expanded
-    }
-
-    fn cut_into(&self, cut: &Cut, expanded: &mut Vec<bool>, frontier: &mut Vec<usize>) {
-        let n = self.nodes.len();
-        expanded.clear();
-        expanded.resize(n, false);
-        if n == 0 {
-            return;
+    /// Whether node `a` comes before node `b` in pre-order (left subtree
+    /// first): an ancestor first, else the side taken where their paths
+    /// part.
+    fn preorder_before(&self, mut a: usize, mut b: usize) -> bool {
+        if a == b {
+            return false;
         }
-        let can = |i: usize| {
-            let g = &self.nodes[i];
-            g.feature != LEAF && cut.max_depth.is_none_or(|d| g.depth < d) && g.count >= cut.min_samples_split
-        };
-        match cut.max_leaf_nodes {
-            None => {
-                // Pre-order: a parent comes before its children, so one pass
-                // marks every split node reachable through split nodes.
-                expanded[0] = can(0);
-                for i in 0..n {
-                    if expanded[i] {
-                        for c in [self.nodes[i].left as usize, self.nodes[i].right as usize] {
-                            expanded[c] = can(c);
-                        }
-                    }
-                }
+        let depth = |i: usize| self.nodes[i].depth;
+        while depth(a) > depth(b) {
+            let up = self.nodes[a].parent as usize;
+            if up == b {
+                return false;
             }
-            Some(max_leaves) => {
-                frontier.clear();
-                if can(0) {
-                    frontier.push(0);
-                }
-                let mut leaves = 1;
-                while leaves < max_leaves.max(1) && !frontier.is_empty() {
-                    let mut best = 0;
-                    for k in 1..frontier.len() {
-                        let (a, b) = (&self.nodes[frontier[k]], &self.nodes[frontier[best]]);
-                        if a.gain > b.gain || (a.gain == b.gain && frontier[k] < frontier[best]) {
-                            best = k;
-                        }
-                    }
-                    let i = frontier.swap_remove(best);
-                    expanded[i] = true;
-                    leaves += 1;
-                    for c in [self.nodes[i].left as usize, self.nodes[i].right as usize] {
-                        if can(c) {
-                            frontier.push(c);
-                        }
-                    }
-                }
-            }
+            a = up;
         }
+        while depth(b) > depth(a) {
+            let up = self.nodes[b].parent as usize;
+            if up == a {
+                return true;
+            }
+            b = up;
+        }
+        while self.nodes[a].parent != self.nodes[b].parent {
+            a = self.nodes[a].parent as usize;
+            b = self.nodes[b].parent as usize;
+        }
+        self.nodes[a].side < self.nodes[b].side
     }
 
     /// Per node, the value a row reaching it gets under `expanded`: its own
@@ -918,8 +981,6 @@ fn grow_params(p: &TreeParams, max_features: usize) -> GrowParams {
         criterion: p.criterion,
         min_samples_leaf: p.min_samples_leaf as u32,
         max_features,
-        min_samples_split: p.min_samples_split as u32,
-        max_depth: p.max_depth.map(|d| d as u32),
     }
 }
 
@@ -941,6 +1002,7 @@ pub fn fit(
     let gp = grow_params(params, max_features.count(data.n_features));
     let cut = cut_of(params);
     let (mut bag, mut ws) = (Bag::default(), Workspace::default());
+    let (mut expanded, mut frontier) = (Vec::new(), Vec::new());
     let mut trees = Vec::with_capacity(params.n_estimators);
     for t in 0..params.n_estimators {
         let tree_seed = derive(seed, t as u64);
@@ -949,11 +1011,12 @@ pub fn fit(
         } else {
             boot.all(data, &mut bag);
         }
-        let grown = grow(data, &bag, &gp, derive(tree_seed, 1), &mut ws);
-        if grown.nodes.is_empty() {
+        let mut growing = Growing::new(data, &bag, &gp, derive(tree_seed, 1), &mut ws);
+        growing.cut_into(&cut, &mut expanded, &mut frontier);
+        if growing.tree().nodes.is_empty() {
             continue;
         }
-        trees.push(grown.to_tree(&grown.cut(&cut)));
+        trees.push(growing.tree().to_tree(&expanded));
     }
     Forest { trees }
 }
@@ -964,8 +1027,9 @@ pub fn fit(
 /// configuration `P(blind spot)` of every input row (the caller scores the
 /// rows it wants). Tree `t` of fold `f` uses the bootstrap of
 /// `derive(derive(seed, f), t)` whatever the configuration, and one tree is
-/// grown per (criterion, min_samples_leaf) group and cut back for each
-/// configuration of the group (see the module docs).
+/// grown per (criterion, min_samples_leaf) group, as far as the group's
+/// configurations reach, and cut back for each of them (see the module
+/// docs).
 pub fn cv_probabilities(
     data: &Binned,
     train: &[u32],
@@ -980,46 +1044,14 @@ pub fn cv_probabilities(
         return vec![vec![0.0; scored.len()]; configs.len()];
     }
     // Groups: configurations that share criterion and min_samples_leaf.
-    let mut groups: Vec<(Criterion, usize, Vec<usize>)> = Vec::new();
+    let mut groups: Vec<(GrowParams, Vec<usize>)> = Vec::new();
     for (c, p) in configs.iter().enumerate() {
-        match groups
-            .iter_mut()
-            .find(|g| g.0 == p.criterion && g.1 == p.min_samples_leaf)
-        {
-            Some(g) => g.2.push(c),
-            None => groups.push((p.criterion, p.min_samples_leaf, vec![c])),
+        let gp = grow_params(p, mtry);
+        match groups.iter_mut().find(|g| g.0 == gp) {
+            Some(g) => g.1.push(c),
+            None => groups.push((gp, vec![c])),
         }
     }
-    let group_params: Vec<(GrowParams, usize)> = groups
-        .iter()
-        .map(|(criterion, msl, members)| {
-            let loosest_split = members
-                .iter()
-                .map(|&c| configs[c].min_samples_split)
-                .min()
-                .unwrap_or(2);
-            let deepest = if members.iter().any(|&c| configs[c].max_depth.is_none()) {
-                None
-            } else {
-                members.iter().filter_map(|&c| configs[c].max_depth).max()
-            };
-            let trees = members
-                .iter()
-                .map(|&c| configs[c].n_estimators)
-                .max()
-                .unwrap_or(0);
-            (
-                GrowParams {
-                    criterion: *criterion,
-                    min_samples_leaf: *msl as u32,
-                    max_features: mtry,
-                    min_samples_split: loosest_split as u32,
-                    max_depth: deepest.map(|d| d as u32),
-                },
-                trees,
-            )
-        })
-        .collect();
     let cuts: Vec<Cut> = configs.iter().map(cut_of).collect();
     // Scored rows with equal features share a prediction: predict each
     // point once.
@@ -1027,28 +1059,33 @@ pub fn cv_probabilities(
     distinct.sort_unstable();
     distinct.dedup();
     let mut sums = vec![vec![0.0; distinct.len()]; configs.len()];
-    let max_trees = group_params.iter().map(|g| g.1).max().unwrap_or(0);
+    let max_trees = configs.iter().map(|c| c.n_estimators).max().unwrap_or(0);
     let (mut bag, mut ws) = (Bag::default(), Workspace::default());
-    let (mut leaf, mut values, mut expanded, mut frontier) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut leaf, mut values, mut frontier) = (Vec::new(), Vec::new(), Vec::new());
+    let mut expanded: Vec<Vec<bool>> = vec![Vec::new(); configs.len()];
     for t in 0..max_trees {
         let tree_seed = derive(seed, t as u64);
         boot.draw(data, derive(tree_seed, 0), &mut bag);
-        for ((_, _, members), (gp, n_trees)) in groups.iter().zip(&group_params) {
-            if t >= *n_trees {
+        for (gp, members) in &groups {
+            let members = || members.iter().copied().filter(|&c| t < configs[c].n_estimators);
+            if members().next().is_none() {
                 continue;
             }
-            let grown = grow(data, &bag, gp, derive(tree_seed, 1), &mut ws);
-            if grown.nodes.is_empty() {
+            let mut growing = Growing::new(data, &bag, gp, derive(tree_seed, 1), &mut ws);
+            if growing.tree().nodes.is_empty() {
                 continue;
             }
+            // Grow as far as every member's cut reaches, then read each
+            // member's values off the tree.
+            for c in members() {
+                growing.cut_into(&cuts[c], &mut expanded[c], &mut frontier);
+            }
+            let tree = growing.tree();
             leaf.clear();
-            leaf.extend(distinct.iter().map(|&p| grown.leaf_of(data, p)));
-            for &c in members {
-                if t >= configs[c].n_estimators {
-                    continue;
-                }
-                grown.cut_into(&cuts[c], &mut expanded, &mut frontier);
-                grown.cut_values(&expanded, &mut values);
+            leaf.extend(distinct.iter().map(|&p| tree.leaf_of(data, p)));
+            for c in members() {
+                expanded[c].resize(tree.nodes.len(), false);
+                tree.cut_values(&expanded[c], &mut values);
                 for (s, &l) in sums[c].iter_mut().zip(&leaf) {
                     *s += values[l];
                 }

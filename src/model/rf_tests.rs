@@ -208,13 +208,16 @@ fn grown_loose_and_cut_equals_grown_tight() {
     }
     let data = Binned::from_rows(&r).unwrap();
     let mult: Vec<u32> = r.y.iter().map(|&b| if b { 9 } else { 1 }).collect();
+    let (mut configs, mut forests) = (Vec::new(), Vec::new());
     for criterion in [Criterion::Gini, Criterion::Entropy] {
         for msl in [1, 5] {
+            // Best-first first: in the search below, they grow the group's
+            // tree out of pre-order before the unlimited one completes it.
             for (depth, mss, leaves) in [
-                (None, 2, None),
-                (Some(2), 2, None),
-                (Some(5), 10, Some(5)),
                 (None, 20, Some(10)),
+                (Some(5), 10, Some(5)),
+                (Some(2), 2, None),
+                (None, 2, None),
             ] {
                 let p = TreeParams {
                     criterion,
@@ -234,6 +237,7 @@ fn grown_loose_and_cut_equals_grown_tight() {
                 };
                 let mut boot = Bootstrap::new(&data, &data.pool_multiplicity(&mult));
                 let (mut bag, mut ws) = (Bag::default(), Workspace::default());
+                let (mut expanded, mut frontier) = (Vec::new(), Vec::new());
                 for (t, tight_tree) in tight.trees.iter().enumerate() {
                     let ts = derive(9, t as u64);
                     boot.draw(&data, derive(ts, 0), &mut bag);
@@ -241,23 +245,33 @@ fn grown_loose_and_cut_equals_grown_tight() {
                         criterion,
                         min_samples_leaf: msl as u32,
                         max_features: 1,
-                        min_samples_split: loose.min_samples_split as u32,
-                        max_depth: None,
                     };
-                    let grown = grow(&data, &bag, &gp, derive(ts, 1), &mut ws);
-                    let cut = grown.to_tree(&grown.cut(&cut_of(&p)));
+                    // Grown all the way first, then cut: no node is
+                    // searched by the tight cut.
+                    let mut growing = Growing::new(&data, &bag, &gp, derive(ts, 1), &mut ws);
+                    growing.cut_into(&cut_of(&loose), &mut expanded, &mut frontier);
+                    let n_loose = growing.tree().n_nodes();
+                    growing.cut_into(&cut_of(&p), &mut expanded, &mut frontier);
+                    assert_eq!(growing.tree().n_nodes(), n_loose);
+                    let cut = growing.tree().to_tree(&expanded);
                     assert_eq!(&cut, tight_tree, "{p:?} tree {t}");
                     if let Some(l) = leaves {
                         assert!(cut.n_leaves() <= l);
                     }
                 }
-                // And the search's probabilities are the forest's.
-                let scored: Vec<usize> = (0..r.len()).collect();
-                let probs = cv_probabilities(&data, &mult, &scored, &[p], MaxFeatures::Sqrt, 9);
-                for &i in &scored {
-                    assert!((probs[0][i] - tight.predict_proba(r.row(i))).abs() < 1e-12);
-                }
+                configs.push(p);
+                forests.push(tight);
             }
+        }
+    }
+    // And the search's probabilities are the forests': all configurations
+    // at once, so that each group's tree is grown by one member's cut
+    // (best-first ones included) and read by the others.
+    let scored: Vec<usize> = (0..r.len()).collect();
+    let probs = cv_probabilities(&data, &mult, &scored, &configs, MaxFeatures::Sqrt, 9);
+    for (c, forest) in forests.iter().enumerate() {
+        for &i in &scored {
+            assert!((probs[c][i] - forest.predict_proba(r.row(i))).abs() < 1e-12, "{:?}", configs[c]);
         }
     }
 }

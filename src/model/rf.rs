@@ -359,26 +359,29 @@ impl Bag {
 
 /// Draws bootstraps over pooled rows with multiplicities (copies).
 pub struct Bootstrap {
-    /// Pooled row of every copy.
-    copy_row: Vec<u32>,
+    /// The copies of pooled row `r` are `end[r - 1]..end[r]` (from 0 for
+    /// the first).
+    end: Vec<u32>,
+    /// Times each copy was drawn.
+    hits: Vec<u32>,
     times: Vec<u32>,
     distinct: Vec<u32>,
-    seen: Vec<u64>,
     slot: Vec<u32>,
 }
 
 impl Bootstrap {
     pub fn new(data: &Binned, pool_mult: &[u64]) -> Bootstrap {
-        let mut copy_row = Vec::with_capacity(pool_mult.iter().sum::<u64>() as usize);
-        for (p, &m) in pool_mult.iter().enumerate() {
-            copy_row.extend(std::iter::repeat_n(p as u32, m as usize));
+        let mut end = Vec::with_capacity(pool_mult.len());
+        let mut at = 0u64;
+        for &m in pool_mult {
+            at += m;
+            end.push(u32::try_from(at).expect("fewer than 2^32 copies"));
         }
-        let words = copy_row.len().div_ceil(64);
         Bootstrap {
-            copy_row,
+            end,
+            hits: vec![0; at as usize],
             times: vec![0; pool_mult.len()],
             distinct: vec![0; pool_mult.len()],
-            seen: vec![0; words],
             slot: vec![u32::MAX; data.n],
         }
     }
@@ -386,35 +389,35 @@ impl Bootstrap {
     /// `N` draws with replacement from the `N` copies, as scikit-learn's
     /// bootstrap; `seed` fixes them.
     pub fn draw(&mut self, data: &Binned, seed: u64, bag: &mut Bag) {
-        let n = self.copy_row.len() as u64;
-        self.times.iter_mut().for_each(|t| *t = 0);
-        self.distinct.iter_mut().for_each(|t| *t = 0);
-        self.seen.iter_mut().for_each(|t| *t = 0);
+        let n = self.hits.len() as u64;
+        self.hits.iter_mut().for_each(|t| *t = 0);
         let mut s = Stream::new(seed);
         for _ in 0..n {
-            let u = s.below(n) as usize;
-            let r = self.copy_row[u] as usize;
-            self.times[r] += 1;
-            let (word, bit) = (u / 64, 1u64 << (u % 64));
-            if self.seen[word] & bit == 0 {
-                self.seen[word] |= bit;
-                self.distinct[r] += 1;
-            }
+            self.hits[s.below(n) as usize] += 1;
+        }
+        // Per pooled row: times drawn, and distinct copies drawn.
+        let mut start = 0;
+        for (r, &end) in self.end.iter().enumerate() {
+            let copies = &self.hits[start..end as usize];
+            self.times[r] = copies.iter().sum();
+            self.distinct[r] = copies.iter().map(|&h| u32::from(h > 0)).sum();
+            start = end as usize;
         }
         bag.fill(data, &self.times, &self.distinct, &mut self.slot);
     }
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
     pub fn all(&mut self, data: &Binned, bag: &mut Bag) {
-        self.times.iter_mut().for_each(|t| *t = 0);
-        for &r in &self.copy_row {
-            self.times[r as usize] += 1;
+        let mut start = 0;
+        for (r, &end) in self.end.iter().enumerate() {
+            self.times[r] = end - start;
+            start = end;
         }
         bag.fill(data, &self.times, &self.times, &mut self.slot);
     }
 
     fn is_empty(&self) -> bool {
-        self.copy_row.is_empty()
+        self.hits.is_empty()
     }
 }
 
@@ -433,17 +436,19 @@ pub struct GrowParams {
 }
 
 /// One node of a tree being grown, with what cutting and best-first need.
+/// (What routing a point reads comes first, in one cache line.)
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct GNode {
     /// Split feature, [`LEAF`] for a leaf or a node not searched yet.
     feature: u32,
-    /// Whether the split search ran on the node.
-    searched: bool,
     /// Rows with a bin `<= bin` go left (`x < threshold`).
     bin: u32,
-    threshold: f64,
     left: u32,
     right: u32,
+    /// Whether the split search ran on the node.
+    searched: bool,
+    threshold: f64,
     parent: u32,
     /// 0 = root, 1 = left child, 2 = right child.
     side: u8,
@@ -454,9 +459,12 @@ struct GNode {
     neg: f64,
     /// Weighted impurity decrease of the split (0 for a leaf).
     gain: f64,
-    /// The node's bag positions, `ws.idx[start..end]`.
+    /// The node's bag positions, `ws.idx[start..end]`, and routed points,
+    /// `ws.ridx[rstart..rend]`.
     start: u32,
     end: u32,
+    rstart: u32,
+    rend: u32,
     /// The node's feature-draw stream.
     seed: u64,
 }
@@ -523,6 +531,8 @@ pub struct Workspace {
     bins: Vec<(u32, Totals)>,
     sorted: Vec<(u32, u32)>,
     perm: Vec<usize>,
+    /// Routed points, permuted like `idx`.
+    ridx: Vec<u32>,
 }
 
 struct Split {
@@ -541,15 +551,30 @@ pub struct Growing<'a> {
     data: &'a Binned,
     params: GrowParams,
     ws: &'a mut Workspace,
+    /// Feature-major bins of the points routed down the tree as it grows.
+    routed: &'a [u32],
     tree: Grown,
 }
 
 impl<'a> Growing<'a> {
     /// The root of a tree on `bag`, with `seed` deciding every node's
-    /// feature draws; nothing searched yet.
-    pub fn new(data: &'a Binned, bag: &Bag, params: &GrowParams, seed: u64, ws: &'a mut Workspace) -> Self {
+    /// feature draws; nothing searched yet. `routed` holds the bins of
+    /// points (not trained on) that every split sends down the tree,
+    /// feature-major (`routed[f * n + k]` for point `k` of `n`), so that
+    /// [`Growing::routed_leaves`] tells where each ends.
+    pub fn new(
+        data: &'a Binned,
+        bag: &Bag,
+        params: &GrowParams,
+        seed: u64,
+        ws: &'a mut Workspace,
+        routed: &'a [u32],
+    ) -> Self {
         let m = bag.points.len();
         let d = data.n_features;
+        let n_routed = routed.len() / d;
+        ws.ridx.clear();
+        ws.ridx.extend(0..n_routed as u32);
         ws.idx.clear();
         ws.idx.extend(0..m as u32);
         ws.codes.clear();
@@ -581,6 +606,8 @@ impl<'a> Growing<'a> {
                 gain: 0.0,
                 start: 0,
                 end: m as u32,
+                rstart: 0,
+                rend: n_routed as u32,
                 seed,
             });
         }
@@ -588,8 +615,19 @@ impl<'a> Growing<'a> {
             data,
             params: *params,
             ws,
+            routed,
             tree,
         }
+    }
+
+    /// Per node not split (yet), the routed points that end there.
+    pub fn routed_leaves(&self) -> impl Iterator<Item = (usize, &[u32])> {
+        self.tree
+            .nodes
+            .iter()
+            .enumerate()
+            .filter(|(_, g)| g.feature == LEAF)
+            .map(|(i, g)| (i, &self.ws.ridx[g.rstart as usize..g.rend as usize]))
     }
 
     /// The tree as grown so far.
@@ -607,7 +645,7 @@ impl<'a> Growing<'a> {
         if cut.max_depth.is_some_and(|d| g.depth >= d) || g.count < cut.min_samples_split {
             return false;
         }
-        search(&mut self.tree, i, self.data, &self.params, self.ws);
+        search(&mut self.tree, i, self.data, &self.params, self.ws, self.routed);
         self.tree.nodes[i].feature != LEAF
     }
 
@@ -674,7 +712,7 @@ impl<'a> Growing<'a> {
 
 /// Searches node `i` of `tree` once: a split, with its two children
 /// created (not searched), or a leaf.
-fn search(tree: &mut Grown, i: usize, data: &Binned, params: &GrowParams, ws: &mut Workspace) {
+fn search(tree: &mut Grown, i: usize, data: &Binned, params: &GrowParams, ws: &mut Workspace, routed: &[u32]) {
     let node = tree.nodes[i];
     if node.searched {
         return;
@@ -707,13 +745,26 @@ fn search(tree: &mut Grown, i: usize, data: &Binned, params: &GrowParams, ws: &m
             ws.idx.swap(a, b);
         }
     }
+    // And the routed points, by the same rule.
+    let (rs, re) = (node.rstart as usize, node.rend as usize);
+    let n_routed = ws.ridx.len();
+    let rcol = &routed[split.feature * n_routed..(split.feature + 1) * n_routed];
+    let (mut ra, mut rb) = (rs, re);
+    while ra < rb {
+        if rcol[ws.ridx[ra] as usize] <= split.bin {
+            ra += 1;
+        } else {
+            rb -= 1;
+            ws.ridx.swap(ra, rb);
+        }
+    }
     let right = Totals {
         count: tot.count - split.left.count,
         pos: tot.pos - split.left.pos,
         neg: tot.neg - split.left.neg,
     };
     let id = tree.nodes.len() as u32;
-    let child = |side: u8, t: Totals, start: usize, end: usize| GNode {
+    let child = |side: u8, t: Totals, (start, end): (usize, usize), (rstart, rend): (usize, usize)| GNode {
         feature: LEAF,
         searched: false,
         bin: 0,
@@ -729,10 +780,12 @@ fn search(tree: &mut Grown, i: usize, data: &Binned, params: &GrowParams, ws: &m
         gain: 0.0,
         start: start as u32,
         end: end as u32,
+        rstart: rstart as u32,
+        rend: rend as u32,
         seed: derive(node.seed, u64::from(side)),
     };
-    tree.nodes.push(child(1, split.left, s, a));
-    tree.nodes.push(child(2, right, a, e));
+    tree.nodes.push(child(1, split.left, (s, a), (rs, ra)));
+    tree.nodes.push(child(2, right, (a, e), (ra, re)));
     let g = &mut tree.nodes[i];
     g.feature = split.feature as u32;
     g.bin = split.bin;
@@ -915,22 +968,6 @@ impl Grown {
         }
     }
 
-    /// The leaf of the full tree that point `p` reaches.
-    pub fn leaf_of(&self, data: &Binned, p: usize) -> usize {
-        let mut i = 0;
-        loop {
-            let g = &self.nodes[i];
-            if g.feature == LEAF {
-                return i;
-            }
-            i = if data.code(g.feature as usize, p) <= g.bin {
-                g.left as usize
-            } else {
-                g.right as usize
-            };
-        }
-    }
-
     /// The node table of the tree cut to `expanded`, in pre-order.
     pub fn to_tree(&self, expanded: &[bool]) -> Tree {
         let mut nodes = Vec::new();
@@ -1011,7 +1048,7 @@ pub fn fit(
         } else {
             boot.all(data, &mut bag);
         }
-        let mut growing = Growing::new(data, &bag, &gp, derive(tree_seed, 1), &mut ws);
+        let mut growing = Growing::new(data, &bag, &gp, derive(tree_seed, 1), &mut ws, &[]);
         growing.cut_into(&cut, &mut expanded, &mut frontier);
         if growing.tree().nodes.is_empty() {
             continue;
@@ -1058,10 +1095,14 @@ pub fn cv_probabilities(
     let mut distinct: Vec<usize> = scored.iter().map(|&i| data.point_of(i)).collect();
     distinct.sort_unstable();
     distinct.dedup();
+    // Their bins, feature-major, routed down every tree as it grows.
+    let routed: Vec<u32> = (0..data.n_features)
+        .flat_map(|f| distinct.iter().map(move |&p| data.code(f, p)))
+        .collect();
     let mut sums = vec![vec![0.0; distinct.len()]; configs.len()];
     let max_trees = configs.iter().map(|c| c.n_estimators).max().unwrap_or(0);
     let (mut bag, mut ws) = (Bag::default(), Workspace::default());
-    let (mut leaf, mut values, mut frontier) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut values, mut frontier) = (Vec::new(), Vec::new());
     let mut expanded: Vec<Vec<bool>> = vec![Vec::new(); configs.len()];
     for t in 0..max_trees {
         let tree_seed = derive(seed, t as u64);
@@ -1071,7 +1112,7 @@ pub fn cv_probabilities(
             if members().next().is_none() {
                 continue;
             }
-            let mut growing = Growing::new(data, &bag, gp, derive(tree_seed, 1), &mut ws);
+            let mut growing = Growing::new(data, &bag, gp, derive(tree_seed, 1), &mut ws, &routed);
             if growing.tree().nodes.is_empty() {
                 continue;
             }
@@ -1080,14 +1121,14 @@ pub fn cv_probabilities(
             for c in members() {
                 growing.cut_into(&cuts[c], &mut expanded[c], &mut frontier);
             }
-            let tree = growing.tree();
-            leaf.clear();
-            leaf.extend(distinct.iter().map(|&p| tree.leaf_of(data, p)));
             for c in members() {
-                expanded[c].resize(tree.nodes.len(), false);
-                tree.cut_values(&expanded[c], &mut values);
-                for (s, &l) in sums[c].iter_mut().zip(&leaf) {
-                    *s += values[l];
+                expanded[c].resize(growing.tree().nodes.len(), false);
+                growing.tree().cut_values(&expanded[c], &mut values);
+                for (node, points) in growing.routed_leaves() {
+                    let v = values[node];
+                    for &k in points {
+                        sums[c][k as usize] += v;
+                    }
                 }
             }
         }

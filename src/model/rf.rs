@@ -43,8 +43,12 @@
 //! search ([`cv_probabilities`]) uses this: per fold and tree index there
 //! is one bootstrap, shared by all configurations; per (criterion,
 //! min_samples_leaf) group one tree is grown on it, as far as the group's
-//! cuts reach, and each
-//! configuration of the group reads its predictions off that tree.
+//! cuts reach, and each configuration of the group reads its predictions
+//! off that tree. The groups' trees on one bag start from the same root
+//! with the same streams, so they hold the same nodes until their splits
+//! differ: a node's row set, its per-feature bins and its partition are
+//! computed once per bag ([`Bagged`]) and shared. A row set keeps its rows
+//! in ascending order, so its sums do not depend on which tree made it.
 
 use std::fmt;
 
@@ -459,12 +463,8 @@ struct GNode {
     neg: f64,
     /// Weighted impurity decrease of the split (0 for a leaf).
     gain: f64,
-    /// The node's bag positions, `ws.idx[start..end]`, and routed points,
-    /// `ws.ridx[rstart..rend]`.
-    start: u32,
-    end: u32,
-    rstart: u32,
-    rend: u32,
+    /// The node's row set ([`Range`]).
+    range: u32,
     /// The node's feature-draw stream.
     seed: u64,
 }
@@ -519,20 +519,50 @@ fn child_cost(c: Criterion, t: Totals) -> f64 {
 /// Scratch space reused by every tree of a cell.
 #[derive(Default)]
 pub struct Workspace {
-    /// Bag positions, permuted so that every node's rows are contiguous.
-    idx: Vec<u32>,
     /// Bag-local copies of what the split search reads, feature-major
     /// codes and per-row class weights, so that it never leaves L1/L2.
     codes: Vec<u32>,
     pos: Vec<f64>,
     neg: Vec<f64>,
     count: Vec<u32>,
+    /// Row sets of the nodes searched on this bag, by any tree: bag
+    /// positions `idx[start..end]` and routed points `ridx[rstart..rend]`,
+    /// each in ascending order (children are written, stably, after their
+    /// parent), so a row set's sums do not depend on which tree made it.
+    idx: Vec<u32>,
+    ridx: Vec<u32>,
+    ranges: Vec<Range>,
+    /// Per range and feature, its nonempty bins in `bin_store` (offset,
+    /// length; offset `u32::MAX` = not computed yet).
+    range_bins: Vec<(u32, u32)>,
+    bin_store: Vec<(u32, Totals)>,
+    /// The splits of ranges taken so far, as lists through `next`.
+    memo: Vec<SplitMemo>,
     hist: Vec<Totals>,
-    bins: Vec<(u32, Totals)>,
     sorted: Vec<(u32, u32)>,
     perm: Vec<usize>,
-    /// Routed points, permuted like `idx`.
-    ridx: Vec<u32>,
+    spill: Vec<u32>,
+}
+
+/// A set of rows some node holds.
+#[derive(Clone, Copy)]
+struct Range {
+    start: u32,
+    end: u32,
+    rstart: u32,
+    rend: u32,
+    /// First of the range's splits in `memo`, `u32::MAX` for none.
+    splits: u32,
+}
+
+/// A split taken of a range, and the ranges of its two sides.
+#[derive(Clone, Copy)]
+struct SplitMemo {
+    feature: u32,
+    bin: u32,
+    left: u32,
+    right: u32,
+    next: u32,
 }
 
 struct Split {
@@ -543,40 +573,29 @@ struct Split {
     left: Totals,
 }
 
-/// A tree on one bag, grown on demand: a node's split is searched the
-/// first time a cut asks whether it is split. A node's split depends only
-/// on its rows and its stream, so the order in which cuts grow the tree
-/// changes nothing (docs in the module header).
-pub struct Growing<'a> {
+/// One bag, and the node row sets its trees have searched. The trees of
+/// all (criterion, min_samples_leaf) groups grown on one bag start from
+/// the same root with the same streams, so until their splits differ they
+/// hold the same nodes: a node's per-feature bins and its partition are
+/// computed once, by whichever tree reaches it first, and reused by the
+/// others.
+pub struct Bagged<'a> {
     data: &'a Binned,
-    params: GrowParams,
     ws: &'a mut Workspace,
-    /// Feature-major bins of the points routed down the tree as it grows.
+    /// Feature-major bins of the points routed down the trees as they grow.
     routed: &'a [u32],
-    tree: Grown,
+    root: Totals,
 }
 
-impl<'a> Growing<'a> {
-    /// The root of a tree on `bag`, with `seed` deciding every node's
-    /// feature draws; nothing searched yet. `routed` holds the bins of
-    /// points (not trained on) that every split sends down the tree,
-    /// feature-major (`routed[f * n + k]` for point `k` of `n`), so that
-    /// [`Growing::routed_leaves`] tells where each ends.
-    pub fn new(
-        data: &'a Binned,
-        bag: &Bag,
-        params: &GrowParams,
-        seed: u64,
-        ws: &'a mut Workspace,
-        routed: &'a [u32],
-    ) -> Self {
+impl<'a> Bagged<'a> {
+    /// `routed` holds the bins of points (not trained on) that every split
+    /// sends down the trees, feature-major (`routed[f * n + k]` for point
+    /// `k` of `n`), so that [`Growing::routed_leaves`] tells where each
+    /// ends.
+    pub fn new(data: &'a Binned, bag: &Bag, ws: &'a mut Workspace, routed: &'a [u32]) -> Self {
         let m = bag.points.len();
         let d = data.n_features;
         let n_routed = routed.len() / d;
-        ws.ridx.clear();
-        ws.ridx.extend(0..n_routed as u32);
-        ws.idx.clear();
-        ws.idx.extend(0..m as u32);
         ws.codes.clear();
         for f in 0..d {
             let col = &data.codes[f * data.n..(f + 1) * data.n];
@@ -588,55 +607,210 @@ impl<'a> Growing<'a> {
         ws.neg.extend_from_slice(&bag.neg);
         ws.count.clear();
         ws.count.extend_from_slice(&bag.count);
+        ws.idx.clear();
+        ws.idx.extend(0..m as u32);
+        ws.ridx.clear();
+        ws.ridx.extend(0..n_routed as u32);
+        ws.ranges.clear();
+        ws.range_bins.clear();
+        ws.bin_store.clear();
+        ws.memo.clear();
+        ws.ranges.push(Range {
+            start: 0,
+            end: m as u32,
+            rstart: 0,
+            rend: n_routed as u32,
+            splits: u32::MAX,
+        });
+        ws.range_bins.resize(d, (u32::MAX, 0));
+        let root = Totals {
+            count: bag.count.iter().sum(),
+            pos: bag.pos.iter().sum(),
+            neg: bag.neg.iter().sum(),
+        };
+        Bagged { data, ws, routed, root }
+    }
+
+    /// A tree of this bag, with `seed` deciding every node's feature draws;
+    /// nothing searched yet.
+    pub fn tree(&mut self, params: &GrowParams, seed: u64) -> Growing<'_, 'a> {
         let mut tree = Grown::default();
-        if m > 0 {
-            tree.nodes.push(GNode {
-                feature: LEAF,
-                searched: false,
-                bin: 0,
-                threshold: 0.0,
-                left: LEAF,
-                right: LEAF,
-                parent: 0,
-                side: 0,
-                depth: 0,
-                count: bag.count.iter().sum(),
-                pos: bag.pos.iter().sum(),
-                neg: bag.neg.iter().sum(),
-                gain: 0.0,
-                start: 0,
-                end: m as u32,
-                rstart: 0,
-                rend: n_routed as u32,
-                seed,
-            });
+        if self.ws.idx.is_empty() {
+            return Growing {
+                bagged: self,
+                params: *params,
+                tree,
+            };
         }
+        tree.nodes.push(GNode {
+            feature: LEAF,
+            bin: 0,
+            left: LEAF,
+            right: LEAF,
+            searched: false,
+            threshold: 0.0,
+            parent: 0,
+            side: 0,
+            depth: 0,
+            count: self.root.count,
+            pos: self.root.pos,
+            neg: self.root.neg,
+            gain: 0.0,
+            range: 0,
+            seed,
+        });
         Growing {
-            data,
+            bagged: self,
             params: *params,
-            ws,
-            routed,
             tree,
         }
     }
 
-    /// Per node not split (yet), the routed points that end there.
-    pub fn routed_leaves(&self) -> impl Iterator<Item = (usize, &[u32])> {
-        self.tree
-            .nodes
-            .iter()
-            .enumerate()
-            .filter(|(_, g)| g.feature == LEAF)
-            .map(|(i, g)| (i, &self.ws.ridx[g.rstart as usize..g.rend as usize]))
+    /// The nonempty bins of feature `f` in range `r`, ascending: their place
+    /// in `ws.bin_store`, computed the first time they are asked for.
+    fn bins(&mut self, r: usize, f: usize) -> (usize, usize) {
+        let d = self.data.n_features;
+        let (at, len) = self.ws.range_bins[r * d + f];
+        if at != u32::MAX {
+            return (at as usize, len as usize);
+        }
+        let ws = &mut *self.ws;
+        let at = ws.bin_store.len();
+        let Range { start, end, .. } = ws.ranges[r];
+        let (s, e) = (start as usize, end as usize);
+        let n_bins = self.data.values[f].len();
+        let m = ws.pos.len();
+        let col = &ws.codes[f * m..(f + 1) * m];
+        if n_bins <= 2 * (e - s) {
+            ws.hist.clear();
+            ws.hist.resize(n_bins, Totals::default());
+            for &k in &ws.idx[s..e] {
+                let k = k as usize;
+                let h = &mut ws.hist[col[k] as usize];
+                h.count += ws.count[k];
+                h.pos += ws.pos[k];
+                h.neg += ws.neg[k];
+            }
+            for (c, t) in ws.hist.iter().enumerate() {
+                if t.count > 0 {
+                    ws.bin_store.push((c as u32, *t));
+                }
+            }
+        } else {
+            // More bins than half the rows (small nodes, or features with
+            // many values): sort the rows by bin (and by position, so each
+            // bin sums its rows in the same order as the histogram does).
+            ws.sorted.clear();
+            ws.sorted.extend(ws.idx[s..e].iter().map(|&k| (col[k as usize], k)));
+            ws.sorted.sort_unstable();
+            for &(c, k) in &ws.sorted {
+                let k = k as usize;
+                if ws.bin_store.len() == at || ws.bin_store.last().is_some_and(|b| b.0 != c) {
+                    ws.bin_store.push((c, Totals::default()));
+                }
+                let t = &mut ws.bin_store.last_mut().expect("pushed above").1;
+                t.count += ws.count[k];
+                t.pos += ws.pos[k];
+                t.neg += ws.neg[k];
+            }
+        }
+        let len = ws.bin_store.len() - at;
+        ws.range_bins[r * d + f] = (at as u32, len as u32);
+        (at, len)
     }
 
+    /// The ranges of the two sides of range `r` split at (`f`, `bin`),
+    /// written the first time that split is taken.
+    fn split(&mut self, r: usize, f: usize, bin: u32) -> (u32, u32) {
+        let ws = &mut *self.ws;
+        let mut s = ws.ranges[r].splits;
+        while s != u32::MAX {
+            let m = ws.memo[s as usize];
+            if m.feature as usize == f && m.bin == bin {
+                return (m.left, m.right);
+            }
+            s = m.next;
+        }
+        let Range {
+            start,
+            end,
+            rstart,
+            rend,
+            splits,
+        } = ws.ranges[r];
+        // Stable: each side keeps the ascending order of its parent.
+        let side = |idx: &mut Vec<u32>, spill: &mut Vec<u32>, col: &[u32], s: u32, e: u32| {
+            let first = idx.len() as u32;
+            spill.clear();
+            for i in s as usize..e as usize {
+                let k = idx[i];
+                if col[k as usize] <= bin {
+                    idx.push(k);
+                } else {
+                    spill.push(k);
+                }
+            }
+            let mid = idx.len() as u32;
+            idx.extend_from_slice(spill);
+            (first, mid, idx.len() as u32)
+        };
+        let m = ws.pos.len();
+        let (a, b, c) = side(&mut ws.idx, &mut ws.spill, &ws.codes[f * m..(f + 1) * m], start, end);
+        let n_routed = self.routed.len() / self.data.n_features;
+        let rcol = &self.routed[f * n_routed..(f + 1) * n_routed];
+        let (ra, rb, rc) = side(&mut ws.ridx, &mut ws.spill, rcol, rstart, rend);
+        let left = ws.ranges.len() as u32;
+        for (start, end, rstart, rend) in [(a, b, ra, rb), (b, c, rb, rc)] {
+            ws.ranges.push(Range {
+                start,
+                end,
+                rstart,
+                rend,
+                splits: u32::MAX,
+            });
+        }
+        let d = self.data.n_features;
+        ws.range_bins.resize(ws.ranges.len() * d, (u32::MAX, 0));
+        ws.memo.push(SplitMemo {
+            feature: f as u32,
+            bin,
+            left,
+            right: left + 1,
+            next: splits,
+        });
+        ws.ranges[r].splits = ws.memo.len() as u32 - 1;
+        (left, left + 1)
+    }
+}
+
+/// A tree on one bag, grown on demand: a node's split is searched the
+/// first time a cut asks whether it is split. A node's split depends only
+/// on its rows and its stream, so the order in which cuts grow the tree
+/// changes nothing (docs in the module header).
+pub struct Growing<'b, 'a> {
+    bagged: &'b mut Bagged<'a>,
+    params: GrowParams,
+    tree: Grown,
+}
+
+impl Growing<'_, '_> {
     /// The tree as grown so far.
     pub fn tree(&self) -> &Grown {
         &self.tree
     }
 
-    pub fn into_tree(self) -> Grown {
+    /// Per node not split (yet), the routed points that end there.
+    pub fn routed_leaves(&self) -> impl Iterator<Item = (usize, &[u32])> {
+        let ws = &*self.bagged.ws;
         self.tree
+            .nodes
+            .iter()
+            .enumerate()
+            .filter(|(_, g)| g.feature == LEAF)
+            .map(move |(i, g)| {
+                let r = ws.ranges[g.range as usize];
+                (i, &ws.ridx[r.rstart as usize..r.rend as usize])
+            })
     }
 
     /// Whether node `i` is split under `cut`, searching it if needed.
@@ -645,8 +819,133 @@ impl<'a> Growing<'a> {
         if cut.max_depth.is_some_and(|d| g.depth >= d) || g.count < cut.min_samples_split {
             return false;
         }
-        search(&mut self.tree, i, self.data, &self.params, self.ws, self.routed);
+        self.search(i);
         self.tree.nodes[i].feature != LEAF
+    }
+
+    /// Searches node `i` once: a split, with its two children created (not
+    /// searched), or a leaf.
+    fn search(&mut self, i: usize) {
+        let node = self.tree.nodes[i];
+        if node.searched {
+            return;
+        }
+        self.tree.nodes[i].searched = true;
+        let tot = Totals {
+            count: node.count,
+            pos: node.pos,
+            neg: node.neg,
+        };
+        let r = node.range as usize;
+        let range = self.bagged.ws.ranges[r];
+        let min_split = (2 * self.params.min_samples_leaf).max(2);
+        // Pure, or one point (all rows share their features, so no feature
+        // splits it), or too few rows for two leaves: a leaf.
+        if tot.pos <= 0.0 || tot.neg <= 0.0 || range.end - range.start < 2 || tot.count < min_split {
+            return;
+        }
+        let Some(split) = self.best_split(r, tot, node.seed) else {
+            return;
+        };
+        let (lr, rr) = self.bagged.split(r, split.feature, split.bin);
+        let right = Totals {
+            count: tot.count - split.left.count,
+            pos: tot.pos - split.left.pos,
+            neg: tot.neg - split.left.neg,
+        };
+        let id = self.tree.nodes.len() as u32;
+        let child = |side: u8, t: Totals, range: u32| GNode {
+            feature: LEAF,
+            bin: 0,
+            left: LEAF,
+            right: LEAF,
+            searched: false,
+            threshold: 0.0,
+            parent: i as u32,
+            side,
+            depth: node.depth + 1,
+            count: t.count,
+            pos: t.pos,
+            neg: t.neg,
+            gain: 0.0,
+            range,
+            seed: derive(node.seed, u64::from(side)),
+        };
+        self.tree.nodes.push(child(1, split.left, lr));
+        self.tree.nodes.push(child(2, right, rr));
+        let g = &mut self.tree.nodes[i];
+        g.feature = split.feature as u32;
+        g.bin = split.bin;
+        g.threshold = split.threshold;
+        g.gain = child_cost(self.params.criterion, tot) - split.cost;
+        g.left = id;
+        g.right = id + 1;
+    }
+
+    fn best_split(&mut self, r: usize, tot: Totals, node_seed: u64) -> Option<Split> {
+        let data = self.bagged.data;
+        let params = self.params;
+        let d = data.n_features;
+        let mut perm = std::mem::take(&mut self.bagged.ws.perm);
+        perm.clear();
+        perm.extend(0..d);
+        let mut rng = Stream::new(node_seed);
+        let mut best: Option<Split> = None;
+        let msl = params.min_samples_leaf.max(1);
+        for i in 0..d {
+            let j = i + rng.below((d - i) as u64) as usize;
+            perm.swap(i, j);
+            let f = perm[i];
+            let (at, len) = self.bagged.bins(r, f);
+            let bins = &self.bagged.ws.bin_store[at..at + len];
+            // Scan the thresholds between consecutive bins present in the node.
+            let mut left = Totals::default();
+            for k in 0..bins.len().saturating_sub(1) {
+                let b = bins[k].1;
+                left.count += b.count;
+                left.pos += b.pos;
+                left.neg += b.neg;
+                if left.count < msl {
+                    continue;
+                }
+                let right = Totals {
+                    count: tot.count - left.count,
+                    pos: tot.pos - left.pos,
+                    neg: tot.neg - left.neg,
+                };
+                if right.count < msl {
+                    break;
+                }
+                let cost = child_cost(params.criterion, left) + child_cost(params.criterion, right);
+                if best.as_ref().is_none_or(|b| cost < b.cost) {
+                    let v = &data.values[f];
+                    let (lo, hi) = (v[bins[k].0 as usize], v[bins[k + 1].0 as usize]);
+                    let mut threshold = 0.5 * (lo + hi);
+                    if threshold <= lo {
+                        // Adjacent floats: the midpoint rounded down onto `lo`.
+                        threshold = hi;
+                    }
+                    // Rows go left when `x < threshold`: in bins, when the
+                    // bin is at most the last one below the threshold. That
+                    // is the node's `lo` bin for the node's rows, and decides
+                    // the rows with values between `lo` and `hi` that the
+                    // node lacks.
+                    let bin = v.partition_point(|&u| u < threshold) as u32 - 1;
+                    best = Some(Split {
+                        feature: f,
+                        bin,
+                        threshold,
+                        cost,
+                        left,
+                    });
+                }
+            }
+            if i + 1 >= params.max_features && best.is_some() {
+                break;
+            }
+        }
+        self.bagged.ws.perm = perm;
+        best
     }
 
     /// Which nodes stay split under `cut`, growing the tree where the cut
@@ -707,203 +1006,6 @@ impl<'a> Growing<'a> {
             }
         }
         expanded.resize(self.tree.nodes.len(), false);
-    }
-}
-
-/// Searches node `i` of `tree` once: a split, with its two children
-/// created (not searched), or a leaf.
-fn search(tree: &mut Grown, i: usize, data: &Binned, params: &GrowParams, ws: &mut Workspace, routed: &[u32]) {
-    let node = tree.nodes[i];
-    if node.searched {
-        return;
-    }
-    tree.nodes[i].searched = true;
-    let tot = Totals {
-        count: node.count,
-        pos: node.pos,
-        neg: node.neg,
-    };
-    let (s, e) = (node.start as usize, node.end as usize);
-    let min_split = (2 * params.min_samples_leaf).max(2);
-    // Pure, or one point (all rows share their features, so no feature
-    // splits it), or too few rows for two leaves: a leaf.
-    if tot.pos <= 0.0 || tot.neg <= 0.0 || e - s < 2 || tot.count < min_split {
-        return;
-    }
-    let Some(split) = best_split(data, params, s, e, tot, node.seed, ws) else {
-        return;
-    };
-    // Partition the node's rows: bin <= split.bin to the left.
-    let m = ws.pos.len();
-    let col = &ws.codes[split.feature * m..(split.feature + 1) * m];
-    let (mut a, mut b) = (s, e);
-    while a < b {
-        if col[ws.idx[a] as usize] <= split.bin {
-            a += 1;
-        } else {
-            b -= 1;
-            ws.idx.swap(a, b);
-        }
-    }
-    // And the routed points, by the same rule.
-    let (rs, re) = (node.rstart as usize, node.rend as usize);
-    let n_routed = ws.ridx.len();
-    let rcol = &routed[split.feature * n_routed..(split.feature + 1) * n_routed];
-    let (mut ra, mut rb) = (rs, re);
-    while ra < rb {
-        if rcol[ws.ridx[ra] as usize] <= split.bin {
-            ra += 1;
-        } else {
-            rb -= 1;
-            ws.ridx.swap(ra, rb);
-        }
-    }
-    let right = Totals {
-        count: tot.count - split.left.count,
-        pos: tot.pos - split.left.pos,
-        neg: tot.neg - split.left.neg,
-    };
-    let id = tree.nodes.len() as u32;
-    let child = |side: u8, t: Totals, (start, end): (usize, usize), (rstart, rend): (usize, usize)| GNode {
-        feature: LEAF,
-        searched: false,
-        bin: 0,
-        threshold: 0.0,
-        left: LEAF,
-        right: LEAF,
-        parent: i as u32,
-        side,
-        depth: node.depth + 1,
-        count: t.count,
-        pos: t.pos,
-        neg: t.neg,
-        gain: 0.0,
-        start: start as u32,
-        end: end as u32,
-        rstart: rstart as u32,
-        rend: rend as u32,
-        seed: derive(node.seed, u64::from(side)),
-    };
-    tree.nodes.push(child(1, split.left, (s, a), (rs, ra)));
-    tree.nodes.push(child(2, right, (a, e), (ra, re)));
-    let g = &mut tree.nodes[i];
-    g.feature = split.feature as u32;
-    g.bin = split.bin;
-    g.threshold = split.threshold;
-    g.gain = child_cost(params.criterion, tot) - split.cost;
-    g.left = id;
-    g.right = id + 1;
-}
-
-fn best_split(
-    data: &Binned,
-    params: &GrowParams,
-    s: usize,
-    e: usize,
-    tot: Totals,
-    node_seed: u64,
-    ws: &mut Workspace,
-) -> Option<Split> {
-    let d = data.n_features;
-    ws.perm.clear();
-    ws.perm.extend(0..d);
-    let mut rng = Stream::new(node_seed);
-    let mut best: Option<Split> = None;
-    let msl = params.min_samples_leaf.max(1);
-    for i in 0..d {
-        let j = i + rng.below((d - i) as u64) as usize;
-        ws.perm.swap(i, j);
-        let f = ws.perm[i];
-        node_bins(data, f, s, e, ws);
-        // Scan the thresholds between consecutive bins present in the node.
-        let mut left = Totals::default();
-        for k in 0..ws.bins.len().saturating_sub(1) {
-            let b = ws.bins[k].1;
-            left.count += b.count;
-            left.pos += b.pos;
-            left.neg += b.neg;
-            if left.count < msl {
-                continue;
-            }
-            let right = Totals {
-                count: tot.count - left.count,
-                pos: tot.pos - left.pos,
-                neg: tot.neg - left.neg,
-            };
-            if right.count < msl {
-                break;
-            }
-            let cost = child_cost(params.criterion, left) + child_cost(params.criterion, right);
-            if best.as_ref().is_none_or(|b| cost < b.cost) {
-                let v = &data.values[f];
-                let (lo, hi) = (v[ws.bins[k].0 as usize], v[ws.bins[k + 1].0 as usize]);
-                let mut threshold = 0.5 * (lo + hi);
-                if threshold <= lo {
-                    // Adjacent floats: the midpoint rounded down onto `lo`.
-                    threshold = hi;
-                }
-                // Rows go left when `x < threshold`: in bins, when the bin
-                // is at most the last one below the threshold. That is the
-                // node's `lo` bin for the node's rows, and decides the rows
-                // with values between `lo` and `hi` that the node lacks.
-                let bin = v.partition_point(|&u| u < threshold) as u32 - 1;
-                best = Some(Split {
-                    feature: f,
-                    bin,
-                    threshold,
-                    cost,
-                    left,
-                });
-            }
-        }
-        if i + 1 >= params.max_features && best.is_some() {
-            break;
-        }
-    }
-    best
-}
-
-/// The node's nonempty bins of feature `f`, ascending, into `ws.bins`.
-fn node_bins(data: &Binned, f: usize, s: usize, e: usize, ws: &mut Workspace) {
-    ws.bins.clear();
-    let n_bins = data.values[f].len();
-    let m = ws.pos.len();
-    let col = &ws.codes[f * m..(f + 1) * m];
-    let len = e - s;
-    if n_bins <= 2 * len {
-        ws.hist.clear();
-        ws.hist.resize(n_bins, Totals::default());
-        for &k in &ws.idx[s..e] {
-            let k = k as usize;
-            let h = &mut ws.hist[col[k] as usize];
-            h.count += ws.count[k];
-            h.pos += ws.pos[k];
-            h.neg += ws.neg[k];
-        }
-        for (c, t) in ws.hist.iter().enumerate() {
-            if t.count > 0 {
-                ws.bins.push((c as u32, *t));
-            }
-        }
-    } else {
-        // More bins than half the rows (small nodes, or features with many
-        // values): sort the node's rows by bin (and by position, so each bin
-        // sums its rows in the same order as the histogram does).
-        ws.sorted.clear();
-        for (at, &k) in ws.idx[s..e].iter().enumerate() {
-            ws.sorted.push((col[k as usize], at as u32));
-        }
-        ws.sorted.sort_unstable();
-        for &(c, at) in &ws.sorted {
-            let k = ws.idx[s + at as usize] as usize;
-            if ws.bins.last().is_none_or(|b| b.0 != c) {
-                ws.bins.push((c, Totals::default()));
-            }
-            let t = &mut ws.bins.last_mut().expect("pushed above").1;
-            t.count += ws.count[k];
-            t.pos += ws.pos[k];
-            t.neg += ws.neg[k];
-        }
     }
 }
 
@@ -1048,7 +1150,8 @@ pub fn fit(
         } else {
             boot.all(data, &mut bag);
         }
-        let mut growing = Growing::new(data, &bag, &gp, derive(tree_seed, 1), &mut ws, &[]);
+        let mut bagged = Bagged::new(data, &bag, &mut ws, &[]);
+        let mut growing = bagged.tree(&gp, derive(tree_seed, 1));
         growing.cut_into(&cut, &mut expanded, &mut frontier);
         if growing.tree().nodes.is_empty() {
             continue;
@@ -1107,12 +1210,15 @@ pub fn cv_probabilities(
     for t in 0..max_trees {
         let tree_seed = derive(seed, t as u64);
         boot.draw(data, derive(tree_seed, 0), &mut bag);
+        // One bag for every group, and the same node streams: the groups'
+        // trees share the nodes they have in common.
+        let mut bagged = Bagged::new(data, &bag, &mut ws, &routed);
         for (gp, members) in &groups {
             let members = || members.iter().copied().filter(|&c| t < configs[c].n_estimators);
             if members().next().is_none() {
                 continue;
             }
-            let mut growing = Growing::new(data, &bag, gp, derive(tree_seed, 1), &mut ws, &routed);
+            let mut growing = bagged.tree(gp, derive(tree_seed, 1));
             if growing.tree().nodes.is_empty() {
                 continue;
             }

@@ -248,7 +248,8 @@ fn grown_loose_and_cut_equals_grown_tight() {
                     };
                     // Grown all the way first, then cut: no node is
                     // searched by the tight cut.
-                    let mut growing = Growing::new(&data, &bag, &gp, derive(ts, 1), &mut ws, &[]);
+                    let mut bagged = Bagged::new(&data, &bag, &mut ws, &[]);
+                    let mut growing = bagged.tree(&gp, derive(ts, 1));
                     growing.cut_into(&cut_of(&loose), &mut expanded, &mut frontier);
                     let n_loose = growing.tree().n_nodes();
                     growing.cut_into(&cut_of(&p), &mut expanded, &mut frontier);

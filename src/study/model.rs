@@ -308,7 +308,9 @@ impl Stage<StudyConfig> for Fit {
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
         // 3: the project's forest (scikit-learn semantics), `P >= 0.5` in CV.
-        3
+        // 4: a node's rows summed in ascending order (trees of one bag share
+        //    nodes), so float ties between splits may fall the other way.
+        4
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &KEYS
@@ -664,7 +666,8 @@ impl Stage<StudyConfig> for Calibrate {
         "Choose each model's threshold so the held-out predicted blind-spot rate matches the training prior"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: the calibration forest as the fit stage's v4 grows it.
+        2
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &KEYS

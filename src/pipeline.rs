@@ -152,6 +152,12 @@ pub trait Stage<C>: Send + Sync {
     fn uses_seed(&self) -> bool {
         true
     }
+    /// Whether the stage spreads one partition's work over all threads
+    /// itself. Such a stage's partitions run one after another, so that only
+    /// one partition's data is in memory at a time; the others' run at once.
+    fn parallel_inside(&self) -> bool {
+        false
+    }
     /// Computes the partition's outputs: one frame per `writes()` table, and
     /// any other files (a report, figures) for the partition's folder.
     fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs>;
@@ -646,13 +652,15 @@ impl<C: PipelineConfig> Session<'_, C> {
         let mut summary = Summary::default();
         for (i, parts) in plan {
             let stage = self.pipeline.stages[i].as_ref();
-            // A stage's partitions depend only on upstream stages, so they run
-            // at once; results are taken in partition order, and each
+            // A stage's partitions depend only on upstream stages, so they may
+            // run at once; results are taken in partition order, and each
             // partition's tables depend on nothing but its own inputs.
-            let results: Vec<anyhow::Result<bool>> = parts
-                .par_iter()
-                .map(|part| self.run_partition(stage, part, sel.force))
-                .collect();
+            let run = |part: &Partition| self.run_partition(stage, part, sel.force);
+            let results: Vec<anyhow::Result<bool>> = if stage.parallel_inside() {
+                parts.iter().map(run).collect()
+            } else {
+                parts.par_iter().map(run).collect()
+            };
             for (part, ran) in parts.iter().zip(results) {
                 if ran? {
                     summary.ran.push((stage.name().to_string(), part.to_string()));

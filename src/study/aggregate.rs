@@ -28,6 +28,9 @@ impl Stage<StudyConfig> for Aggregate {
     fn about(&self) -> &'static str {
         "Aggregate each cell's labels by Dawid-Skene, majority vote or all-labels"
     }
+    fn parallel_inside(&self) -> bool {
+        true
+    }
     fn version(&self) -> u32 {
         1
     }

@@ -24,6 +24,9 @@ impl Stage<StudyConfig> for Collect {
     fn about(&self) -> &'static str {
         "Collect oracle feedback (R-A, R-AM, D-A, D-AM, C) for every budget and run"
     }
+    fn parallel_inside(&self) -> bool {
+        true
+    }
     fn version(&self) -> u32 {
         1
     }

@@ -33,6 +33,9 @@ impl Stage<StudyConfig> for Evaluate {
     fn about(&self) -> &'static str {
         "Score every model on seen, unseen and all states, and run oracle-in-the-loop episodes"
     }
+    fn parallel_inside(&self) -> bool {
+        true
+    }
     fn version(&self) -> u32 {
         1
     }

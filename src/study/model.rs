@@ -127,6 +127,9 @@ impl Stage<StudyConfig> for Oversample {
     fn about(&self) -> &'static str {
         "Assign each training row its CV fold and calibration role, and oversample blind spots to 50/50"
     }
+    fn parallel_inside(&self) -> bool {
+        true
+    }
     fn version(&self) -> u32 {
         1
     }
@@ -304,6 +307,9 @@ impl Stage<StudyConfig> for Fit {
     }
     fn about(&self) -> &'static str {
         "Search random-forest configurations ([model] n_configs) by cross-validated, visit-weighted F1 and fit the best"
+    }
+    fn parallel_inside(&self) -> bool {
+        true
     }
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
@@ -664,6 +670,9 @@ impl Stage<StudyConfig> for Calibrate {
     }
     fn about(&self) -> &'static str {
         "Choose each model's threshold so the held-out predicted blind-spot rate matches the training prior"
+    }
+    fn parallel_inside(&self) -> bool {
+        true
     }
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.

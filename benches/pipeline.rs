@@ -36,7 +36,7 @@ fn main() {
         blindspots::config::load_with(&cfg_path, StudyConfig::finish).expect("pipeline.toml");
     // BENCH_ONLY=model (with BENCH_DATA of an earlier run): only the model
     // figures, for profiling.
-    let only_model = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "model");
+    let only_model = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "model" || v == "tree");
     for w in [World::Source, World::Target].into_iter().filter(|_| !only_model) {
         q_learning(&Catcher::new(w), &cfg.train.catcher.q_learning);
         q_learning(&Flappy::new(w), &cfg.train.flappy.q_learning);
@@ -167,7 +167,9 @@ fn model_cells(data: &std::path::Path, budget: i32) {
         ..TreeParams::DEFAULT
     };
     let binned = rf::Binned::from_rows(&ds).unwrap();
-    let reps = 21;
+    // BENCH_ONLY=tree: only our tree, ten times as often (for profiling).
+    let only_tree = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "tree");
+    let reps = if only_tree { 201 } else { 21 };
     let ours = time_median(reps, |r| {
         std::hint::black_box(rf::fit(
             &binned,
@@ -178,6 +180,10 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             r as u64,
         ));
     }) / 100.0;
+    if only_tree {
+        println!("one tree (bootstrap + grow, per tree of 100): forest {:.1} us (median of {reps} forests)", ours * 1e6);
+        return;
+    }
     let linfa = time_median(reps, |r| {
         let mut rng = SeedPath::new(r as u64).rng();
         std::hint::black_box(model::fit_forest_with(

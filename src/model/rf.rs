@@ -132,6 +132,34 @@ impl Stream {
         mix(self.0)
     }
 
+    /// Two draws uniform in `0..n` from the halves of one output (Lemire's
+    /// multiply-and-reject on 32 bits, exact); a rejected half is redrawn.
+    pub(crate) fn below_pair(&mut self, n: u32) -> (u32, u32) {
+        debug_assert!(n > 0);
+        let x = self.next_u64();
+        let (a, b) = (Self::lemire32(x as u32, n), Self::lemire32((x >> 32) as u32, n));
+        match (a, b) {
+            (Some(a), Some(b)) => (a, b),
+            _ => (
+                a.unwrap_or_else(|| self.below(u64::from(n)) as u32),
+                b.unwrap_or_else(|| self.below(u64::from(n)) as u32),
+            ),
+        }
+    }
+
+    /// `x` mapped onto `0..n`, or `None` when it falls in the rejected
+    /// sliver (probability below n / 2^32).
+    fn lemire32(x: u32, n: u32) -> Option<u32> {
+        let m = u64::from(x) * u64::from(n);
+        if (m as u32) < n {
+            let threshold = n.wrapping_neg() % n;
+            if (m as u32) < threshold {
+                return None;
+            }
+        }
+        Some((m >> 32) as u32)
+    }
+
     /// Uniform in `0..n` (Lemire's multiply-and-reject, exact).
     fn below(&mut self, n: u64) -> u64 {
         debug_assert!(n > 0);
@@ -327,37 +355,37 @@ impl Bag {
     }
 
     /// Fills the bag from per-pooled-row draw counts (`times`) and distinct
-    /// copies; points in ascending order. `slot` is scratch, one entry per
-    /// point, all `u32::MAX` on entry and on return.
-    fn fill(&mut self, data: &Binned, times: &[u32], distinct: &[u32], slot: &mut [u32]) {
-        self.points.clear();
-        self.pos.clear();
-        self.neg.clear();
-        self.count.clear();
+    /// copies; points in ascending order. `acc` is scratch, one entry per
+    /// point, all zero on entry and on return. (Branch-free: which rows were
+    /// drawn is random, so branching on it would mispredict.)
+    fn fill(&mut self, data: &Binned, times: &[u32], distinct: &[u32], acc: &mut [(f64, f64, u32)]) {
         for r in 0..times.len() {
-            if times[r] == 0 || data.w[r] <= 0.0 {
-                continue;
-            }
-            let p = data.point[r] as usize;
-            if slot[p] == u32::MAX {
-                slot[p] = self.points.len() as u32;
-                self.points.push(p as u32);
-                self.pos.push(0.0);
-                self.neg.push(0.0);
-                self.count.push(0);
-            }
-            let k = slot[p] as usize;
-            let w = f64::from(times[r]) * data.w[r];
-            if data.y[r] {
-                self.pos[k] += w;
-            } else {
-                self.neg[k] += w;
-            }
-            self.count[k] += distinct[r];
+            let (w, y) = (data.w[r], data.y[r]);
+            let a = &mut acc[data.point[r] as usize];
+            let drawn = f64::from(times[r]) * w;
+            a.0 += if y { drawn } else { 0.0 };
+            a.1 += if y { 0.0 } else { drawn };
+            // Rows of weight 0 are not in the tree (nor counted).
+            a.2 += distinct[r] * u32::from(w > 0.0);
         }
-        for &p in &self.points {
-            slot[p as usize] = u32::MAX;
+        let n = acc.len();
+        self.points.resize(n, 0);
+        self.pos.resize(n, 0.0);
+        self.neg.resize(n, 0.0);
+        self.count.resize(n, 0);
+        let mut len = 0;
+        for (p, a) in acc.iter_mut().enumerate() {
+            self.points[len] = p as u32;
+            self.pos[len] = a.0;
+            self.neg[len] = a.1;
+            self.count[len] = a.2;
+            len += usize::from(a.2 > 0);
+            *a = (0.0, 0.0, 0);
         }
+        self.points.truncate(len);
+        self.pos.truncate(len);
+        self.neg.truncate(len);
+        self.count.truncate(len);
     }
 }
 
@@ -370,7 +398,7 @@ pub struct Bootstrap {
     hits: Vec<u32>,
     times: Vec<u32>,
     distinct: Vec<u32>,
-    slot: Vec<u32>,
+    acc: Vec<(f64, f64, u32)>,
 }
 
 impl Bootstrap {
@@ -386,18 +414,30 @@ impl Bootstrap {
             hits: vec![0; at as usize],
             times: vec![0; pool_mult.len()],
             distinct: vec![0; pool_mult.len()],
-            slot: vec![u32::MAX; data.n],
+            acc: vec![(0.0, 0.0, 0); data.n],
         }
     }
 
     /// `N` draws with replacement from the `N` copies, as scikit-learn's
     /// bootstrap; `seed` fixes them.
     pub fn draw(&mut self, data: &Binned, seed: u64, bag: &mut Bag) {
-        let n = self.hits.len() as u64;
+        let n = self.hits.len();
         self.hits.iter_mut().for_each(|t| *t = 0);
         let mut s = Stream::new(seed);
-        for _ in 0..n {
-            self.hits[s.below(n) as usize] += 1;
+        if let Ok(n32) = u32::try_from(n) {
+            // Two 32-bit draws from each 64-bit output.
+            for _ in 0..n / 2 {
+                let (a, b) = s.below_pair(n32);
+                self.hits[a as usize] += 1;
+                self.hits[b as usize] += 1;
+            }
+            if n % 2 == 1 {
+                self.hits[s.below_pair(n32).0 as usize] += 1;
+            }
+        } else {
+            for _ in 0..n {
+                self.hits[s.below(n as u64) as usize] += 1;
+            }
         }
         // Per pooled row: times drawn, and distinct copies drawn.
         let mut start = 0;
@@ -407,7 +447,7 @@ impl Bootstrap {
             self.distinct[r] = copies.iter().map(|&h| u32::from(h > 0)).sum();
             start = end as usize;
         }
-        bag.fill(data, &self.times, &self.distinct, &mut self.slot);
+        bag.fill(data, &self.times, &self.distinct, &mut self.acc);
     }
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
@@ -417,7 +457,7 @@ impl Bootstrap {
             self.times[r] = end - start;
             start = end;
         }
-        bag.fill(data, &self.times, &self.times, &mut self.slot);
+        bag.fill(data, &self.times, &self.times, &mut self.acc);
     }
 
     fn is_empty(&self) -> bool {

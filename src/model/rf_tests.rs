@@ -490,3 +490,25 @@ fn it_agrees_with_linfa_trees_on_the_root_split() {
     assert_eq!(ours.nodes[0].threshold, theirs.nodes[0].threshold);
     assert_eq!((ours.nodes[0].feature, ours.nodes[0].threshold), (0, 5.5));
 }
+
+#[test]
+fn paired_draws_are_uniform_and_independent() {
+    // Both halves of one output: over n = 3 the nine (a, b) pairs are
+    // equally likely. Chi-square with 8 degrees of freedom: 26.1 is its
+    // 0.999 quantile. And n = 2^32 - 1 (the largest, where rejection is
+    // likeliest) stays in range.
+    let mut s = Stream::new(7);
+    let mut counts = [0u64; 9];
+    let trials = 90_000;
+    for _ in 0..trials {
+        let (a, b) = s.below_pair(3);
+        counts[(a * 3 + b) as usize] += 1;
+    }
+    let expected = trials as f64 / 9.0;
+    let chi2: f64 = counts.iter().map(|&c| (c as f64 - expected).powi(2) / expected).sum();
+    assert!(chi2 < 26.1, "chi2 = {chi2}, counts {counts:?}");
+    for _ in 0..1000 {
+        let (a, b) = s.below_pair(u32::MAX);
+        assert!(a < u32::MAX && b < u32::MAX);
+    }
+}

@@ -38,4 +38,4 @@ bench:
 
 clean:
 	rm -rf target $(VENV)
-	find data -mindepth 1 ! -name README.md -exec rm -rf {} +
+	find data -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +

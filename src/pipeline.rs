@@ -153,8 +153,9 @@ pub trait Stage<C>: Send + Sync {
         true
     }
     /// Whether the stage spreads one partition's work over all threads
-    /// itself. Such a stage's partitions run one after another, so that only
-    /// one partition's data is in memory at a time; the others' run at once.
+    /// itself. Such a stage runs at most one partition per thread at a
+    /// time, so that only that many partitions' data is in memory; the
+    /// others run all their partitions at once.
     fn parallel_inside(&self) -> bool {
         false
     }
@@ -657,7 +658,12 @@ impl<C: PipelineConfig> Session<'_, C> {
             // partition's tables depend on nothing but its own inputs.
             let run = |part: &Partition| self.run_partition(stage, part, sel.force);
             let results: Vec<anyhow::Result<bool>> = if stage.parallel_inside() {
-                parts.iter().map(run).collect()
+                // At most one partition per thread in flight (a stage's
+                // serial part, its frames and encoding, still overlaps).
+                parts
+                    .chunks(rayon::current_num_threads().max(1))
+                    .flat_map(|chunk| chunk.par_iter().map(run).collect::<Vec<_>>())
+                    .collect()
             } else {
                 parts.par_iter().map(run).collect()
             };

@@ -819,3 +819,72 @@ fn two_runs_at_once_never_run_a_partition_twice() {
     s.write_config(&CONFIG.replace("a = 1.0", "a = 3.0"));
     assert_eq!(s.run(), vec!["gen group=a", "square group=a", "sum (all)"]);
 }
+
+/// A stage that spreads each partition over the pool (as fit does) and
+/// counts how many of its partitions are in flight at once.
+struct Wide;
+static WIDE_IN_FLIGHT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static WIDE_MAX: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+impl Stage<TestConfig> for Wide {
+    fn name(&self) -> &'static str {
+        "wide"
+    }
+    fn about(&self) -> &'static str {
+        "Work spread over every thread"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn partition_keys(&self) -> &'static [&'static str] {
+        &["group"]
+    }
+    fn reads(&self) -> Vec<&'static TableSpec> {
+        vec![]
+    }
+    fn writes(&self) -> Vec<&'static TableSpec> {
+        vec![&VALUES]
+    }
+    fn partitions(&self, _: &TestConfig) -> Vec<Partition> {
+        (0..12).map(|g| Partition::new(&[("group", &g.to_string())])).collect()
+    }
+    fn settings(&self, _: &TestConfig, _: &Partition) -> serde_json::Value {
+        serde_json::json!({})
+    }
+    fn inputs(&self, _: &TestConfig, _: &Partition) -> Vec<Input> {
+        vec![]
+    }
+    fn parallel_inside(&self) -> bool {
+        true
+    }
+    fn run(&self, _: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
+        use std::sync::atomic::Ordering::SeqCst;
+        let now = WIDE_IN_FLIGHT.fetch_add(1, SeqCst) + 1;
+        WIDE_MAX.fetch_max(now, SeqCst);
+        // Nested parallel work: a thread waiting in a join steals whatever
+        // is queued, other partitions included, unless the engine holds
+        // them back.
+        (0..64).into_par_iter().for_each(|_| std::thread::sleep(Duration::from_millis(1)));
+        WIDE_IN_FLIGHT.fetch_sub(1, SeqCst);
+        Ok(vec![Frame::new(&VALUES, vec![("i", Column::I64(vec![0])), ("v", Column::F64(vec![0.0]))])?].into())
+    }
+}
+
+#[test]
+fn a_stage_parallel_inside_runs_at_most_one_partition_per_thread() {
+    let s = Study::new("wide");
+    let p = Pipeline::new(vec![Box::new(Wide) as Box<dyn Stage<TestConfig>>]).unwrap();
+    let cfg = s.config();
+    let ui = Ui::silent();
+    let session = Session {
+        pipeline: &p,
+        cfg: &cfg,
+        data: s.data(),
+        ui: &ui,
+    };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap();
+    let summary = pool.install(|| session.run(&Selection::default())).unwrap();
+    assert_eq!(summary.ran.len(), 12);
+    let max = WIDE_MAX.load(std::sync::atomic::Ordering::SeqCst);
+    assert!((1..=4).contains(&max), "{max} partitions in flight on 4 threads");
+}

@@ -340,52 +340,46 @@ impl Binned {
 #[derive(Clone, Debug, Default)]
 pub struct Bag {
     points: Vec<u32>,
-    pos: Vec<f64>,
-    neg: Vec<f64>,
-    count: Vec<u32>,
+    /// Per point: copies drawn, blind-spot and safe weight.
+    rows: Vec<Totals>,
 }
 
 impl Bag {
     /// Total training weight and rows drawn (tests and diagnostics).
     pub fn totals(&self) -> (f64, u64) {
         (
-            self.pos.iter().chain(&self.neg).sum(),
-            self.count.iter().map(|&c| u64::from(c)).sum(),
+            self.rows.iter().map(|t| t.pos + t.neg).sum(),
+            self.rows.iter().map(|t| u64::from(t.count)).sum(),
         )
     }
 
-    /// Fills the bag from per-pooled-row draw counts (`times`) and distinct
-    /// copies; points in ascending order. `acc` is scratch, one entry per
+    /// Fills the bag from each pooled row's (times drawn, distinct copies
+    /// drawn); points in ascending order. `acc` is scratch, one entry per
     /// point, all zero on entry and on return. (Branch-free: which rows were
     /// drawn is random, so branching on it would mispredict.)
-    fn fill(&mut self, data: &Binned, times: &[u32], distinct: &[u32], acc: &mut [(f64, f64, u32)]) {
-        for r in 0..times.len() {
+    fn fill(&mut self, data: &Binned, acc: &mut [Totals], drawn: impl Fn(usize) -> (u32, u32)) {
+        for r in 0..data.y.len() {
+            let (times, distinct) = drawn(r);
             let (w, y) = (data.w[r], data.y[r]);
             let a = &mut acc[data.point[r] as usize];
-            let drawn = f64::from(times[r]) * w;
-            a.0 += if y { drawn } else { 0.0 };
-            a.1 += if y { 0.0 } else { drawn };
+            let weight = f64::from(times) * w;
+            a.pos += if y { weight } else { 0.0 };
+            a.neg += if y { 0.0 } else { weight };
             // Rows of weight 0 are not in the tree (nor counted).
-            a.2 += distinct[r] * u32::from(w > 0.0);
+            a.count += distinct * u32::from(w > 0.0);
         }
         let n = acc.len();
         self.points.resize(n, 0);
-        self.pos.resize(n, 0.0);
-        self.neg.resize(n, 0.0);
-        self.count.resize(n, 0);
+        self.rows.resize(n, Totals::default());
         let mut len = 0;
         for (p, a) in acc.iter_mut().enumerate() {
             self.points[len] = p as u32;
-            self.pos[len] = a.0;
-            self.neg[len] = a.1;
-            self.count[len] = a.2;
-            len += usize::from(a.2 > 0);
-            *a = (0.0, 0.0, 0);
+            self.rows[len] = *a;
+            len += usize::from(a.count > 0);
+            *a = Totals::default();
         }
         self.points.truncate(len);
-        self.pos.truncate(len);
-        self.neg.truncate(len);
-        self.count.truncate(len);
+        self.rows.truncate(len);
     }
 }
 
@@ -396,9 +390,7 @@ pub struct Bootstrap {
     end: Vec<u32>,
     /// Times each copy was drawn.
     hits: Vec<u32>,
-    times: Vec<u32>,
-    distinct: Vec<u32>,
-    acc: Vec<(f64, f64, u32)>,
+    acc: Vec<Totals>,
 }
 
 impl Bootstrap {
@@ -412,9 +404,7 @@ impl Bootstrap {
         Bootstrap {
             end,
             hits: vec![0; at as usize],
-            times: vec![0; pool_mult.len()],
-            distinct: vec![0; pool_mult.len()],
-            acc: vec![(0.0, 0.0, 0); data.n],
+            acc: vec![Totals::default(); data.n],
         }
     }
 
@@ -440,24 +430,21 @@ impl Bootstrap {
             }
         }
         // Per pooled row: times drawn, and distinct copies drawn.
-        let mut start = 0;
-        for (r, &end) in self.end.iter().enumerate() {
-            let copies = &self.hits[start..end as usize];
-            self.times[r] = copies.iter().sum();
-            self.distinct[r] = copies.iter().map(|&h| u32::from(h > 0)).sum();
-            start = end as usize;
-        }
-        bag.fill(data, &self.times, &self.distinct, &mut self.acc);
+        let (end, hits) = (&self.end, &self.hits);
+        bag.fill(data, &mut self.acc, |r| {
+            let start = if r == 0 { 0 } else { end[r - 1] as usize };
+            let copies = &hits[start..end[r] as usize];
+            (copies.iter().sum(), copies.iter().map(|&h| u32::from(h > 0)).sum())
+        });
     }
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
     pub fn all(&mut self, data: &Binned, bag: &mut Bag) {
-        let mut start = 0;
-        for (r, &end) in self.end.iter().enumerate() {
-            self.times[r] = end - start;
-            start = end;
-        }
-        bag.fill(data, &self.times, &self.times, &mut self.acc);
+        let end = &self.end;
+        bag.fill(data, &mut self.acc, |r| {
+            let copies = end[r] - if r == 0 { 0 } else { end[r - 1] };
+            (copies, copies)
+        });
     }
 
     fn is_empty(&self) -> bool {
@@ -530,7 +517,7 @@ pub struct Cut {
     pub max_leaf_nodes: Option<u32>,
 }
 
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy, Debug, Default)]
 struct Totals {
     count: u32,
     pos: f64,
@@ -559,12 +546,9 @@ fn child_cost(c: Criterion, t: Totals) -> f64 {
 /// Scratch space reused by every tree of a cell.
 #[derive(Default)]
 pub struct Workspace {
-    /// Bag-local copies of what the split search reads, feature-major
-    /// codes and per-row class weights, so that it never leaves L1/L2.
+    /// The bag's points' bins, feature-major, so that the split search
+    /// reads them in bag order.
     codes: Vec<u32>,
-    pos: Vec<f64>,
-    neg: Vec<f64>,
-    count: Vec<u32>,
     /// Row sets of the nodes searched on this bag, by any tree: bag
     /// positions `idx[start..end]` and routed points `ridx[rstart..rend]`,
     /// each in ascending order (children are written, stably, after their
@@ -621,6 +605,7 @@ struct Split {
 /// others.
 pub struct Bagged<'a> {
     data: &'a Binned,
+    bag: &'a Bag,
     ws: &'a mut Workspace,
     /// Feature-major bins of the points routed down the trees as they grow.
     routed: &'a [u32],
@@ -632,7 +617,7 @@ impl<'a> Bagged<'a> {
     /// sends down the trees, feature-major (`routed[f * n + k]` for point
     /// `k` of `n`), so that [`Growing::routed_leaves`] tells where each
     /// ends.
-    pub fn new(data: &'a Binned, bag: &Bag, ws: &'a mut Workspace, routed: &'a [u32]) -> Self {
+    pub fn new(data: &'a Binned, bag: &'a Bag, ws: &'a mut Workspace, routed: &'a [u32]) -> Self {
         let m = bag.points.len();
         let d = data.n_features;
         let n_routed = routed.len() / d;
@@ -641,12 +626,6 @@ impl<'a> Bagged<'a> {
             let col = &data.codes[f * data.n..(f + 1) * data.n];
             ws.codes.extend(bag.points.iter().map(|&p| col[p as usize]));
         }
-        ws.pos.clear();
-        ws.pos.extend_from_slice(&bag.pos);
-        ws.neg.clear();
-        ws.neg.extend_from_slice(&bag.neg);
-        ws.count.clear();
-        ws.count.extend_from_slice(&bag.count);
         ws.idx.clear();
         ws.idx.extend(0..m as u32);
         ws.ridx.clear();
@@ -663,12 +642,19 @@ impl<'a> Bagged<'a> {
             splits: u32::MAX,
         });
         ws.range_bins.resize(d, (u32::MAX, 0));
-        let root = Totals {
-            count: bag.count.iter().sum(),
-            pos: bag.pos.iter().sum(),
-            neg: bag.neg.iter().sum(),
-        };
-        Bagged { data, ws, routed, root }
+        let mut root = Totals::default();
+        for t in &bag.rows {
+            root.count += t.count;
+            root.pos += t.pos;
+            root.neg += t.neg;
+        }
+        Bagged {
+            data,
+            bag,
+            ws,
+            routed,
+            root,
+        }
     }
 
     /// A tree of this bag, with `seed` deciding every node's feature draws;
@@ -719,17 +705,18 @@ impl<'a> Bagged<'a> {
         let Range { start, end, .. } = ws.ranges[r];
         let (s, e) = (start as usize, end as usize);
         let n_bins = self.data.values[f].len();
-        let m = ws.pos.len();
+        let rows = &self.bag.rows;
+        let m = rows.len();
         let col = &ws.codes[f * m..(f + 1) * m];
         if n_bins <= 2 * (e - s) {
             ws.hist.clear();
             ws.hist.resize(n_bins, Totals::default());
             for &k in &ws.idx[s..e] {
                 let k = k as usize;
-                let h = &mut ws.hist[col[k] as usize];
-                h.count += ws.count[k];
-                h.pos += ws.pos[k];
-                h.neg += ws.neg[k];
+                let (h, t) = (&mut ws.hist[col[k] as usize], &rows[k]);
+                h.count += t.count;
+                h.pos += t.pos;
+                h.neg += t.neg;
             }
             for (c, t) in ws.hist.iter().enumerate() {
                 if t.count > 0 {
@@ -748,10 +735,10 @@ impl<'a> Bagged<'a> {
                 if ws.bin_store.len() == at || ws.bin_store.last().is_some_and(|b| b.0 != c) {
                     ws.bin_store.push((c, Totals::default()));
                 }
-                let t = &mut ws.bin_store.last_mut().expect("pushed above").1;
-                t.count += ws.count[k];
-                t.pos += ws.pos[k];
-                t.neg += ws.neg[k];
+                let (t, row) = (&mut ws.bin_store.last_mut().expect("pushed above").1, &rows[k]);
+                t.count += row.count;
+                t.pos += row.pos;
+                t.neg += row.neg;
             }
         }
         let len = ws.bin_store.len() - at;
@@ -779,22 +766,28 @@ impl<'a> Bagged<'a> {
             splits,
         } = ws.ranges[r];
         // Stable: each side keeps the ascending order of its parent.
+        // Branch-free (the side a row goes to is data, and would
+        // mispredict): every row is written to both places, and only the
+        // right place's end moves on.
         let side = |idx: &mut Vec<u32>, spill: &mut Vec<u32>, col: &[u32], s: u32, e: u32| {
-            let first = idx.len() as u32;
-            spill.clear();
-            for i in s as usize..e as usize {
+            let (s, e) = (s as usize, e as usize);
+            let first = idx.len();
+            idx.resize(first + (e - s), 0);
+            spill.resize(e - s, 0);
+            let (mut l, mut r) = (0, 0);
+            for i in s..e {
                 let k = idx[i];
-                if col[k as usize] <= bin {
-                    idx.push(k);
-                } else {
-                    spill.push(k);
-                }
+                let left = usize::from(col[k as usize] <= bin);
+                idx[first + l] = k;
+                spill[r] = k;
+                l += left;
+                r += 1 - left;
             }
-            let mid = idx.len() as u32;
-            idx.extend_from_slice(spill);
-            (first, mid, idx.len() as u32)
+            idx.truncate(first + l);
+            idx.extend_from_slice(&spill[..r]);
+            (first as u32, (first + l) as u32, idx.len() as u32)
         };
-        let m = ws.pos.len();
+        let m = self.bag.rows.len();
         let (a, b, c) = side(&mut ws.idx, &mut ws.spill, &ws.codes[f * m..(f + 1) * m], start, end);
         let n_routed = self.routed.len() / self.data.n_features;
         let rcol = &self.routed[f * n_routed..(f + 1) * n_routed];

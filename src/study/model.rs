@@ -169,63 +169,71 @@ impl Stage<StudyConfig> for Oversample {
 }
 
 fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
-    let mut c: BTreeMap<&str, Vec<i32>> = BTreeMap::new();
-    let (mut kind, mut calibration) = (Vec::new(), Vec::new());
+    let n_rows: usize = cells.iter().map(|c| c.rows.len()).sum();
+    // The 14 integer columns, in the order of `values` below.
+    let mut ints: Vec<Vec<i32>> = (0..14).map(|_| Vec::with_capacity(n_rows)).collect();
+    let (mut kind, mut calibration) = (Vec::with_capacity(n_rows), Vec::with_capacity(n_rows));
     for (cell, p) in cells.iter().zip(preps) {
         let n = cell.rows.len();
-        let n_folds = if p.folds.is_empty() { 0 } else { p.folds.len() };
+        let n_folds = p.folds.len();
         for i in 0..n {
-            let mut push = |k: &'static str, v: i32| c.entry(k).or_default().push(v);
-            push("run", cell.key.1);
-            push("budget", cell.key.0);
-            push("row", i as i32);
-            push("sim_state_id", cell.rows.state[i] as i32);
-            push("label", cell.rows.y[i] as i32);
-            push("n_folds", n_folds as i32);
-            push(
-                "fold",
-                p.roles
-                    .as_ref()
-                    .filter(|_| n_folds > 0)
-                    .map_or(-1, |r| i32::from(r.fold[i])),
-            );
-            push("final_mult", p.final_mult[i] as i32);
-            for (f, (tn, sn)) in [
-                ("cv0_train", "cv0_score"),
-                ("cv1_train", "cv1_score"),
-                ("cv2_train", "cv2_score"),
-            ]
-            .into_iter()
-            .enumerate()
-            {
-                let fw = p.folds.get(f);
-                push(tn, fw.map_or(0, |w| w.train[i] as i32));
-                push(sn, fw.map_or(0, |w| w.score[i] as i32));
+            let fold = p
+                .roles
+                .as_ref()
+                .filter(|_| n_folds > 0)
+                .map_or(-1, |r| i32::from(r.fold[i]));
+            let cv = |f: usize, train: bool| {
+                p.folds
+                    .get(f)
+                    .map_or(0, |w| if train { w.train[i] as i32 } else { w.score[i] as i32 })
+            };
+            let values = [
+                cell.key.1,
+                cell.key.0,
+                i as i32,
+                cell.rows.state[i] as i32,
+                cell.rows.y[i] as i32,
+                n_folds as i32,
+                fold,
+                p.final_mult[i] as i32,
+                cv(0, true),
+                cv(0, false),
+                cv(1, true),
+                cv(1, false),
+                cv(2, true),
+                cv(2, false),
+            ];
+            for (c, v) in ints.iter_mut().zip(values) {
+                c.push(v);
             }
             kind.push(kind_name(p.kind).to_string());
             calibration.push(p.roles.as_ref().is_some_and(|r| r.calibration[i]));
         }
     }
-    let mut take = |k: &str| Column::I32(c.remove(k).unwrap_or_default());
+    let mut ints = ints.into_iter().map(Column::I32);
+    let mut next = || ints.next().expect("one column per name");
+    let (run, budget, row, state, label, n_folds, fold, final_mult) =
+        (next(), next(), next(), next(), next(), next(), next(), next());
+    let (cv0t, cv0s, cv1t, cv1s, cv2t, cv2s) = (next(), next(), next(), next(), next(), next());
     Ok(Frame::new(
         &tables::ROLES,
         vec![
-            ("run", take("run")),
-            ("budget", take("budget")),
-            ("row", take("row")),
-            ("sim_state_id", take("sim_state_id")),
-            ("label", take("label")),
+            ("run", run),
+            ("budget", budget),
+            ("row", row),
+            ("sim_state_id", state),
+            ("label", label),
             ("kind", Column::Str(kind)),
-            ("n_folds", take("n_folds")),
-            ("fold", take("fold")),
+            ("n_folds", n_folds),
+            ("fold", fold),
             ("calibration", Column::Bool(calibration)),
-            ("final_mult", take("final_mult")),
-            ("cv0_train", take("cv0_train")),
-            ("cv0_score", take("cv0_score")),
-            ("cv1_train", take("cv1_train")),
-            ("cv1_score", take("cv1_score")),
-            ("cv2_train", take("cv2_train")),
-            ("cv2_score", take("cv2_score")),
+            ("final_mult", final_mult),
+            ("cv0_train", cv0t),
+            ("cv0_score", cv0s),
+            ("cv1_train", cv1t),
+            ("cv1_score", cv1s),
+            ("cv2_train", cv2t),
+            ("cv2_score", cv2s),
         ],
     )?)
 }

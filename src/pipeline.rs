@@ -8,7 +8,7 @@
 //! processes never run the same partition and a killed one leaves no lock
 //! held), checking freshness against the manifest, writing outputs
 //! atomically, then committing the record. It knows nothing about the study
-//! itself; the study's stages live in `crate::stages`.
+//! itself; the study's stages live in `crate::study`.
 
 use std::collections::BTreeMap;
 use std::fs;

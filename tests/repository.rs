@@ -47,8 +47,10 @@ fn no_file_refers_to_a_path_outside_the_repository() {
     project_files(&repo(), &mut files);
     assert!(files.len() > 20, "found only {} files", files.len());
     let this = repo().join("tests/repository.rs");
-    // Written in two pieces so that this file does not match itself.
-    let outside = [concat!("..", "/shared"), concat!("/wo", "rk/")];
+    // Written in two pieces so that this file does not match itself. The
+    // last is the workplace's specification, which a clone does not have
+    // (docs/METHOD.md is the project's own).
+    let outside = [concat!("..", "/shared"), concat!("/wo", "rk/"), concat!("SP", "EC §")];
     let mut offenders = Vec::new();
     for f in files.iter().filter(|f| **f != this) {
         let Ok(text) = fs::read_to_string(f) else { continue };

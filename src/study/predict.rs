@@ -1,6 +1,6 @@
 //! `blindspots predict`: the learned model put to use. For a table of
 //! simulator states, P(blind spot) from a fitted forest and the decision the
-//! agent acts on: ask the oracle for help where P exceeds the calibrated
+//! agent acts on: ask the oracle for help where P reaches the calibrated
 //! threshold. Reads the model's tables directly (no stage runs).
 
 use std::path::Path;

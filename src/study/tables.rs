@@ -4,7 +4,8 @@
 //! Int32 columns (the `<state components>` placeholder), so their exact
 //! schema depends on the domain: open one domain at a time with Polars, or
 //! pass `allow_missing_columns=True` when scanning both. `data/README.md` is
-//! generated from these specs (`blindspots-docs` test keeps it current).
+//! generated from these specs (the `data_readme_documents_every_table` test
+//! in tests/study.rs keeps it current).
 
 use crate::table::{COMPONENTS, DType, TableSpec, col, col_null};
 

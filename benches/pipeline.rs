@@ -181,7 +181,10 @@ fn model_cells(data: &std::path::Path, budget: i32) {
         ));
     }) / 100.0;
     if only_tree {
-        println!("one tree (bootstrap + grow, per tree of 100): forest {:.1} us (median of {reps} forests)", ours * 1e6);
+        println!(
+            "one tree (bootstrap + grow, per tree of 100): forest {:.1} us (median of {reps} forests)",
+            ours * 1e6
+        );
         return;
     }
     let linfa = time_median(reps, |r| {

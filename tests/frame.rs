@@ -846,7 +846,9 @@ impl Stage<TestConfig> for Wide {
         vec![&VALUES]
     }
     fn partitions(&self, _: &TestConfig) -> Vec<Partition> {
-        (0..12).map(|g| Partition::new(&[("group", &g.to_string())])).collect()
+        (0..12)
+            .map(|g| Partition::new(&[("group", &g.to_string())]))
+            .collect()
     }
     fn settings(&self, _: &TestConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({})
@@ -864,9 +866,15 @@ impl Stage<TestConfig> for Wide {
         // Nested parallel work: a thread waiting in a join steals whatever
         // is queued, other partitions included, unless the engine holds
         // them back.
-        (0..64).into_par_iter().for_each(|_| std::thread::sleep(Duration::from_millis(1)));
+        (0..64)
+            .into_par_iter()
+            .for_each(|_| std::thread::sleep(Duration::from_millis(1)));
         WIDE_IN_FLIGHT.fetch_sub(1, SeqCst);
-        Ok(vec![Frame::new(&VALUES, vec![("i", Column::I64(vec![0])), ("v", Column::F64(vec![0.0]))])?].into())
+        Ok(vec![Frame::new(
+            &VALUES,
+            vec![("i", Column::I64(vec![0])), ("v", Column::F64(vec![0.0]))],
+        )?]
+        .into())
     }
 }
 

@@ -50,7 +50,11 @@ fn no_file_refers_to_a_path_outside_the_repository() {
     // Written in two pieces so that this file does not match itself. The
     // last is the workplace's specification, which a clone does not have
     // (docs/METHOD.md is the project's own).
-    let outside = [concat!("..", "/shared"), concat!("/wo", "rk/"), concat!("SP", "EC §")];
+    let outside = [
+        concat!("..", "/shared"),
+        concat!("/wo", "rk/"),
+        concat!("SP", "EC §"),
+    ];
     let mut offenders = Vec::new();
     for f in files.iter().filter(|f| **f != this) {
         let Ok(text) = fs::read_to_string(f) else { continue };

@@ -434,7 +434,10 @@ impl Bootstrap {
         bag.fill(data, &mut self.acc, |r| {
             let start = if r == 0 { 0 } else { end[r - 1] as usize };
             let copies = &hits[start..end[r] as usize];
-            (copies.iter().sum(), copies.iter().map(|&h| u32::from(h > 0)).sum())
+            (
+                copies.iter().sum(),
+                copies.iter().map(|&h| u32::from(h > 0)).sum(),
+            )
         });
     }
 
@@ -497,6 +500,27 @@ struct GNode {
 }
 
 impl GNode {
+    /// A node not searched yet.
+    fn unsearched(parent: u32, side: u8, depth: u32, t: Totals, range: u32, seed: u64) -> GNode {
+        GNode {
+            feature: LEAF,
+            bin: 0,
+            left: LEAF,
+            right: LEAF,
+            searched: false,
+            threshold: 0.0,
+            parent,
+            side,
+            depth,
+            count: t.count,
+            pos: t.pos,
+            neg: t.neg,
+            gain: 0.0,
+            range,
+            seed,
+        }
+    }
+
     fn value(&self) -> f64 {
         self.pos / (self.pos + self.neg)
     }
@@ -661,30 +685,9 @@ impl<'a> Bagged<'a> {
     /// nothing searched yet.
     pub fn tree(&mut self, params: &GrowParams, seed: u64) -> Growing<'_, 'a> {
         let mut tree = Grown::default();
-        if self.ws.idx.is_empty() {
-            return Growing {
-                bagged: self,
-                params: *params,
-                tree,
-            };
+        if !self.ws.idx.is_empty() {
+            tree.nodes.push(GNode::unsearched(0, 0, 0, self.root, 0, seed));
         }
-        tree.nodes.push(GNode {
-            feature: LEAF,
-            bin: 0,
-            left: LEAF,
-            right: LEAF,
-            searched: false,
-            threshold: 0.0,
-            parent: 0,
-            side: 0,
-            depth: 0,
-            count: self.root.count,
-            pos: self.root.pos,
-            neg: self.root.neg,
-            gain: 0.0,
-            range: 0,
-            seed,
-        });
         Growing {
             bagged: self,
             params: *params,
@@ -728,7 +731,8 @@ impl<'a> Bagged<'a> {
             // many values): sort the rows by bin (and by position, so each
             // bin sums its rows in the same order as the histogram does).
             ws.sorted.clear();
-            ws.sorted.extend(ws.idx[s..e].iter().map(|&k| (col[k as usize], k)));
+            ws.sorted
+                .extend(ws.idx[s..e].iter().map(|&k| (col[k as usize], k)));
             ws.sorted.sort_unstable();
             for &(c, k) in &ws.sorted {
                 let k = k as usize;
@@ -788,7 +792,13 @@ impl<'a> Bagged<'a> {
             (first as u32, (first + l) as u32, idx.len() as u32)
         };
         let m = self.bag.rows.len();
-        let (a, b, c) = side(&mut ws.idx, &mut ws.spill, &ws.codes[f * m..(f + 1) * m], start, end);
+        let (a, b, c) = side(
+            &mut ws.idx,
+            &mut ws.spill,
+            &ws.codes[f * m..(f + 1) * m],
+            start,
+            end,
+        );
         let n_routed = self.routed.len() / self.data.n_features;
         let rcol = &self.routed[f * n_routed..(f + 1) * n_routed];
         let (ra, rb, rc) = side(&mut ws.ridx, &mut ws.spill, rcol, rstart, rend);
@@ -887,22 +897,15 @@ impl Growing<'_, '_> {
             neg: tot.neg - split.left.neg,
         };
         let id = self.tree.nodes.len() as u32;
-        let child = |side: u8, t: Totals, range: u32| GNode {
-            feature: LEAF,
-            bin: 0,
-            left: LEAF,
-            right: LEAF,
-            searched: false,
-            threshold: 0.0,
-            parent: i as u32,
-            side,
-            depth: node.depth + 1,
-            count: t.count,
-            pos: t.pos,
-            neg: t.neg,
-            gain: 0.0,
-            range,
-            seed: derive(node.seed, u64::from(side)),
+        let child = |side: u8, t: Totals, range: u32| {
+            GNode::unsearched(
+                i as u32,
+                side,
+                node.depth + 1,
+                t,
+                range,
+                derive(node.seed, u64::from(side)),
+            )
         };
         self.tree.nodes.push(child(1, split.left, lr));
         self.tree.nodes.push(child(2, right, rr));
@@ -1022,7 +1025,9 @@ impl Growing<'_, '_> {
                     let mut best = 0;
                     for k in 1..frontier.len() {
                         let (a, b) = (&tree.nodes[frontier[k]], &tree.nodes[frontier[best]]);
-                        if a.gain > b.gain || (a.gain == b.gain && tree.preorder_before(frontier[k], frontier[best])) {
+                        if a.gain > b.gain
+                            || (a.gain == b.gain && tree.preorder_before(frontier[k], frontier[best]))
+                        {
                             best = k;
                         }
                     }

@@ -272,7 +272,11 @@ fn grown_loose_and_cut_equals_grown_tight() {
     let probs = cv_probabilities(&data, &mult, &scored, &configs, MaxFeatures::Sqrt, 9);
     for (c, forest) in forests.iter().enumerate() {
         for &i in &scored {
-            assert!((probs[c][i] - forest.predict_proba(r.row(i))).abs() < 1e-12, "{:?}", configs[c]);
+            assert!(
+                (probs[c][i] - forest.predict_proba(r.row(i))).abs() < 1e-12,
+                "{:?}",
+                configs[c]
+            );
         }
     }
 }
@@ -505,7 +509,10 @@ fn paired_draws_are_uniform_and_independent() {
         counts[(a * 3 + b) as usize] += 1;
     }
     let expected = trials as f64 / 9.0;
-    let chi2: f64 = counts.iter().map(|&c| (c as f64 - expected).powi(2) / expected).sum();
+    let chi2: f64 = counts
+        .iter()
+        .map(|&c| (c as f64 - expected).powi(2) / expected)
+        .sum();
     assert!(chi2 < 26.1, "chi2 = {chi2}, counts {counts:?}");
     for _ in 0..1000 {
         let (a, b) = s.below_pair(u32::MAX);

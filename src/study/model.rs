@@ -183,9 +183,13 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
                 .filter(|_| n_folds > 0)
                 .map_or(-1, |r| i32::from(r.fold[i]));
             let cv = |f: usize, train: bool| {
-                p.folds
-                    .get(f)
-                    .map_or(0, |w| if train { w.train[i] as i32 } else { w.score[i] as i32 })
+                p.folds.get(f).map_or(0, |w| {
+                    if train {
+                        w.train[i] as i32
+                    } else {
+                        w.score[i] as i32
+                    }
+                })
             };
             let values = [
                 cell.key.1,

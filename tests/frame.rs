@@ -626,9 +626,61 @@ fn bad_config_and_bad_arguments_exit_2_with_the_position() {
 #[test]
 fn status_exit_code_and_json() {
     let s = Study::new("status");
-    let out = s.child(&["status", "--json"], &[]).output().unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    // The JSON array as the child printed it (the child's test harness
+    // prints its own text around it, "test child_entry ... " on the line
+    // where the array opens).
+    let status_json = |s: &Study| {
+        let out = s
+            .child(&["status", "--json"], &[])
+            .stdout(Stdio::piped())
+            .output()
+            .unwrap();
+        let text = String::from_utf8(out.stdout).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let start = lines.iter().position(|l| l.ends_with('[')).expect("a JSON array");
+        let end = lines.iter().rposition(|l| *l == "]").expect("a JSON array");
+        let body = format!("[\n{}", lines[start + 1..=end].join("\n"));
+        let rows: Vec<serde_json::Value> = serde_json::from_str(&body).unwrap();
+        (out.status.code(), rows)
+    };
+    let (code, rows) = status_json(&s);
+    assert_eq!(code, Some(1));
+    // Every partition, in data-flow order, stale because never run.
+    let names: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{} {}",
+                r["stage"].as_str().unwrap(),
+                r["partition"].as_str().unwrap()
+            )
+        })
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "gen group=a",
+            "gen group=b",
+            "square group=a",
+            "square group=b",
+            "sum "
+        ]
+    );
+    for r in &rows {
+        assert_eq!(r["fresh"], false, "{r}");
+        assert!(
+            r["reasons"].as_array().unwrap().iter().any(|x| x == "never run"),
+            "{r}"
+        );
+    }
     s.run();
+    let (code, rows) = status_json(&s);
+    assert_eq!(code, Some(0));
+    assert_eq!(rows.len(), 5);
+    for r in &rows {
+        assert_eq!(r["fresh"], true, "{r}");
+        assert!(r["reasons"].as_array().unwrap().is_empty(), "{r}");
+    }
     let out = s.child(&["status"], &[]).output().unwrap();
     assert_eq!(out.status.code(), Some(0));
 }

@@ -1265,10 +1265,12 @@ pub fn cv_probabilities(
             for c in members() {
                 growing.cut_into(&cuts[c], &mut expanded[c], &mut frontier);
             }
+            // The tree's leaves are the same for every member.
+            let leaves: Vec<(usize, &[u32])> = growing.routed_leaves().collect();
             for c in members() {
                 expanded[c].resize(growing.tree().nodes.len(), false);
                 growing.tree().cut_values(&expanded[c], &mut values);
-                for (node, points) in growing.routed_leaves() {
+                for &(node, points) in &leaves {
                     let v = values[node];
                     for &k in points {
                         sums[c][k as usize] += v;

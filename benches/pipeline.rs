@@ -36,7 +36,7 @@ fn main() {
         blindspots::config::load_with(&cfg_path, StudyConfig::finish).expect("pipeline.toml");
     // BENCH_ONLY=model (with BENCH_DATA of an earlier run): only the model
     // figures, for profiling.
-    let only_model = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "model" || v == "tree");
+    let only_model = std::env::var("BENCH_ONLY").is_ok_and(|v| ["model", "tree", "al"].contains(&v.as_str()));
     for w in [World::Source, World::Target].into_iter().filter(|_| !only_model) {
         q_learning(&Catcher::new(w), &cfg.train.catcher.q_learning);
         q_learning(&Flappy::new(w), &cfg.train.flappy.q_learning);
@@ -169,42 +169,46 @@ fn model_cells(data: &std::path::Path, budget: i32) {
     let binned = rf::Binned::from_rows(&ds).unwrap();
     // BENCH_ONLY=tree: only our tree, ten times as often (for profiling).
     let only_tree = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "tree");
+    // BENCH_ONLY=al: only our al model cell, ten times as often.
+    let only_al = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "al");
     let reps = if only_tree { 201 } else { 21 };
-    let ours = time_median(reps, |r| {
-        std::hint::black_box(rf::fit(
-            &binned,
-            &prep.final_mult,
-            &hundred,
-            MaxFeatures::Sqrt,
-            true,
-            r as u64,
-        ));
-    }) / 100.0;
-    if only_tree {
+    if !only_al {
+        let ours = time_median(reps, |r| {
+            std::hint::black_box(rf::fit(
+                &binned,
+                &prep.final_mult,
+                &hundred,
+                MaxFeatures::Sqrt,
+                true,
+                r as u64,
+            ));
+        }) / 100.0;
+        if only_tree {
+            println!(
+                "one tree (bootstrap + grow, per tree of 100): forest {:.1} us (median of {reps} forests)",
+                ours * 1e6
+            );
+            return;
+        }
+        let linfa = time_median(reps, |r| {
+            let mut rng = SeedPath::new(r as u64).rng();
+            std::hint::black_box(model::fit_forest_with(
+                &ds,
+                &prep.final_mult,
+                &hundred,
+                Grower::PerNode,
+                &mut rng,
+            ));
+        }) / 100.0;
         println!(
-            "one tree (bootstrap + grow, per tree of 100): forest {:.1} us (median of {reps} forests)",
-            ours * 1e6
+            "one tree (bootstrap + grow, per tree of 100), Catcher R-AM ds budget {budget}, {} unique rows: forest {:.1} us, linfa-trees {:.1} us (median of {reps} forests; {:.0}x)",
+            binned.n_points(),
+            ours * 1e6,
+            linfa * 1e6,
+            linfa / ours
         );
-        return;
     }
-    let linfa = time_median(reps, |r| {
-        let mut rng = SeedPath::new(r as u64).rng();
-        std::hint::black_box(model::fit_forest_with(
-            &ds,
-            &prep.final_mult,
-            &hundred,
-            Grower::PerNode,
-            &mut rng,
-        ));
-    }) / 100.0;
-    println!(
-        "one tree (bootstrap + grow, per tree of 100), Catcher R-AM ds budget {budget}, {} unique rows: forest {:.1} us, linfa-trees {:.1} us (median of {reps} forests; {:.0}x)",
-        binned.n_points(),
-        ours * 1e6,
-        linfa * 1e6,
-        linfa / ours
-    );
-    for method in ["ds", "al"] {
+    for method in ["ds", "al"].into_iter().filter(|&m| !only_al || m == "al") {
         let rows = cell_rows(
             data,
             &format!("domain=catcher/oracle=strict/type=R-AM/method={method}"),
@@ -224,7 +228,11 @@ fn model_cells(data: &std::path::Path, budget: i32) {
                 learner,
                 max_features: MaxFeatures::Sqrt,
             };
-            let reps = if learner == Learner::Forest { 15 } else { 3 };
+            let reps = match learner {
+                Learner::Forest if only_al => 151,
+                Learner::Forest => 15,
+                Learner::LinfaTrees => 3,
+            };
             let t = time_median(reps, |r| {
                 let mut rng = SeedPath::new(r as u64).rng();
                 let prep = model::prepare(&rows, OversampleMode::Ours, &mut rng);

@@ -81,8 +81,8 @@ pub fn calibrate_with(p_holdout: &[f64], prior: f64, rule: CalibrationRule) -> f
             // flagged count stays within the prior.
             let first = (1..=n).find(|&k| achievable(k)).unwrap_or(n);
             (first..=n)
-                .filter(|&k| achievable(k) && k <= k_max)
-                .last()
+                .rev()
+                .find(|&k| achievable(k) && k <= k_max)
                 .unwrap_or(first)
         }
         CalibrationRule::NotExceeding => (0..=k_max.min(n)).rev().find(|&k| achievable(k)).unwrap_or(0),

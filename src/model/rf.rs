@@ -134,6 +134,7 @@ impl Stream {
 
     /// Two draws uniform in `0..n` from the halves of one output (Lemire's
     /// multiply-and-reject on 32 bits, exact); a rejected half is redrawn.
+    #[inline]
     pub(crate) fn below_pair(&mut self, n: u32) -> (u32, u32) {
         debug_assert!(n > 0);
         let x = self.next_u64();
@@ -145,6 +146,43 @@ impl Stream {
                 b.unwrap_or_else(|| self.below(u64::from(n)) as u32),
             ),
         }
+    }
+
+    /// `K` draws uniform in `0..n` (`n <= 2^16`) from the `64 / K`-bit
+    /// lanes of one output (Lemire's multiply-and-reject per lane, exact);
+    /// a rejected lane is redrawn. Worth it only where rejection is rare:
+    /// see [`Stream::lanes_worthwhile`].
+    #[inline]
+    pub(crate) fn below_lanes<const K: usize>(&mut self, n: u32) -> [u32; K] {
+        debug_assert!(n > 0 && n <= 1 << 16 && (2..=4).contains(&K));
+        let bits = 64 / K as u32;
+        let mask = (1u64 << bits) - 1;
+        let threshold = (1u64 << bits) % u64::from(n);
+        let x = self.next_u64();
+        let lane = |k: usize| ((x >> (bits as usize * k)) & mask) * u64::from(n);
+        let mut out = [0u32; K];
+        let mut rejected = false;
+        for (k, o) in out.iter_mut().enumerate() {
+            let m = lane(k);
+            rejected |= (m & mask) < threshold;
+            *o = (m >> bits) as u32;
+        }
+        if rejected {
+            for (k, o) in out.iter_mut().enumerate() {
+                if (lane(k) & mask) < threshold {
+                    *o = self.below(u64::from(n)) as u32;
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether [`Stream::below_lanes`] with `K` lanes over `0..n` rejects
+    /// at most 1 lane in 32 (its rejection rate is `(2^b mod n) / 2^b` for
+    /// `b = 64 / K` bits; with 3 lanes of 21 bits, any `n <= 2^16`).
+    pub(crate) fn lanes_worthwhile<const K: usize>(n: u32) -> bool {
+        let bits = 64 / K as u32;
+        n > 0 && n <= 1 << 16 && ((1u64 << bits) % u64::from(n)) << 5 <= 1u64 << bits
     }
 
     /// `x` mapped onto `0..n`, or `None` when it falls in the rejected
@@ -388,9 +426,16 @@ pub struct Bootstrap {
     /// The copies of pooled row `r` are `end[r - 1]..end[r]` (from 0 for
     /// the first).
     end: Vec<u32>,
-    /// Times each copy was drawn.
-    hits: Vec<u32>,
+    /// Times each copy was drawn: in 16 bits when there are fewer than 2^16
+    /// copies (no count can then exceed 16 bits, and the counters stay in
+    /// the L1 cache), else in 32.
+    hits: Hits,
     acc: Vec<Totals>,
+}
+
+enum Hits {
+    Small(Vec<u16>),
+    Large(Vec<u32>),
 }
 
 impl Bootstrap {
@@ -401,9 +446,14 @@ impl Bootstrap {
             at += m;
             end.push(u32::try_from(at).expect("fewer than 2^32 copies"));
         }
+        let n = at as usize;
         Bootstrap {
             end,
-            hits: vec![0; at as usize],
+            hits: if n < 1 << 16 {
+                Hits::Small(vec![0; n])
+            } else {
+                Hits::Large(vec![0; n])
+            },
             acc: vec![Totals::default(); data.n],
         }
     }
@@ -411,34 +461,60 @@ impl Bootstrap {
     /// `N` draws with replacement from the `N` copies, as scikit-learn's
     /// bootstrap; `seed` fixes them.
     pub fn draw(&mut self, data: &Binned, seed: u64, bag: &mut Bag) {
-        let n = self.hits.len();
-        self.hits.iter_mut().for_each(|t| *t = 0);
         let mut s = Stream::new(seed);
-        if let Ok(n32) = u32::try_from(n) {
-            // Two 32-bit draws from each 64-bit output.
-            for _ in 0..n / 2 {
-                let (a, b) = s.below_pair(n32);
-                self.hits[a as usize] += 1;
-                self.hits[b as usize] += 1;
+        match &mut self.hits {
+            Hits::Small(hits) => {
+                hits.fill(0);
+                let n = hits.len() as u32;
+                let mut left = hits.len();
+                // Four 16-bit or three 21-bit draws from each 64-bit output.
+                if Stream::lanes_worthwhile::<4>(n) {
+                    while left >= 4 {
+                        for c in s.below_lanes::<4>(n) {
+                            hits[c as usize] += 1;
+                        }
+                        left -= 4;
+                    }
+                } else {
+                    while left >= 3 {
+                        for c in s.below_lanes::<3>(n) {
+                            hits[c as usize] += 1;
+                        }
+                        left -= 3;
+                    }
+                }
+                // Two 32-bit draws from each 64-bit output.
+                while left >= 2 {
+                    let (a, b) = s.below_pair(n);
+                    hits[a as usize] += 1;
+                    hits[b as usize] += 1;
+                    left -= 2;
+                }
+                if left == 1 {
+                    hits[s.below_pair(n).0 as usize] += 1;
+                }
+                tally(data, &self.end, hits, &mut self.acc, bag);
             }
-            if n % 2 == 1 {
-                self.hits[s.below_pair(n32).0 as usize] += 1;
-            }
-        } else {
-            for _ in 0..n {
-                self.hits[s.below(n as u64) as usize] += 1;
+            Hits::Large(hits) => {
+                hits.fill(0);
+                let n = hits.len();
+                if let Ok(n32) = u32::try_from(n) {
+                    for _ in 0..n / 2 {
+                        let (a, b) = s.below_pair(n32);
+                        hits[a as usize] += 1;
+                        hits[b as usize] += 1;
+                    }
+                    if n % 2 == 1 {
+                        hits[s.below_pair(n32).0 as usize] += 1;
+                    }
+                } else {
+                    for _ in 0..n {
+                        hits[s.below(n as u64) as usize] += 1;
+                    }
+                }
+                tally(data, &self.end, hits, &mut self.acc, bag);
             }
         }
-        // Per pooled row: times drawn, and distinct copies drawn.
-        let (end, hits) = (&self.end, &self.hits);
-        bag.fill(data, &mut self.acc, |r| {
-            let start = if r == 0 { 0 } else { end[r - 1] as usize };
-            let copies = &hits[start..end[r] as usize];
-            (
-                copies.iter().sum(),
-                copies.iter().map(|&h| u32::from(h > 0)).sum(),
-            )
-        });
     }
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
@@ -451,8 +527,21 @@ impl Bootstrap {
     }
 
     fn is_empty(&self) -> bool {
-        self.hits.is_empty()
+        self.end.last().is_none_or(|&n| n == 0)
     }
+}
+
+/// Fills `bag` from the copies' hit counts: per pooled row, times drawn
+/// and distinct copies drawn.
+fn tally<H: Copy + Into<u32>>(data: &Binned, end: &[u32], hits: &[H], acc: &mut [Totals], bag: &mut Bag) {
+    bag.fill(data, acc, |r| {
+        let start = if r == 0 { 0 } else { end[r - 1] as usize };
+        let copies = &hits[start..end[r] as usize];
+        copies.iter().fold((0, 0), |(times, distinct), &h| {
+            let h: u32 = h.into();
+            (times + h, distinct + u32::from(h > 0))
+        })
+    });
 }
 
 // ---------------------------------------------------------------------------

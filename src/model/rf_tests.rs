@@ -182,8 +182,8 @@ fn copies_count_as_rows_and_pooling_changes_nothing() {
         n_features: 2,
         ..Rows::default()
     };
-    for i in 0..expanded.len() {
-        for _ in 0..mult[i] {
+    for (i, &m) in mult.iter().enumerate().take(expanded.len()) {
+        for _ in 0..m {
             big.x.extend_from_slice(expanded.row(i));
             big.y.push(expanded.y[i]);
             big.w.push(1.0);
@@ -517,5 +517,42 @@ fn paired_draws_are_uniform_and_independent() {
     for _ in 0..1000 {
         let (a, b) = s.below_pair(u32::MAX);
         assert!(a < u32::MAX && b < u32::MAX);
+    }
+}
+
+#[test]
+fn lane_draws_are_uniform_and_independent() {
+    // The lanes of one output: over n = 3 the 81 quadruples (four 16-bit
+    // lanes) and the 27 triples (three 21-bit lanes) are equally likely.
+    // Chi-square 0.999 quantiles: 124.8 with 80 degrees of freedom, 54.1
+    // with 26. Rejected lanes are redrawn: with n = 2^15 + 1 nearly half
+    // the 16-bit lanes are (so four lanes are not worth it there, three
+    // are), and every draw stays in range.
+    fn chi2<const K: usize>(s: &mut Stream, trials: usize) -> f64 {
+        let cells = 3usize.pow(K as u32);
+        let mut counts = vec![0u64; cells];
+        for _ in 0..trials {
+            let q = s.below_lanes::<K>(3);
+            counts[q.iter().fold(0, |a, &c| a * 3 + c as usize)] += 1;
+        }
+        let expected = trials as f64 / cells as f64;
+        counts
+            .iter()
+            .map(|&c| (c as f64 - expected).powi(2) / expected)
+            .sum()
+    }
+    let mut s = Stream::new(11);
+    let c4 = chi2::<4>(&mut s, 243_000);
+    assert!(c4 < 124.8, "chi2 = {c4}");
+    let c3 = chi2::<3>(&mut s, 81_000);
+    assert!(c3 < 54.1, "chi2 = {c3}");
+    assert!(Stream::lanes_worthwhile::<4>(3) && Stream::lanes_worthwhile::<4>((1 << 16) - 1));
+    assert!(!Stream::lanes_worthwhile::<4>((1 << 15) + 1) && !Stream::lanes_worthwhile::<4>((1 << 16) + 1));
+    assert!((1..=1 << 16).all(Stream::lanes_worthwhile::<3>));
+    for n in [(1 << 15) + 1, 1 << 16] {
+        for _ in 0..1000 {
+            assert!(s.below_lanes::<4>(n).iter().all(|&c| c < n));
+            assert!(s.below_lanes::<3>(n).iter().all(|&c| c < n));
+        }
     }
 }

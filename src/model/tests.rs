@@ -68,30 +68,30 @@ fn agrees(value: f64, linfa: bool) -> bool {
     }
 }
 
-fn perfect(model: &Model, rows: &Rows) -> usize {
-    (0..rows.len())
-        .filter(|&i| model.is_blind_spot(rows.row(i)) != rows.y[i])
-        .count()
-}
-
 #[test]
 fn planted_box_region_is_learned_perfectly() {
     // Blind iff player and fruit are both in the three right columns: 81
-    // states, learnable by every configuration of the grid. The stratified
+    // states, learnable by every configuration of the grid. The forest
+    // ranks every blind spot above every safe state. The stratified
     // hold-out gets 24 of 270 = 8.9% blind spots against 57 of 630 = 9.0%
-    // in training, so the calibration can flag all of them.
+    // in training, so the calibration flags exactly the held-out blind
+    // spots (a training blind spot may fall below the threshold, which is
+    // the lowest held-out blind spot's P).
     let rows = catcher_rows(|px, fx, _| px >= 350.0 && fx >= 350.0);
     let visit = vec![1.0 / 900.0; rows.len()];
     for seed in [7, 8] {
         let (model, log) = learn(&rows, &visit, 10, OversampleMode::Ours, &mut rng(seed)).unwrap();
         assert_eq!(model.kind, ModelKind::Forest);
-        assert_eq!(
-            perfect(&model, &rows),
-            0,
-            "{:?} {:?}",
-            model.params,
-            log.calibration
-        );
+        let p = |i: usize| model.predict_proba(rows.row(i));
+        let lowest_blind = (0..rows.len()).filter(|&i| rows.y[i]).map(p).fold(1.0, f64::min);
+        let highest_safe = (0..rows.len()).filter(|&i| !rows.y[i]).map(p).fold(0.0, f64::max);
+        assert!(lowest_blind > highest_safe, "{lowest_blind} <= {highest_safe}");
+        let held_out = log.roles.as_ref().unwrap().calibration.clone();
+        let wrong = (0..rows.len())
+            .filter(|&i| held_out[i] && model.is_blind_spot(rows.row(i)) != rows.y[i])
+            .count();
+        assert_eq!(wrong, 0, "{:?} {:?}", model.params, log.calibration);
+        assert_eq!(log.calibration.n_holdout, 270);
         let search = log.search.unwrap();
         assert_eq!(search.configs.len(), 10);
         assert_eq!(search.fold_scores[search.best].len(), 3);

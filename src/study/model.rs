@@ -328,7 +328,9 @@ impl Stage<StudyConfig> for Fit {
         // 3: the project's forest (scikit-learn semantics), `P >= 0.5` in CV.
         // 4: a node's rows summed in ascending order (trees of one bag share
         //    nodes), so float ties between splits may fall the other way.
-        4
+        // 5: bootstrap draws from 16- or 21-bit lanes (four or three per
+        //    random output) below 2^16 copies.
+        5
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &KEYS

@@ -13,8 +13,30 @@ use clap::{ArgMatches, Args, Command, FromArgMatches};
 use crate::pipeline::{DagFormat, Pipeline, PipelineConfig, Selection, Session};
 use crate::ui::{Ui, Verbosity};
 
-/// Exit code of a command that failed (bad input, a stage error).
-pub const EXIT_ERROR: u8 = 2;
+/// How a command ended; its discriminant is the process's exit code.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Exit {
+    /// Done (and, for `status`, everything fresh).
+    Success = 0,
+    /// `status` found stale partitions.
+    Stale = 1,
+    /// The command failed (bad input, a stage error), or its arguments did
+    /// not parse.
+    Error = 2,
+}
+
+impl Exit {
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+}
+
+impl From<Exit> for std::process::ExitCode {
+    fn from(e: Exit) -> Self {
+        std::process::ExitCode::from(e.code())
+    }
+}
 
 #[derive(Args, Debug)]
 struct Global {
@@ -64,8 +86,24 @@ struct StatusArgs {
 #[derive(Args, Debug)]
 struct DagArgs {
     /// Output format
-    #[arg(long, value_enum, default_value_t = DagFormat::Mermaid)]
-    format: DagFormat,
+    #[arg(long, value_enum, default_value_t = DagArg::Mermaid)]
+    format: DagArg,
+}
+
+/// `dag --format`: the pipeline's [`DagFormat`]s.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum DagArg {
+    Mermaid,
+    Dot,
+}
+
+impl From<DagArg> for DagFormat {
+    fn from(a: DagArg) -> Self {
+        match a {
+            DagArg::Mermaid => DagFormat::Mermaid,
+            DagArg::Dot => DagFormat::Dot,
+        }
+    }
 }
 
 fn parse_filter(s: &str) -> Result<(String, String), String> {
@@ -96,7 +134,7 @@ pub struct PredictArgs {
 }
 
 /// The `predict` command's implementation, supplied by the study.
-pub type PredictFn<C> = fn(&C, &std::path::Path, &Ui, &PredictArgs) -> anyhow::Result<u8>;
+pub type PredictFn<C> = fn(&C, &std::path::Path, &Ui, &PredictArgs) -> anyhow::Result<Exit>;
 
 /// Study-specific commands beyond the stages; `None` leaves one out.
 pub struct Extras<C> {
@@ -111,7 +149,7 @@ impl<C> Default for Extras<C> {
 
 fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras: &Extras<C>) -> Command {
     let mut cmd = Global::augment_args(
-        Command::new("blindspots")
+        Command::new(pipeline.program())
             .about(about)
             .version(env!("CARGO_PKG_VERSION"))
             .subcommand_required(true)
@@ -127,8 +165,8 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
         .subcommand(DagArgs::augment_args(
             Command::new("dag").about("Print the stage graph (Mermaid or Graphviz DOT)"),
         ));
-    for stage in pipeline.stages() {
-        let reads: Vec<&str> = stage.reads().iter().map(|t| t.name).collect();
+    for (i, stage) in pipeline.stages().iter().enumerate() {
+        let reads: Vec<&str> = pipeline.read_tables(i).iter().map(|t| t.name).collect();
         let writes: Vec<&str> = stage.writes().iter().map(|t| t.name).collect();
         let keys = crate::pipeline::keys_label(stage.partition_keys());
         let long = format!(
@@ -164,27 +202,43 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
     cmd
 }
 
-/// Parses `args` and runs the command, returning the process exit code:
-/// 0 on success, 1 from `status` when something is stale, 2 on any error
-/// (printed as its anyhow chain).
+/// The names of the extra commands `extras` adds.
+fn extra_names<C>(extras: &Extras<C>) -> Vec<&'static str> {
+    extras.predict.map(|_| "predict").into_iter().collect()
+}
+
+/// Parses `args` and runs the command; errors are printed as their anyhow
+/// chain.
 pub fn main_with<C: PipelineConfig>(
     pipeline: &Pipeline<C>,
     about: &'static str,
     extras: &Extras<C>,
     args: impl IntoIterator<Item = OsString>,
-) -> u8 {
+) -> Exit {
+    if let Some(s) = pipeline
+        .stages()
+        .iter()
+        .find(|s| extra_names(extras).contains(&s.name()))
+    {
+        eprintln!("error: stage name `{}` is taken by a command", s.name());
+        return Exit::Error;
+    }
     let matches = match build(pipeline, about, extras).try_get_matches_from(args) {
         Ok(m) => m,
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() { EXIT_ERROR } else { 0 };
+            return if e.use_stderr() {
+                Exit::Error
+            } else {
+                Exit::Success
+            };
         }
     };
     match dispatch(pipeline, extras, &matches) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            EXIT_ERROR
+            Exit::Error
         }
     }
 }
@@ -193,13 +247,13 @@ fn dispatch<C: PipelineConfig>(
     pipeline: &Pipeline<C>,
     extras: &Extras<C>,
     m: &ArgMatches,
-) -> anyhow::Result<u8> {
+) -> anyhow::Result<Exit> {
     let global = Global::from_arg_matches(m)?;
     let (name, sub) = m.subcommand().expect("subcommand_required");
     if name == "dag" {
         let args = DagArgs::from_arg_matches(sub)?;
-        print!("{}", pipeline.dag(args.format));
-        return Ok(0);
+        print!("{}", pipeline.dag(args.format.into()));
+        return Ok(Exit::Success);
     }
     let ui = Ui::new(if global.quiet {
         Verbosity::Quiet
@@ -235,19 +289,14 @@ fn dispatch<C: PipelineConfig>(
                     if r.fresh {
                         println!("fresh  {:<10} {}", r.stage, r.partition);
                     } else {
-                        println!(
-                            "stale  {:<10} {}  ({})",
-                            r.stage,
-                            r.partition,
-                            r.reasons.join("; ")
-                        );
+                        println!("stale  {:<10} {}  ({})", r.stage, r.partition, r.why());
                     }
                 }
                 let stale = rows.iter().filter(|r| !r.fresh).count();
                 eprintln!("{} partitions, {stale} stale", rows.len());
             }
             let all_fresh = rows.iter().all(|r| r.fresh);
-            return Ok(if all_fresh { 0 } else { 1 });
+            return Ok(if all_fresh { Exit::Success } else { Exit::Stale });
         }
         "run" => {
             let args = RunArgs::from_arg_matches(sub)?;
@@ -276,5 +325,5 @@ fn dispatch<C: PipelineConfig>(
         summary.fresh,
         started.elapsed().as_secs_f64()
     ));
-    Ok(0)
+    Ok(Exit::Success)
 }

@@ -17,13 +17,14 @@ fn main() -> ExitCode {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: {e:#}");
-            return ExitCode::from(blindspots::cli::EXIT_ERROR);
+            return blindspots::cli::Exit::Error.into();
         }
     };
-    ExitCode::from(blindspots::cli::main_with(
+    blindspots::cli::main_with(
         &pipeline,
         blindspots::study::ABOUT,
         &blindspots::study::extras(),
         std::env::args_os(),
-    ))
+    )
+    .into()
 }

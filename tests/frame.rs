@@ -18,7 +18,7 @@ use std::time::{Duration, SystemTime};
 use blindspots::cli;
 use blindspots::manifest;
 use blindspots::pipeline::{
-    Ctx, Input, Outputs, Partition, Pipeline, PipelineConfig, Selection, Session, Stage,
+    Ctx, Outputs, Partition, Pipeline, PipelineConfig, Read, Selection, Session, Stage,
 };
 use blindspots::table::{self, Column, DType, Frame, TableSpec, col};
 use blindspots::ui::Ui;
@@ -116,7 +116,7 @@ impl Stage<TestConfig> for Gen {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["group"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
+    fn reads(&self) -> Vec<Read<TestConfig>> {
         vec![]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
@@ -132,9 +132,6 @@ impl Stage<TestConfig> for Gen {
     fn settings(&self, cfg: &TestConfig, part: &Partition) -> serde_json::Value {
         let g = part.get("group");
         serde_json::json!({"n": cfg.generate.n, "cap": cfg.generate.cap, "offset": cfg.generate.offset.get(g).copied().unwrap_or(0.0)})
-    }
-    fn inputs(&self, _: &TestConfig, _: &Partition) -> Vec<Input> {
-        vec![]
     }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "gen", ctx.partition);
@@ -175,8 +172,8 @@ impl Stage<TestConfig> for Square {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["group"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&VALUES]
+    fn reads(&self) -> Vec<Read<TestConfig>> {
+        vec![Read::same(&VALUES)]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&SQUARES]
@@ -186,12 +183,6 @@ impl Stage<TestConfig> for Square {
     }
     fn settings(&self, _: &TestConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({})
-    }
-    fn inputs(&self, _: &TestConfig, part: &Partition) -> Vec<Input> {
-        vec![Input::Table {
-            table: &VALUES,
-            partition: part.clone(),
-        }]
     }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "square", ctx.partition);
@@ -219,8 +210,9 @@ impl Stage<TestConfig> for Sum {
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&SQUARES]
+    fn reads(&self) -> Vec<Read<TestConfig>> {
+        // Every group's squares.
+        vec![Read::with(&SQUARES, |cfg, _| Gen.partitions(cfg))]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&TOTALS]
@@ -230,15 +222,6 @@ impl Stage<TestConfig> for Sum {
     }
     fn settings(&self, cfg: &TestConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({"factor": cfg.sum.factor})
-    }
-    fn inputs(&self, cfg: &TestConfig, _: &Partition) -> Vec<Input> {
-        Gen.partitions(cfg)
-            .into_iter()
-            .map(|p| Input::Table {
-                table: &SQUARES,
-                partition: p,
-            })
-            .collect()
     }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "sum", ctx.partition);
@@ -258,7 +241,7 @@ impl Stage<TestConfig> for Sum {
 }
 
 fn test_pipeline() -> Pipeline<TestConfig> {
-    Pipeline::new(vec![Box::new(Gen), Box::new(Square), Box::new(Sum)]).unwrap()
+    Pipeline::new("blindspots", vec![Box::new(Gen), Box::new(Square), Box::new(Sum)]).unwrap()
 }
 
 const CONFIG: &str = r#"# a test study
@@ -340,7 +323,7 @@ impl Study {
         self.status()
             .into_iter()
             .filter(|s| !s.fresh)
-            .map(|s| format!("{} {} {}", s.stage, s.partition, s.reasons.join("; ")))
+            .map(|s| format!("{} {} {}", s.stage, s.partition, s.why()))
             .collect()
     }
     fn file(&self, table: &str, part: &str) -> PathBuf {
@@ -414,7 +397,7 @@ fn child_entry() {
     if std::env::var_os("BLINDSPOTS_COUNT_HASHES").is_some() {
         eprintln!("files hashed: {}", manifest::files_hashed());
     }
-    std::process::exit(code as i32);
+    std::process::exit(i32::from(code.code()));
 }
 
 const ALL: [&str; 5] = [
@@ -891,7 +874,7 @@ impl Stage<TestConfig> for Wide {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["group"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
+    fn reads(&self) -> Vec<Read<TestConfig>> {
         vec![]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
@@ -904,9 +887,6 @@ impl Stage<TestConfig> for Wide {
     }
     fn settings(&self, _: &TestConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({})
-    }
-    fn inputs(&self, _: &TestConfig, _: &Partition) -> Vec<Input> {
-        vec![]
     }
     fn parallel_inside(&self) -> bool {
         true
@@ -933,7 +913,7 @@ impl Stage<TestConfig> for Wide {
 #[test]
 fn a_stage_parallel_inside_runs_at_most_one_partition_per_thread() {
     let s = Study::new("wide");
-    let p = Pipeline::new(vec![Box::new(Wide) as Box<dyn Stage<TestConfig>>]).unwrap();
+    let p = Pipeline::new("blindspots", vec![Box::new(Wide) as Box<dyn Stage<TestConfig>>]).unwrap();
     let cfg = s.config();
     let ui = Ui::silent();
     let session = Session {
@@ -947,4 +927,95 @@ fn a_stage_parallel_inside_runs_at_most_one_partition_per_thread() {
     assert_eq!(summary.ran.len(), 12);
     let max = WIDE_MAX.load(std::sync::atomic::Ordering::SeqCst);
     assert!((1..=4).contains(&max), "{max} partitions in flight on 4 threads");
+}
+
+/// A stage that reads and writes what it is told, under any name (for the
+/// graph checks).
+struct Named(&'static str, Vec<&'static TableSpec>, Vec<&'static TableSpec>);
+impl Stage<TestConfig> for Named {
+    fn name(&self) -> &'static str {
+        self.0
+    }
+    fn about(&self) -> &'static str {
+        "A stage for the graph checks"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn partition_keys(&self) -> &'static [&'static str] {
+        &[]
+    }
+    fn reads(&self) -> Vec<Read<TestConfig>> {
+        self.1.iter().map(|&t| Read::same(t)).collect()
+    }
+    fn writes(&self) -> Vec<&'static TableSpec> {
+        self.2.clone()
+    }
+    fn partitions(&self, _: &TestConfig) -> Vec<Partition> {
+        vec![Partition::root()]
+    }
+    fn settings(&self, _: &TestConfig, _: &Partition) -> serde_json::Value {
+        serde_json::json!({})
+    }
+    fn run(&self, _: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
+        unreachable!("never run")
+    }
+}
+
+#[test]
+fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
+    let build = |stages: Vec<Named>| {
+        let boxed: Vec<Box<dyn Stage<TestConfig>>> = stages
+            .into_iter()
+            .map(|s| Box::new(s) as Box<dyn Stage<TestConfig>>)
+            .collect();
+        Pipeline::new("test", boxed).err().map(|e| e.to_string())
+    };
+    let gen_ = || Named("gen", vec![], vec![&VALUES]);
+    let square = || Named("square", vec![&VALUES], vec![&SQUARES]);
+    assert_eq!(build(vec![gen_(), square()]), None);
+    // A table read before (or without) its writer.
+    assert_eq!(
+        build(vec![square(), gen_()]).as_deref(),
+        Some("stage `square` reads table `values`, which no earlier stage writes")
+    );
+    // Two writers of one table.
+    assert_eq!(
+        build(vec![gen_(), Named("again", vec![], vec![&VALUES])]).as_deref(),
+        Some("table `values` is written by both `gen` and `again`")
+    );
+    // Two stages of one name, and a stage named like a command of the frame.
+    assert_eq!(
+        build(vec![gen_(), Named("gen", vec![], vec![&SQUARES])]).as_deref(),
+        Some("stage name `gen` is taken")
+    );
+    for command in ["run", "status", "dag"] {
+        assert_eq!(
+            build(vec![Named(command, vec![], vec![&VALUES])]),
+            Some(format!("stage name `{command}` is taken"))
+        );
+    }
+    // `predict` is the study's command, not the frame's: the frame accepts
+    // the name, and the command line refuses it only when the study adds
+    // that command.
+    let p = Pipeline::new(
+        "test",
+        vec![Box::new(Named("predict", vec![], vec![&VALUES])) as Box<dyn Stage<TestConfig>>],
+    )
+    .unwrap();
+    let none = cli::Extras::default();
+    assert_eq!(
+        cli::main_with(&p, "t", &none, ["test", "dag"].map(Into::into)),
+        cli::Exit::Success
+    );
+    fn predict(_: &TestConfig, _: &Path, _: &Ui, _: &cli::PredictArgs) -> anyhow::Result<cli::Exit> {
+        Ok(cli::Exit::Success)
+    }
+    let with_predict = cli::Extras {
+        predict: Some(predict as cli::PredictFn<TestConfig>),
+    };
+    assert_eq!(
+        cli::main_with(&p, "t", &with_predict, ["test", "dag"].map(Into::into)),
+        cli::Exit::Error
+    );
 }

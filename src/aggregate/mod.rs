@@ -7,10 +7,14 @@
 //!   constrained variant for feedback without action-mismatch noise.
 //! - [`majority_vote`], [`all_labels`]: the baselines.
 //! - [`quality`]: accuracy, MSE and recall against ground truth.
+//! - [`aggregate_cell`]: one (budget, run) cell end to end: its observations
+//!   to training rows (al copies pooled) and their quality, with the true
+//!   noise rates of the observations.
 //!
 //! Everything here is pure computation: no IO, no randomness (random
 //! numbers appear only in the tests), no knowledge of domains or policies.
 
+mod cell;
 mod counts;
 mod ds;
 mod simple;
@@ -20,6 +24,9 @@ mod tests;
 #[cfg(test)]
 mod tests_1979;
 
+pub use cell::{
+    Aggregation, CellObservations, CellQuality, CellResult, DsVariant, TrainingRow, aggregate_cell,
+};
 pub use counts::{Counts, Obs};
 pub use ds::{DsOptions, DsResult, dawid_skene};
 pub use simple::{Quality, all_labels, majority_vote, quality};

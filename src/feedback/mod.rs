@@ -16,18 +16,24 @@ mod trajectory;
 use crate::domain::Domain;
 use rand::Rng;
 
-/// The five feedback types of docs/METHOD.md §4.2.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// The five feedback types of docs/METHOD.md §4.2, named in pipeline.toml
+/// and in partitions as the paper names them ("R-A", ...).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
 pub enum FeedbackType {
     /// Random states; mismatches are checked with `A(s, pi_sim)`.
+    #[serde(rename = "R-A")]
     RA,
     /// Random states; mismatches are labelled 1 unreviewed.
+    #[serde(rename = "R-AM")]
     RAM,
     /// The oracle demonstrates (`pi_real`); mismatches checked with `A`.
+    #[serde(rename = "D-A")]
     DA,
     /// The oracle demonstrates; mismatches labelled 1 unreviewed.
+    #[serde(rename = "D-AM")]
     DAM,
     /// The agent acts (`pi_sim`) and the oracle corrects unacceptable actions.
+    #[serde(rename = "C")]
     C,
 }
 

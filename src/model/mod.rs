@@ -101,7 +101,42 @@ pub enum ModelKind {
     Constant(bool),
 }
 
-/// A learned blind-spot model `M = {C, t}`.
+/// A fitted classifier `C`, not yet calibrated: what the `fit` step
+/// produces (and the `models` and `forest` tables hold).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fitted {
+    pub forest: Forest,
+    pub kind: ModelKind,
+    /// Configuration of the forest (`None` for a constant model).
+    pub params: Option<TreeParams>,
+}
+
+fn proba(kind: ModelKind, forest: &Forest, x: &[f64]) -> f64 {
+    match kind {
+        ModelKind::Constant(b) => f64::from(u8::from(b)),
+        _ => forest.predict_proba(x),
+    }
+}
+
+impl Fitted {
+    /// P(blind spot) of one state (a constant model gives 0 or 1).
+    pub fn predict_proba(&self, x: &[f64]) -> f64 {
+        proba(self.kind, &self.forest, x)
+    }
+
+    /// The model `M = {C, t}` that flags `P >= threshold`.
+    pub fn with_threshold(self, threshold: f64) -> Model {
+        Model {
+            forest: self.forest,
+            threshold,
+            kind: self.kind,
+            params: self.params,
+        }
+    }
+}
+
+/// A learned blind-spot model `M = {C, t}`: a fitted classifier and its
+/// calibrated threshold.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
     pub forest: Forest,
@@ -114,10 +149,7 @@ pub struct Model {
 impl Model {
     /// P(blind spot) of one state (a constant model gives 0 or 1).
     pub fn predict_proba(&self, x: &[f64]) -> f64 {
-        match self.kind {
-            ModelKind::Constant(b) => f64::from(u8::from(b)),
-            _ => self.forest.predict_proba(x),
-        }
+        proba(self.kind, &self.forest, x)
     }
 
     /// Whether the model flags `x` as a blind spot (`P >= threshold`).
@@ -305,9 +337,9 @@ pub fn prepare<R: Rng + ?Sized>(rows: &Rows, mode: OversampleMode, rng: &mut R) 
 }
 
 /// The `fit` step: the randomised search over the prepared folds, then the
-/// best configuration fitted on the final multiplicities. The model's
-/// threshold is 0.5 until calibrated. Fails only on rows the forest cannot
-/// learn from (a feature that is not a finite number).
+/// best configuration fitted on the final multiplicities (not yet
+/// calibrated). Fails only on rows the forest cannot learn from (a feature
+/// that is not a finite number).
 pub fn fit_prepared<R: Rng + ?Sized>(
     rows: &Rows,
     prep: &Prepared,
@@ -315,15 +347,14 @@ pub fn fit_prepared<R: Rng + ?Sized>(
     n_configs: usize,
     learner: &LearnerSettings,
     rng: &mut R,
-) -> Result<(Model, Option<SearchResult>), ForestError> {
+) -> Result<(Fitted, Option<SearchResult>), ForestError> {
     if let ModelKind::Constant(_) = prep.kind {
-        let model = Model {
+        let fitted = Fitted {
             forest: Forest::default(),
-            threshold: 0.5,
             kind: prep.kind,
             params: None,
         };
-        return Ok((model, None));
+        return Ok((fitted, None));
     }
     let searched = prep.kind == ModelKind::Forest;
     let (forest, search, params) = match learner.learner {
@@ -360,19 +391,23 @@ pub fn fit_prepared<R: Rng + ?Sized>(
             (forest, search, params)
         }
     };
-    let model = Model {
+    let fitted = Fitted {
         forest,
-        threshold: 0.5,
         kind: prep.kind,
         params: Some(params),
     };
-    Ok((model, search))
+    Ok((fitted, search))
 }
 
 /// The `calibrate` step: the threshold from the hold-out rows' predictions
 /// and the blind-spot fraction of the rows trained on (by count, before
 /// oversampling). Degenerate cells keep `t = 0.5`.
-pub fn calibrate_prepared(rows: &Rows, prep: &Prepared, model: &Model, rule: CalibrationRule) -> Calibration {
+pub fn calibrate_prepared(
+    rows: &Rows,
+    prep: &Prepared,
+    model: &Fitted,
+    rule: CalibrationRule,
+) -> Calibration {
     let Some(roles) = prep.roles.as_ref().filter(|_| prep.kind == ModelKind::Forest) else {
         return Calibration::fixed(0.5);
     };
@@ -414,9 +449,9 @@ pub fn learn_with<R: Rng + ?Sized>(
     let rows = rows.subset(|i| rows.w[i] > 0.0);
     let visit: Vec<f64> = keep.iter().map(|&i| visit_weight_of_row[i]).collect();
     let prep = prepare(&rows, settings.mode, rng);
-    let (mut model, search) = fit_prepared(&rows, &prep, &visit, settings.n_configs, &settings.learner, rng)?;
-    let calibration = calibrate_prepared(&rows, &prep, &model, settings.calibration);
-    model.threshold = calibration.threshold;
+    let (fitted, search) = fit_prepared(&rows, &prep, &visit, settings.n_configs, &settings.learner, rng)?;
+    let calibration = calibrate_prepared(&rows, &prep, &fitted, settings.calibration);
+    let model = fitted.with_threshold(calibration.threshold);
     let log = LearnLog {
         roles: prep.roles,
         search,

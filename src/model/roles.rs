@@ -30,8 +30,10 @@ pub struct Roles {
     pub calibration: Vec<bool>,
 }
 
-/// Who gets oversampled.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+/// Who gets oversampled (`[model] oversample` in pipeline.toml: "ours" or
+/// "authors").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum OversampleMode {
     /// Only the rows that are trained on (`member`) are balanced; every other
     /// row gets multiplicity 0 (it is not trained on) and is scored with its

@@ -12,11 +12,13 @@ use anyhow::bail;
 use rayon::prelude::*;
 
 use super::domains::{DomainName, component_columns, spec_for};
-use super::{DsVariant, Method, StudyConfig, tables};
-use crate::aggregate::{self as agg, Counts, DsOptions, Obs};
+use super::{CellKey, Method, StudyConfig, tables};
+use crate::aggregate::{
+    self as agg, Aggregation, CellObservations, CellResult, DsOptions, DsVariant, aggregate_cell,
+};
 use crate::domain::Domain;
 use crate::feedback::FeedbackType;
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
 pub struct Aggregate;
@@ -37,8 +39,11 @@ impl Stage<StudyConfig> for Aggregate {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "oracle", "type", "method"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&tables::OBSERVATIONS, &tables::TRUTH_SIM]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        vec![
+            Read::keys(&tables::OBSERVATIONS, &["domain", "oracle", "type"]),
+            Read::keys(&tables::TRUTH_SIM, &["domain", "oracle"]),
+        ]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::LABELS, &tables::DS_PARAMS, &tables::AGGREGATE_QUALITY]
@@ -55,7 +60,7 @@ impl Stage<StudyConfig> for Aggregate {
                         out.push(Partition::new(&[
                             ("domain", d.name()),
                             ("oracle", o.name()),
-                            ("type", t.kind().name()),
+                            ("type", t.name()),
                             ("method", m.name()),
                         ]));
                     }
@@ -76,19 +81,6 @@ impl Stage<StudyConfig> for Aggregate {
             }
             _ => serde_json::json!({}),
         }
-    }
-    fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
-        let (d, o) = (part.get("domain"), part.get("oracle"));
-        vec![
-            Input::Table {
-                table: &tables::OBSERVATIONS,
-                partition: part.project(&["domain", "oracle", "type"]),
-            },
-            Input::Table {
-                table: &tables::TRUTH_SIM,
-                partition: Partition::new(&[("domain", d), ("oracle", o)]),
-            },
-        ]
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;
@@ -134,42 +126,6 @@ fn read_observations(
     Ok(frame)
 }
 
-/// How one cell is aggregated.
-#[derive(Clone, Copy)]
-enum How {
-    Ds(DsOptions, DsVariant),
-    Mv,
-    Al,
-}
-
-/// One cell's result: training rows (by item), DS estimates, quality.
-struct CellOut {
-    rows: Vec<Row>,
-    ds: Option<agg::DsResult>,
-    variant: Option<DsVariant>,
-    quality: Quality,
-}
-
-struct Row {
-    state: u32,
-    label: bool,
-    p_blind: f64,
-    weight: f64,
-    copies: u32,
-    n_labels: u32,
-    reviewed_positive: bool,
-}
-
-struct Quality {
-    n_states: usize,
-    accuracy: f64,
-    mse: f64,
-    recall: Option<f64>,
-    true_prior: f64,
-    true_pi_01: Option<f64>,
-    true_pi_10: Option<f64>,
-}
-
 fn aggregate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<Frame>> {
     let part = ctx.partition;
     let obs_part = part.project(&["domain", "oracle", "type"]);
@@ -189,19 +145,17 @@ fn aggregate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Resul
     }
     let kind = FeedbackType::parse(part.get("type")).expect("partitions come from the config");
     let cfg = &ctx.cfg.aggregate;
-    let how = match Method::parse(part.get("method")).expect("partitions come from the config") {
-        Method::Ds => {
-            let variant = cfg.variant(kind);
-            let opts = DsOptions {
-                max_iter: cfg.max_iter.0 as usize,
-                tol: cfg.tol,
-                constrained: variant == DsVariant::Constrained,
-                ..DsOptions::default()
-            };
-            How::Ds(opts, variant)
-        }
-        Method::Mv => How::Mv,
-        Method::Al => How::Al,
+    let method = Method::parse(part.get("method")).expect("partitions come from the config");
+    let variant = (method == Method::Ds).then(|| cfg.variant(kind));
+    let how = match method {
+        Method::Ds => Aggregation::Ds(DsOptions {
+            max_iter: cfg.max_iter.0 as usize,
+            tol: cfg.tol,
+            constrained: variant == Some(DsVariant::Constrained),
+            ..DsOptions::default()
+        }),
+        Method::Mv => Aggregation::Mv,
+        Method::Al => Aggregation::Al,
     };
 
     let (budget, run) = (obs.i32("budget"), obs.i32("run"));
@@ -222,23 +176,34 @@ fn aggregate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Resul
         }
     }
     let (order, cells) = group_cells(budget, run);
-    let outs: Vec<CellOut> = order
+    let outs: Vec<CellResult> = order
         .par_iter()
         .zip(&cells)
-        .map(|(_, rows)| aggregate_cell(rows, sim, label, reviewed, &truth, how))
+        .map(|(_, rows)| {
+            let obs = CellObservations {
+                rows,
+                sim_state: sim,
+                label,
+                reviewed,
+            };
+            aggregate_cell(&obs, &truth, how)
+        })
         .collect();
-    frames(source, &order, &outs)
+    frames(source, &order, &outs, variant)
 }
 
 /// Row indices per (budget, run) cell, cells in order of first appearance.
 /// `collect` writes each cell's rows together, so the map is consulted only
 /// when the key changes; a table from elsewhere may interleave cells.
-pub(super) fn group_cells(budget: &[i32], run: &[i32]) -> (Vec<(i32, i32)>, Vec<Vec<u32>>) {
-    let mut slot: BTreeMap<(i32, i32), usize> = BTreeMap::new();
-    let (mut order, mut cells): (Vec<(i32, i32)>, Vec<Vec<u32>>) = (Vec::new(), Vec::new());
-    let mut last: Option<((i32, i32), usize)> = None;
+pub(super) fn group_cells(budget: &[i32], run: &[i32]) -> (Vec<CellKey>, Vec<Vec<u32>>) {
+    let mut slot: BTreeMap<CellKey, usize> = BTreeMap::new();
+    let (mut order, mut cells): (Vec<CellKey>, Vec<Vec<u32>>) = (Vec::new(), Vec::new());
+    let mut last: Option<(CellKey, usize)> = None;
     for i in 0..budget.len() {
-        let key = (budget[i], run[i]);
+        let key = CellKey {
+            budget: budget[i],
+            run: run[i],
+        };
         let s = match last {
             Some((k, s)) if k == key => s,
             _ => *slot.entry(key).or_insert_with(|| {
@@ -253,141 +218,14 @@ pub(super) fn group_cells(budget: &[i32], run: &[i32]) -> (Vec<(i32, i32)>, Vec<
     (order, cells)
 }
 
-fn aggregate_cell(
-    rows: &[u32],
-    sim: &[i32],
-    label: &[i32],
-    reviewed: &[bool],
-    truth: &[bool],
-    how: How,
-) -> CellOut {
-    // Items are the cell's distinct simulator states, in state order.
-    let mut seen = vec![false; truth.len()];
-    for &i in rows {
-        seen[sim[i as usize] as usize] = true;
-    }
-    let states: Vec<u32> = (0..truth.len() as u32).filter(|&s| seen[s as usize]).collect();
-    let mut items = vec![0u32; truth.len()];
-    for (item, &s) in states.iter().enumerate() {
-        items[s as usize] = item as u32;
-    }
-    let item_of = |s: u32| items[s as usize];
-    let observations = rows.iter().map(|&i| {
-        let i = i as usize;
-        Obs {
-            item: item_of(sim[i] as u32),
-            observer: 0,
-            label: label[i] as u16,
-            reviewed: reviewed[i],
-        }
-    });
-    let (counts, reviewed_positive) = Counts::from_observations(states.len(), 2, 1, observations);
-    let item_truth: Vec<bool> = states.iter().map(|&s| truth[s as usize]).collect();
-    let n_labels = |item: usize| counts.pooled(item).iter().sum::<u32>();
-
-    let (out_rows, ds, variant): (Vec<Row>, _, _) = match how {
-        How::Ds(opts, variant) => {
-            let r = agg::dawid_skene(&counts, &reviewed_positive, &opts);
-            let p = r.p_blind();
-            let rows = r
-                .hard_labels()
-                .into_iter()
-                .enumerate()
-                .map(|(item, (l, conf))| Row {
-                    state: states[item],
-                    label: l == 1,
-                    p_blind: p[item],
-                    weight: conf,
-                    copies: 1,
-                    n_labels: n_labels(item),
-                    reviewed_positive: reviewed_positive[item],
-                })
-                .collect();
-            (rows, Some(r), Some(variant))
-        }
-        How::Mv => {
-            let rows = agg::majority_vote(&counts, &reviewed_positive)
-                .into_iter()
-                .enumerate()
-                .map(|(item, (l, conf))| Row {
-                    state: states[item],
-                    label: l == 1,
-                    p_blind: f64::from(l),
-                    weight: conf,
-                    copies: 1,
-                    n_labels: n_labels(item),
-                    reviewed_positive: reviewed_positive[item],
-                })
-                .collect();
-            (rows, None, None)
-        }
-        How::Al => {
-            // Identical rows (same state, same label) are stored once with
-            // their number of copies: the same training set, a fraction of
-            // the size.
-            let mut rows: Vec<Row> = Vec::new();
-            for (item, l, w) in agg::all_labels(&counts, &reviewed_positive) {
-                let state = states[item as usize];
-                match rows.last_mut() {
-                    Some(r) if r.state == state && r.label == (l == 1) && r.weight == w => r.copies += 1,
-                    _ => rows.push(Row {
-                        state,
-                        label: l == 1,
-                        p_blind: f64::from(l),
-                        weight: w,
-                        copies: 1,
-                        n_labels: n_labels(item as usize),
-                        reviewed_positive: reviewed_positive[item as usize],
-                    }),
-                }
-            }
-            (rows, None, None)
-        }
-    };
-
-    // Quality over the training rows, each copy counted (one row per state
-    // except for al).
-    let copies = || {
-        out_rows
-            .iter()
-            .flat_map(|r| std::iter::repeat_n(r, r.copies as usize))
-    };
-    let q = agg::quality(
-        &copies().map(|r| r.p_blind).collect::<Vec<_>>(),
-        &copies().map(|r| r.label as u16).collect::<Vec<_>>(),
-        &copies().map(|r| truth[r.state as usize]).collect::<Vec<_>>(),
-    );
-    let (mut n0, mut n01, mut n1, mut n10) = (0u64, 0u64, 0u64, 0u64);
-    for &i in rows {
-        let (t, l) = (truth[sim[i as usize] as usize], label[i as usize] == 1);
-        if t {
-            n1 += 1;
-            n10 += !l as u64;
-        } else {
-            n0 += 1;
-            n01 += l as u64;
-        }
-    }
-    let ratio = |a: u64, b: u64| (b > 0).then(|| a as f64 / b as f64);
-    CellOut {
-        quality: Quality {
-            n_states: states.len(),
-            accuracy: q.accuracy,
-            mse: q.mse,
-            recall: q.recall,
-            true_prior: item_truth.iter().filter(|&&t| t).count() as f64 / states.len().max(1) as f64,
-            true_pi_01: ratio(n01, n0),
-            true_pi_10: ratio(n10, n1),
-        },
-        rows: out_rows,
-        ds,
-        variant,
-    }
-}
-
-fn frames<D: Domain>(source: &D, order: &[(i32, i32)], outs: &[CellOut]) -> anyhow::Result<Vec<Frame>> {
+fn frames<D: Domain>(
+    source: &D,
+    order: &[CellKey],
+    outs: &[CellResult],
+    variant: Option<DsVariant>,
+) -> anyhow::Result<Vec<Frame>> {
     let all_rows = || outs.iter().flat_map(|o| o.rows.iter());
-    let per_row = |f: fn(&(i32, i32)) -> i32| {
+    let per_row = |f: fn(&CellKey) -> i32| {
         order
             .iter()
             .zip(outs)
@@ -395,8 +233,8 @@ fn frames<D: Domain>(source: &D, order: &[(i32, i32)], outs: &[CellOut]) -> anyh
             .collect::<Vec<_>>()
     };
     let mut cols = vec![
-        ("run", Column::I32(per_row(|k| k.1))),
-        ("budget", Column::I32(per_row(|k| k.0))),
+        ("run", Column::I32(per_row(|k| k.run))),
+        ("budget", Column::I32(per_row(|k| k.budget))),
         (
             "sim_state_id",
             Column::I32(all_rows().map(|r| r.state as i32).collect()),
@@ -420,27 +258,23 @@ fn frames<D: Domain>(source: &D, order: &[(i32, i32)], outs: &[CellOut]) -> anyh
     ));
     let labels = Frame::new(spec_for(&tables::LABELS, source), cols)?;
 
-    let ds: Vec<(&(i32, i32), &agg::DsResult, DsVariant)> = order
+    let ds: Vec<(&CellKey, &agg::DsResult, DsVariant)> = order
         .iter()
         .zip(outs)
-        .filter_map(|(k, o)| Some((k, o.ds.as_ref()?, o.variant?)))
+        .filter_map(|(k, o)| Some((k, o.ds.as_ref()?, variant?)))
         .collect();
     let pi = |j: usize, l: usize| Column::F64(ds.iter().map(|(_, r, _)| r.pi(0, j, l)).collect());
     let params = Frame::new(
         &tables::DS_PARAMS,
         vec![
-            ("run", Column::I32(ds.iter().map(|(k, _, _)| k.1).collect())),
-            ("budget", Column::I32(ds.iter().map(|(k, _, _)| k.0).collect())),
+            ("run", Column::I32(ds.iter().map(|(k, _, _)| k.run).collect())),
+            (
+                "budget",
+                Column::I32(ds.iter().map(|(k, _, _)| k.budget).collect()),
+            ),
             (
                 "variant",
-                Column::Str(
-                    ds.iter()
-                        .map(|(_, _, v)| match v {
-                            DsVariant::Classic => "classic".to_string(),
-                            DsVariant::Constrained => "constrained".to_string(),
-                        })
-                        .collect(),
-                ),
+                Column::Str(ds.iter().map(|(_, _, v)| v.name().to_string()).collect()),
             ),
             (
                 "prior_blind",
@@ -469,8 +303,8 @@ fn frames<D: Domain>(source: &D, order: &[(i32, i32)], outs: &[CellOut]) -> anyh
     let quality = Frame::new(
         &tables::AGGREGATE_QUALITY,
         vec![
-            ("run", Column::I32(order.iter().map(|k| k.1).collect())),
-            ("budget", Column::I32(order.iter().map(|k| k.0).collect())),
+            ("run", Column::I32(order.iter().map(|k| k.run).collect())),
+            ("budget", Column::I32(order.iter().map(|k| k.budget).collect())),
             ("n_states", Column::I32(q().map(|q| q.n_states as i32).collect())),
             (
                 "n_rows",

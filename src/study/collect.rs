@@ -12,7 +12,7 @@ use super::split::splits_from_frame;
 use super::{StudyConfig, oracle, tables};
 use crate::domain::Domain;
 use crate::feedback::{self, Observation, OracleView, Preimages};
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
 pub struct Collect;
@@ -33,13 +33,10 @@ impl Stage<StudyConfig> for Collect {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "oracle", "type"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![
-            &tables::ACCEPTABLE,
-            &tables::TRUTH_REAL,
-            &tables::TRUTH_SIM,
-            &tables::SPLITS,
-        ]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        let mut v = oracle::oracle_reads();
+        v.push(Read::keys(&tables::SPLITS, &["domain"]));
+        v
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::OBSERVATIONS]
@@ -52,7 +49,7 @@ impl Stage<StudyConfig> for Collect {
                     out.push(Partition::new(&[
                         ("domain", d.name()),
                         ("oracle", o.name()),
-                        ("type", t.kind().name()),
+                        ("type", t.name()),
                     ]));
                 }
             }
@@ -61,15 +58,6 @@ impl Stage<StudyConfig> for Collect {
     }
     fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({ "budgets": cfg.collect.budgets.values(), "max_steps": cfg.collect.max_steps.0 })
-    }
-    fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
-        let d = part.get("domain");
-        let mut v = oracle::oracle_inputs(d, part.get("oracle"));
-        v.push(Input::Table {
-            table: &tables::SPLITS,
-            partition: Partition::new(&[("domain", d)]),
-        });
-        v
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;

@@ -7,15 +7,14 @@ use rayon::prelude::*;
 
 use super::domains::{DomainName, spec_for};
 use super::model::{read_calibrated, read_visit_weights};
-use super::{Method, StudyConfig, oracle, tables};
+use super::{CellKey, Method, StudyConfig, oracle, tables};
 use crate::domain::Domain;
 use crate::evaluate::{self as ev, Agent};
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
 pub struct Evaluate;
 
-const SUBSETS: [&str; 3] = ["seen", "unseen", "all"];
 const AGENTS: [Agent; 3] = [Agent::Model, Agent::Always, Agent::Never];
 
 fn agent_name(a: Agent) -> &'static str {
@@ -42,17 +41,18 @@ impl Stage<StudyConfig> for Evaluate {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "oracle", "type", "method"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        let mut v: Vec<Read<StudyConfig>> = [
             &tables::LABELS,
             &tables::MODELS,
             &tables::FOREST,
             &tables::THRESHOLDS,
-            &tables::VISITS,
-            &tables::ACCEPTABLE,
-            &tables::TRUTH_REAL,
-            &tables::TRUTH_SIM,
         ]
+        .map(Read::same)
+        .into();
+        v.push(Read::keys(&tables::VISITS, &["domain"]));
+        v.extend(oracle::oracle_reads());
+        v
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::METRICS, &tables::OIL]
@@ -69,25 +69,6 @@ impl Stage<StudyConfig> for Evaluate {
             _ => serde_json::json!({}),
         }
     }
-    fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
-        let mut v: Vec<Input> = [
-            &tables::LABELS,
-            &tables::MODELS,
-            &tables::FOREST,
-            &tables::THRESHOLDS,
-        ]
-        .map(|t| Input::Table {
-            table: t,
-            partition: part.clone(),
-        })
-        .to_vec();
-        v.push(Input::Table {
-            table: &tables::VISITS,
-            partition: part.project(&["domain"]),
-        });
-        v.extend(oracle::oracle_inputs(part.get("domain"), part.get("oracle")));
-        v
-    }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;
         crate::with_domain!(d, |source, target| evaluate(ctx, &source, &target)).map(Outputs::from)
@@ -95,7 +76,7 @@ impl Stage<StudyConfig> for Evaluate {
 }
 
 struct CellEval {
-    metrics: Vec<(usize, ev::Metrics, i32, f64)>,
+    metrics: Vec<ev::SubsetScore>,
     oil: Vec<(Agent, ev::OilResult)>,
 }
 
@@ -111,14 +92,16 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
     )?;
     // Seen states per cell: those present in the cell's training rows.
     let n_sim = source.n_states();
-    let mut seen: std::collections::BTreeMap<(i32, i32), Vec<bool>> = Default::default();
+    let mut seen: std::collections::BTreeMap<CellKey, Vec<bool>> = Default::default();
     for ((&b, &r), &s) in labels
         .i32("budget")
         .iter()
         .zip(labels.i32("run"))
         .zip(labels.i32("sim_state_id"))
     {
-        let v = seen.entry((b, r)).or_insert_with(|| vec![false; n_sim]);
+        let v = seen
+            .entry(CellKey { budget: b, run: r })
+            .or_insert_with(|| vec![false; n_sim]);
         if let Some(x) = v.get_mut(s as usize) {
             *x = true;
         }
@@ -131,7 +114,7 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
     let features: Vec<Vec<f64>> = (0..n_sim)
         .map(|s| source.state(s).iter().map(|&c| f64::from(c)).collect())
         .collect();
-    let keys: Vec<(i32, i32)> = models.keys().copied().collect();
+    let keys: Vec<CellKey> = models.keys().copied().collect();
     let seed = ctx.seed();
     let cells: Vec<CellEval> = keys
         .par_iter()
@@ -141,29 +124,14 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
             let pred: Vec<bool> = p.iter().map(|&p| p >= m.threshold).collect();
             let none = vec![false; n_sim];
             let seen_cell = seen.get(key).unwrap_or(&none);
-            let metrics = SUBSETS
-                .iter()
-                .enumerate()
-                .map(|(k, _)| {
-                    let subset: Vec<bool> = (0..n_sim)
-                        .map(|s| match k {
-                            0 => seen_cell[s],
-                            1 => !seen_cell[s],
-                            _ => true,
-                        })
-                        .collect();
-                    let n = subset.iter().filter(|&&b| b).count() as i32;
-                    let w: f64 = (0..n_sim).filter(|&s| subset[s]).map(|s| visits[s]).sum();
-                    (k, ev::metrics(&p, &pred, &o.sim_blind, &visits, &subset), n, w)
-                })
-                .collect();
+            let metrics = ev::subset_scores(&p, &pred, &o.sim_blind, &visits, seen_cell);
             let oil = if with_oil {
                 AGENTS
                     .iter()
                     .map(|&a| {
                         // The same seed for every agent: all three play the
                         // same episodes.
-                        let mut rng = seed.with_u64(key.0 as u64).with_u64(key.1 as u64).rng();
+                        let mut rng = seed.with_u64(key.budget as u64).with_u64(key.run as u64).rng();
                         let r = ev::oil_agent(
                             target,
                             &o.projection,
@@ -191,15 +159,15 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
             .flat_map(|(k, c)| c.metrics.iter().map(move |m| (k, m)))
     };
     let opt =
-        |f: fn(&ev::Metrics) -> Option<f64>| Column::OptF64(rows().map(|(_, (_, m, _, _))| f(m)).collect());
+        |f: fn(&ev::Metrics) -> Option<f64>| Column::OptF64(rows().map(|(_, s)| f(&s.metrics)).collect());
     let metrics = Frame::new(
         &tables::METRICS,
         vec![
-            ("run", Column::I32(rows().map(|(k, _)| k.1).collect())),
-            ("budget", Column::I32(rows().map(|(k, _)| k.0).collect())),
+            ("run", Column::I32(rows().map(|(k, _)| k.run).collect())),
+            ("budget", Column::I32(rows().map(|(k, _)| k.budget).collect())),
             (
                 "subset",
-                Column::Str(rows().map(|(_, (s, ..))| SUBSETS[*s].to_string()).collect()),
+                Column::Str(rows().map(|(_, s)| s.subset.name().to_string()).collect()),
             ),
             ("f1", opt(|m| m.f1)),
             ("precision", opt(|m| m.precision)),
@@ -209,12 +177,9 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
             ("mse", opt(|m| m.mse)),
             (
                 "n_states",
-                Column::I32(rows().map(|(_, (_, _, n, _))| *n).collect()),
+                Column::I32(rows().map(|(_, s)| s.n_states as i32).collect()),
             ),
-            (
-                "weight",
-                Column::F64(rows().map(|(_, (_, _, _, w))| *w).collect()),
-            ),
+            ("weight", Column::F64(rows().map(|(_, s)| s.weight).collect())),
         ],
     )?;
     let oil_rows = || {
@@ -225,8 +190,8 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
     let oil = Frame::new(
         &tables::OIL,
         vec![
-            ("run", Column::I32(oil_rows().map(|(k, _)| k.1).collect())),
-            ("budget", Column::I32(oil_rows().map(|(k, _)| k.0).collect())),
+            ("run", Column::I32(oil_rows().map(|(k, _)| k.run).collect())),
+            ("budget", Column::I32(oil_rows().map(|(k, _)| k.budget).collect())),
             (
                 "agent",
                 Column::Str(oil_rows().map(|(_, (a, _))| agent_name(*a).to_string()).collect()),

@@ -20,8 +20,10 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::aggregate::DsVariant;
 use crate::cli::Extras;
 use crate::config::{ConfigError, Fraction, Positive, Source};
+use crate::feedback::FeedbackType;
 use crate::pipeline::{Pipeline, PipelineConfig};
 use crate::rl::QParams;
 pub use domains::DomainName;
@@ -71,19 +73,12 @@ pub struct EvaluateConfig {
     pub max_steps: Positive,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum OversampleSetting {
-    Ours,
-    Authors,
-}
-
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelConfig {
     /// Configurations drawn by the randomised search.
     pub n_configs: Positive,
-    pub oversample: OversampleSetting,
+    pub oversample: crate::model::OversampleMode,
     /// The threshold rule on the calibration hold-out.
     pub calibration: crate::model::CalibrationRule,
     /// The tree learner: the project's forest or linfa-trees.
@@ -115,13 +110,6 @@ impl Method {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum DsVariant {
-    Classic,
-    Constrained,
-}
-
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AggregateConfig {
@@ -133,29 +121,16 @@ pub struct AggregateConfig {
     /// DS variant per feedback type; types not listed follow docs/METHOD.md §5
     /// (constrained without action-mismatch noise, classic with it).
     #[serde(default)]
-    pub ds_variant: BTreeMap<FeedbackName, DsVariant>,
+    pub ds_variant: BTreeMap<FeedbackType, DsVariant>,
 }
 
 impl AggregateConfig {
-    pub fn variant(&self, t: crate::feedback::FeedbackType) -> DsVariant {
-        let name = [
-            FeedbackName::RA,
-            FeedbackName::RAM,
-            FeedbackName::DA,
-            FeedbackName::DAM,
-            FeedbackName::C,
-        ]
-        .into_iter()
-        .find(|n| n.kind() == t)
-        .expect("every type has a name");
-        self.ds_variant
-            .get(&name)
-            .copied()
-            .unwrap_or(if t.has_am_noise() {
-                DsVariant::Classic
-            } else {
-                DsVariant::Constrained
-            })
+    pub fn variant(&self, t: FeedbackType) -> DsVariant {
+        self.ds_variant.get(&t).copied().unwrap_or(if t.has_am_noise() {
+            DsVariant::Classic
+        } else {
+            DsVariant::Constrained
+        })
     }
 }
 
@@ -172,38 +147,10 @@ pub struct SplitConfig {
 #[serde(deny_unknown_fields)]
 pub struct CollectConfig {
     /// Feedback types collected (docs/METHOD.md §4.2).
-    pub types: Vec<FeedbackName>,
+    pub types: Vec<FeedbackType>,
     pub budgets: Budgets,
     /// Steps per feedback episode at most.
     pub max_steps: Positive,
-}
-
-/// A feedback type as written in pipeline.toml ("R-A", ...).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Deserialize, Serialize)]
-pub enum FeedbackName {
-    #[serde(rename = "R-A")]
-    RA,
-    #[serde(rename = "R-AM")]
-    RAM,
-    #[serde(rename = "D-A")]
-    DA,
-    #[serde(rename = "D-AM")]
-    DAM,
-    #[serde(rename = "C")]
-    C,
-}
-
-impl FeedbackName {
-    pub fn kind(self) -> crate::feedback::FeedbackType {
-        use crate::feedback::FeedbackType as F;
-        match self {
-            FeedbackName::RA => F::RA,
-            FeedbackName::RAM => F::RAM,
-            FeedbackName::DA => F::DA,
-            FeedbackName::DAM => F::DAM,
-            FeedbackName::C => F::C,
-        }
-    }
 }
 
 /// Budgets: an explicit list, or `{ start, stop, step }` (inclusive).
@@ -408,21 +355,39 @@ impl PipelineConfig for StudyConfig {
     }
 }
 
+/// One (budget, run) cell of a partition: the unit each table's rows are
+/// grouped by and each cell's seed is derived from. Ordered by budget,
+/// then run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct CellKey {
+    pub budget: i32,
+    pub run: i32,
+}
+
+impl std::fmt::Display for CellKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "budget {} run {}", self.budget, self.run)
+    }
+}
+
 /// The study's stages in data-flow order.
 pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
-    Pipeline::new(vec![
-        Box::new(train::Train),
-        Box::new(visits::Visits),
-        Box::new(oracle::Oracle),
-        Box::new(split::Split),
-        Box::new(collect::Collect),
-        Box::new(aggregate::Aggregate),
-        Box::new(model::Oversample),
-        Box::new(model::Fit),
-        Box::new(model::Calibrate),
-        Box::new(evaluate::Evaluate),
-        Box::new(report::Report),
-    ])
+    Pipeline::new(
+        "blindspots",
+        vec![
+            Box::new(train::Train),
+            Box::new(visits::Visits),
+            Box::new(oracle::Oracle),
+            Box::new(split::Split),
+            Box::new(collect::Collect),
+            Box::new(aggregate::Aggregate),
+            Box::new(model::Oversample),
+            Box::new(model::Fit),
+            Box::new(model::Calibrate),
+            Box::new(evaluate::Evaluate),
+            Box::new(report::Report),
+        ],
+    )
 }
 
 /// Study-specific commands beyond the stages.

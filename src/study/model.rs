@@ -14,13 +14,13 @@ use rayon::prelude::*;
 
 use super::aggregate::group_cells;
 use super::domains::{DomainName, spec_for};
-use super::{StudyConfig, tables};
+use super::{CellKey, StudyConfig, tables};
 use crate::domain::Domain;
 use crate::model::{
-    self, Criterion, FoldWeights, Forest, Model, ModelKind, Node, OversampleMode, Prepared, Roles, Rows,
-    Tree, TreeParams,
+    self, Criterion, Fitted, FoldWeights, Forest, Model, ModelKind, Node, Prepared, Roles, Rows, Tree,
+    TreeParams,
 };
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
 const KEYS: [&str; 4] = ["domain", "oracle", "type", "method"];
@@ -29,24 +29,10 @@ fn model_partitions(cfg: &StudyConfig) -> Vec<Partition> {
     super::aggregate::Aggregate.partitions(cfg)
 }
 
-fn labels_input(part: &Partition) -> Input {
-    Input::Table {
-        table: &tables::LABELS,
-        partition: part.clone(),
-    }
-}
-
-fn table_input(t: &'static TableSpec, part: &Partition) -> Input {
-    Input::Table {
-        table: t,
-        partition: part.clone(),
-    }
-}
-
 /// One (budget, run) cell's training rows, al copies expanded, with the
 /// visit weight of each row's state.
 pub struct Cell {
-    pub key: (i32, i32),
+    pub key: CellKey,
     pub rows: Rows,
 }
 
@@ -112,8 +98,11 @@ fn kind_name(k: ModelKind) -> &'static str {
     }
 }
 
-fn cell_seed(ctx: &Ctx<'_, StudyConfig>, key: (i32, i32)) -> crate::seed::Rng {
-    ctx.seed().with_u64(key.0 as u64).with_u64(key.1 as u64).rng()
+fn cell_seed(ctx: &Ctx<'_, StudyConfig>, key: CellKey) -> crate::seed::Rng {
+    ctx.seed()
+        .with_u64(key.budget as u64)
+        .with_u64(key.run as u64)
+        .rng()
 }
 
 // ---------------------------------------------------------------------------
@@ -136,8 +125,8 @@ impl Stage<StudyConfig> for Oversample {
     fn partition_keys(&self) -> &'static [&'static str] {
         &KEYS
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&tables::LABELS]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        vec![Read::same(&tables::LABELS)]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::ROLES]
@@ -148,15 +137,9 @@ impl Stage<StudyConfig> for Oversample {
     fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({ "oversample": cfg.model.oversample })
     }
-    fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
-        vec![labels_input(part)]
-    }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;
-        let mode = match ctx.cfg.model.oversample {
-            super::OversampleSetting::Ours => OversampleMode::Ours,
-            super::OversampleSetting::Authors => OversampleMode::Authors,
-        };
+        let mode = ctx.cfg.model.oversample;
         crate::with_domain!(d, |source, _target| {
             let cells = read_cells(ctx, &source)?;
             let preps: Vec<Prepared> = cells
@@ -192,8 +175,8 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
                 })
             };
             let values = [
-                cell.key.1,
-                cell.key.0,
+                cell.key.run,
+                cell.key.budget,
                 i as i32,
                 cell.rows.state[i] as i32,
                 cell.rows.y[i] as i32,
@@ -246,7 +229,7 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
 /// describes exactly the cell's rows.
 fn prepared_from_roles(cells: &[Cell], roles: &Frame, origin: &str) -> anyhow::Result<Vec<Prepared>> {
     let (order, groups) = group_cells(roles.i32("budget"), roles.i32("run"));
-    let by_key: BTreeMap<(i32, i32), Vec<u32>> = order.into_iter().zip(groups).collect();
+    let by_key: BTreeMap<CellKey, Vec<u32>> = order.into_iter().zip(groups).collect();
     let col = |n: &str| roles.i32(n);
     cells
         .iter()
@@ -254,15 +237,15 @@ fn prepared_from_roles(cells: &[Cell], roles: &Frame, origin: &str) -> anyhow::R
             let idx = by_key.get(&cell.key).with_context(|| {
                 format!(
                     "{origin}: no rows for budget {} run {}; rerun `blindspots oversample`",
-                    cell.key.0, cell.key.1
+                    cell.key.budget, cell.key.run
                 )
             })?;
             let n = cell.rows.len();
             if idx.len() != n {
                 bail!(
                     "{origin}: budget {} run {}: {} rows, but the labels give {n}",
-                    cell.key.0,
-                    cell.key.1,
+                    cell.key.budget,
+                    cell.key.run,
                     idx.len()
                 );
             }
@@ -335,8 +318,12 @@ impl Stage<StudyConfig> for Fit {
     fn partition_keys(&self) -> &'static [&'static str] {
         &KEYS
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&tables::LABELS, &tables::ROLES, &tables::VISITS]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        vec![
+            Read::same(&tables::LABELS),
+            Read::same(&tables::ROLES),
+            Read::keys(&tables::VISITS, &["domain"]),
+        ]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::SEARCH_LOG, &tables::MODELS, &tables::FOREST]
@@ -350,13 +337,6 @@ impl Stage<StudyConfig> for Fit {
             "learner": cfg.model.learner,
             "max_features": cfg.model.max_features,
         })
-    }
-    fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
-        vec![
-            labels_input(part),
-            table_input(&tables::ROLES, part),
-            table_input(&tables::VISITS, &part.project(&["domain"])),
-        ]
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;
@@ -389,7 +369,7 @@ fn fit<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<
         max_features: ctx.cfg.model.max_features,
     };
     let bar = ctx.ui.bar(cells.len() as u64, &format!("fit {}", ctx.partition));
-    let fitted: Vec<(Model, Option<model::SearchResult>)> = cells
+    let fitted: Vec<(Fitted, Option<model::SearchResult>)> = cells
         .par_iter()
         .zip(&preps)
         .map(|(c, p)| {
@@ -402,7 +382,7 @@ fn fit<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<
                 &learner,
                 &mut cell_seed(ctx, c.key),
             )
-            .with_context(|| format!("budget {} run {}", c.key.0, c.key.1));
+            .with_context(|| format!("budget {} run {}", c.key.budget, c.key.run));
             bar.inc(1);
             out
         })
@@ -460,7 +440,7 @@ impl ParamCols {
 
 fn search_log_frame(
     cells: &[Cell],
-    fitted: &[(Model, Option<model::SearchResult>)],
+    fitted: &[(Fitted, Option<model::SearchResult>)],
 ) -> anyhow::Result<Frame> {
     let (mut run, mut budget, mut config, mut fold, mut f1, mut mean, mut best) =
         (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
@@ -469,8 +449,8 @@ fn search_log_frame(
         let Some(s) = search else { continue };
         for (c, cfg) in s.configs.iter().enumerate() {
             for (f, score) in s.fold_scores[c].iter().enumerate() {
-                run.push(cell.key.1);
-                budget.push(cell.key.0);
+                run.push(cell.key.run);
+                budget.push(cell.key.budget);
                 config.push(c as i32);
                 params.push(Some(cfg));
                 fold.push(f as i32);
@@ -495,14 +475,17 @@ fn search_log_frame(
     Ok(Frame::new(&tables::SEARCH_LOG, cols)?)
 }
 
-fn models_frame(cells: &[Cell], fitted: &[(Model, Option<model::SearchResult>)]) -> anyhow::Result<Frame> {
+fn models_frame(cells: &[Cell], fitted: &[(Fitted, Option<model::SearchResult>)]) -> anyhow::Result<Frame> {
     let mut params = ParamCols::default();
     for (m, _) in fitted {
         params.push(m.params.as_ref());
     }
     let mut cols = vec![
-        ("run", Column::I32(cells.iter().map(|c| c.key.1).collect())),
-        ("budget", Column::I32(cells.iter().map(|c| c.key.0).collect())),
+        ("run", Column::I32(cells.iter().map(|c| c.key.run).collect())),
+        (
+            "budget",
+            Column::I32(cells.iter().map(|c| c.key.budget).collect()),
+        ),
         (
             "kind",
             Column::Str(
@@ -539,15 +522,15 @@ fn models_frame(cells: &[Cell], fitted: &[(Model, Option<model::SearchResult>)])
     Ok(Frame::new(&tables::MODELS, cols)?)
 }
 
-fn forest_frame(cells: &[Cell], fitted: &[(Model, Option<model::SearchResult>)]) -> anyhow::Result<Frame> {
+fn forest_frame(cells: &[Cell], fitted: &[(Fitted, Option<model::SearchResult>)]) -> anyhow::Result<Frame> {
     let mut c: BTreeMap<&str, Vec<i32>> = BTreeMap::new();
     let (mut threshold, mut value) = (vec![], vec![]);
     for (cell, (m, _)) in cells.iter().zip(fitted) {
         for (t, tree) in m.forest.trees.iter().enumerate() {
             for (n, node) in tree.nodes.iter().enumerate() {
                 let mut push = |k: &'static str, v: i32| c.entry(k).or_default().push(v);
-                push("run", cell.key.1);
-                push("budget", cell.key.0);
+                push("run", cell.key.run);
+                push("budget", cell.key.budget);
                 push("tree", t as i32);
                 push("node", n as i32);
                 push("feature", node.feature);
@@ -575,15 +558,15 @@ fn forest_frame(cells: &[Cell], fitted: &[(Model, Option<model::SearchResult>)])
     )?)
 }
 
-/// The fitted models of a partition, by (budget, run), from its `models` and
-/// `forest` tables; thresholds are 0.5 until set from `thresholds`.
+/// The fitted (not yet calibrated) models of a partition, by cell, from
+/// its `models` and `forest` tables.
 pub fn models_from_frames(
     n_features: usize,
     models: &Frame,
     forest: &Frame,
     origin: &str,
-) -> anyhow::Result<BTreeMap<(i32, i32), Model>> {
-    let mut out: BTreeMap<(i32, i32), Model> = BTreeMap::new();
+) -> anyhow::Result<BTreeMap<CellKey, Fitted>> {
+    let mut out: BTreeMap<CellKey, Fitted> = BTreeMap::new();
     for i in 0..models.len() {
         let kind = match models.str("kind")[i].as_str() {
             "forest" => ModelKind::Forest,
@@ -593,12 +576,14 @@ pub fn models_from_frames(
                 "{origin}: row {i}: column `kind` is `{other}`; expected forest, single_blind_spot or constant"
             ),
         };
-        let key = (models.i32("budget")[i], models.i32("run")[i]);
+        let key = CellKey {
+            budget: models.i32("budget")[i],
+            run: models.i32("run")[i],
+        };
         out.insert(
             key,
-            Model {
+            Fitted {
                 forest: Forest::default(),
-                threshold: 0.5,
                 kind,
                 params: None,
             },
@@ -611,11 +596,14 @@ pub fn models_from_frames(
         forest.i32("node"),
     );
     for i in 0..forest.len() {
-        let key = (budget[i], run[i]);
+        let key = CellKey {
+            budget: budget[i],
+            run: run[i],
+        };
         let m = out.get_mut(&key).with_context(|| {
             format!(
                 "{origin}: forest rows for budget {} run {} without a model",
-                key.0, key.1
+                key.budget, key.run
             )
         })?;
         let t = tree[i] as usize;
@@ -650,8 +638,8 @@ pub fn models_from_frames(
             if bad || tree.nodes.is_empty() {
                 bail!(
                     "{origin}: budget {} run {} tree {t}: a node's feature or child index is out of range",
-                    key.0,
-                    key.1
+                    key.budget,
+                    key.run
                 );
             }
         }
@@ -663,7 +651,7 @@ pub fn read_models(
     ctx: &Ctx<'_, StudyConfig>,
     part: &Partition,
     n_features: usize,
-) -> anyhow::Result<BTreeMap<(i32, i32), Model>> {
+) -> anyhow::Result<BTreeMap<CellKey, Fitted>> {
     let models = ctx.read(&tables::MODELS, part)?;
     let forest = ctx.read(&tables::FOREST, part)?;
     models_from_frames(
@@ -695,8 +683,10 @@ impl Stage<StudyConfig> for Calibrate {
     fn partition_keys(&self) -> &'static [&'static str] {
         &KEYS
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&tables::LABELS, &tables::ROLES, &tables::MODELS, &tables::FOREST]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        [&tables::LABELS, &tables::ROLES, &tables::MODELS, &tables::FOREST]
+            .map(Read::same)
+            .into()
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::THRESHOLDS]
@@ -710,14 +700,6 @@ impl Stage<StudyConfig> for Calibrate {
     fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({ "calibration": cfg.model.calibration })
     }
-    fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
-        vec![
-            labels_input(part),
-            table_input(&tables::ROLES, part),
-            table_input(&tables::MODELS, part),
-            table_input(&tables::FOREST, part),
-        ]
-    }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;
         let rule = ctx.cfg.model.calibration;
@@ -730,7 +712,7 @@ impl Stage<StudyConfig> for Calibrate {
                 let m = models.get(&c.key).with_context(|| {
                     format!(
                         "no model for budget {} run {}; rerun `blindspots fit`",
-                        c.key.0, c.key.1
+                        c.key.budget, c.key.run
                     )
                 })?;
                 cals.push(model::calibrate_prepared(&c.rows, p, m, rule));
@@ -739,8 +721,11 @@ impl Stage<StudyConfig> for Calibrate {
             Ok(vec![Frame::new(
                 &tables::THRESHOLDS,
                 vec![
-                    ("run", Column::I32(cells.iter().map(|c| c.key.1).collect())),
-                    ("budget", Column::I32(cells.iter().map(|c| c.key.0).collect())),
+                    ("run", Column::I32(cells.iter().map(|c| c.key.run).collect())),
+                    (
+                        "budget",
+                        Column::I32(cells.iter().map(|c| c.key.budget).collect()),
+                    ),
                     (
                         "threshold",
                         Column::F64(cals.iter().map(|c| c.threshold).collect()),
@@ -764,25 +749,29 @@ impl Stage<StudyConfig> for Calibrate {
     }
 }
 
-/// The calibrated models of a partition: `read_models` with thresholds set.
+/// The calibrated models of a partition: `read_models`, each with its
+/// threshold from `thresholds` (one per model, no other).
 pub fn read_calibrated(
     ctx: &Ctx<'_, StudyConfig>,
     part: &Partition,
     n_features: usize,
-) -> anyhow::Result<BTreeMap<(i32, i32), Model>> {
-    let mut models = read_models(ctx, part, n_features)?;
+) -> anyhow::Result<BTreeMap<CellKey, Model>> {
+    let mut fitted = read_models(ctx, part, n_features)?;
     let t = ctx.read(&tables::THRESHOLDS, part)?;
+    let origin = ctx.path_of(&tables::THRESHOLDS, part).display().to_string();
+    let mut out = BTreeMap::new();
     for i in 0..t.len() {
-        let key = (t.i32("budget")[i], t.i32("run")[i]);
-        let m = models.get_mut(&key).with_context(|| {
-            format!(
-                "{}: threshold for budget {} run {} without a model",
-                ctx.path_of(&tables::THRESHOLDS, part).display(),
-                key.0,
-                key.1
-            )
+        let key = CellKey {
+            budget: t.i32("budget")[i],
+            run: t.i32("run")[i],
+        };
+        let m = fitted.remove(&key).with_context(|| {
+            format!("{origin}: row {i}: a threshold for {key} without a model (or a second one)")
         })?;
-        m.threshold = t.f64("threshold")[i];
+        out.insert(key, m.with_threshold(t.f64("threshold")[i]));
     }
-    Ok(models)
+    if let Some(key) = fitted.keys().next() {
+        bail!("{origin}: no threshold for {key}; rerun `blindspots calibrate`");
+    }
+    Ok(out)
 }

@@ -7,7 +7,7 @@
 use super::domains::{DomainName, component_columns, q_from_frame, spec_for};
 use super::{OracleKind, StudyConfig, tables};
 use crate::domain::{Domain, projection_table};
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::rl;
 use crate::table::{Column, Frame, TableSpec};
 
@@ -30,8 +30,11 @@ impl Stage<StudyConfig> for Oracle {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "oracle"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&tables::Q]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        vec![Read::with(&tables::Q, |_, part| {
+            let d = part.get("domain");
+            ["source", "target"].map(|w| q_part(d, w)).to_vec()
+        })]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![
@@ -61,15 +64,6 @@ impl Stage<StudyConfig> for Oracle {
             Some(p) => serde_json::json!({ "lenient_percentile": p }),
             None => serde_json::json!({}),
         }
-    }
-    fn inputs(&self, _: &StudyConfig, part: &Partition) -> Vec<Input> {
-        let d = part.get("domain");
-        ["source", "target"]
-            .map(|w| Input::Table {
-                table: &tables::Q,
-                partition: q_part(d, w),
-            })
-            .to_vec()
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;
@@ -217,14 +211,10 @@ pub struct OracleData {
 }
 
 /// The inputs that `load` reads, for a stage's `inputs()`.
-pub fn oracle_inputs(domain: &str, oracle: &str) -> Vec<Input> {
-    let part = Partition::new(&[("domain", domain), ("oracle", oracle)]);
+pub fn oracle_reads() -> Vec<Read<StudyConfig>> {
     [&tables::ACCEPTABLE, &tables::TRUTH_REAL, &tables::TRUTH_SIM]
-        .map(|t| Input::Table {
-            table: t,
-            partition: part.clone(),
-        })
-        .to_vec()
+        .map(|t| Read::keys(t, &["domain", "oracle"]))
+        .into()
 }
 
 /// Reads the `acceptable`, `truth_real` and `truth_sim` tables of a

@@ -9,8 +9,8 @@ use anyhow::{Context, bail};
 
 use super::domains::DomainName;
 use super::model::models_from_frames;
-use super::{StudyConfig, tables};
-use crate::cli::PredictArgs;
+use super::{CellKey, StudyConfig, tables};
+use crate::cli::{Exit, PredictArgs};
 use crate::domain::Domain;
 use crate::pipeline::{Partition, table_path};
 use crate::table::{self, Column, DType, Frame};
@@ -34,7 +34,7 @@ fn parse_partition(s: &str) -> anyhow::Result<Partition> {
     Ok(Partition::new(&pairs))
 }
 
-pub fn predict(_cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<u8> {
+pub fn predict(_cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
     let part = parse_partition(&a.model)?;
     let d = DomainName::parse(part.get("domain"))?;
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
@@ -46,7 +46,7 @@ fn predict_with<D: Domain>(
     ui: &Ui,
     a: &PredictArgs,
     part: &Partition,
-) -> anyhow::Result<u8> {
+) -> anyhow::Result<Exit> {
     let read = |spec: &'static crate::table::TableSpec| -> anyhow::Result<Frame> {
         let p = table_path(data, spec, part);
         if !p.exists() {
@@ -62,16 +62,19 @@ fn predict_with<D: Domain>(
     let thresholds = read(&tables::THRESHOLDS)?;
     let origin = table_path(data, &tables::FOREST, part).display().to_string();
     let mut all = models_from_frames(source.component_names().len(), &models, &forest, &origin)?;
-    let key = (a.budget, a.run);
-    let Some(mut model) = all.remove(&key) else {
-        let mut budgets: Vec<i32> = all.keys().map(|k| k.0).collect();
+    let key = CellKey {
+        budget: a.budget,
+        run: a.run,
+    };
+    let Some(fitted) = all.remove(&key) else {
+        let mut budgets: Vec<i32> = all.keys().map(|k| k.budget).collect();
         budgets.dedup();
         bail!(
             "{origin}: no model for run {} budget {}; budgets are {:?} and runs 0..{}",
             a.run,
             a.budget,
             budgets,
-            all.keys().map(|k| k.1).max().map_or(0, |r| r + 1)
+            all.keys().map(|k| k.run).max().map_or(0, |r| r + 1)
         );
     };
     let row = (0..thresholds.len())
@@ -82,7 +85,7 @@ fn predict_with<D: Domain>(
                 a.run, a.budget
             )
         })?;
-    model.threshold = thresholds.f64("threshold")[row];
+    let model = fitted.with_threshold(thresholds.f64("threshold")[row]);
 
     let names = source.component_names();
     let expected = format!("the {} state components {}", source.name(), names.join(", "));
@@ -127,5 +130,5 @@ fn predict_with<D: Domain>(
         a.out.display(),
         model.threshold
     ));
-    Ok(0)
+    Ok(Exit::Success)
 }

@@ -4,7 +4,7 @@
 //! Parquet. The content is computed by `crate::report`.
 
 use super::{StudyConfig, tables};
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::report::{self as rep, Cell, MetricRow, OilRow, ReportSettings};
 use crate::table::{self, Column, DType, Frame, TableSpec};
 
@@ -23,8 +23,11 @@ impl Stage<StudyConfig> for Report {
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&tables::METRICS, &tables::OIL]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        // Every evaluate partition's tables.
+        [&tables::METRICS, &tables::OIL]
+            .map(|t| Read::with(t, |cfg, _| super::evaluate::Evaluate.partitions(cfg)))
+            .into()
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![]
@@ -43,18 +46,6 @@ impl Stage<StudyConfig> for Report {
             "wide_margin": r.wide_margin,
             "far_less_ratio": r.far_less_ratio.0,
         })
-    }
-    fn inputs(&self, cfg: &StudyConfig, _: &Partition) -> Vec<Input> {
-        super::evaluate::Evaluate
-            .partitions(cfg)
-            .into_iter()
-            .flat_map(|p| {
-                [&tables::METRICS, &tables::OIL].map(|t| Input::Table {
-                    table: t,
-                    partition: p.clone(),
-                })
-            })
-            .collect()
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let (mut metrics, mut oil) = (Vec::new(), Vec::new());

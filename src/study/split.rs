@@ -9,7 +9,7 @@ use super::domains::DomainName;
 use super::{StudyConfig, tables};
 use crate::domain::Domain;
 use crate::feedback;
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
 pub struct Split;
@@ -27,7 +27,7 @@ impl Stage<StudyConfig> for Split {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
         vec![]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
@@ -41,9 +41,6 @@ impl Stage<StudyConfig> for Split {
     }
     fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({ "runs": cfg.split.runs.0, "percent_data": cfg.split.percent_data.0 })
-    }
-    fn inputs(&self, _: &StudyConfig, _: &Partition) -> Vec<Input> {
-        vec![]
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;

@@ -14,7 +14,7 @@ use anyhow::{Context, anyhow};
 use super::domains::{DomainName, q_frame, q_from_frame, spec_for};
 use super::{PolicySource, StudyConfig, TrainDomain, tables};
 use crate::domain::Domain;
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::rl;
 use crate::table::{self, Column, Frame, TableSpec};
 
@@ -35,7 +35,7 @@ impl Stage<StudyConfig> for Train {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "world"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
         vec![]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
@@ -59,13 +59,11 @@ impl Stage<StudyConfig> for Train {
         }
         s
     }
-    fn inputs(&self, cfg: &StudyConfig, part: &Partition) -> Vec<Input> {
+    fn files(&self, cfg: &StudyConfig, part: &Partition) -> Vec<std::path::PathBuf> {
         let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
         let t = cfg.train.get(d);
         match t.policy.get_ref() {
-            PolicySource::Import => {
-                vec![Input::File(import_path(t, part.get("world")).to_path_buf())]
-            }
+            PolicySource::Import => vec![import_path(t, part.get("world")).to_path_buf()],
             _ => vec![],
         }
     }

@@ -10,7 +10,7 @@ use anyhow::anyhow;
 use super::domains::{DomainName, component_columns, q_from_frame, spec_for};
 use super::{StudyConfig, tables};
 use crate::domain::Domain;
-use crate::pipeline::{Ctx, Input, Outputs, Partition, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::rl;
 use crate::table::{Column, Frame, TableSpec};
 
@@ -33,8 +33,15 @@ impl Stage<StudyConfig> for Visits {
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain"]
     }
-    fn reads(&self) -> Vec<&'static TableSpec> {
-        vec![&tables::Q]
+    fn reads(&self) -> Vec<Read<StudyConfig>> {
+        // The source Q table, unless the visit counts are imported.
+        vec![Read::with(&tables::Q, |cfg, part| {
+            let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
+            match cfg.visits.import.get(&d) {
+                Some(_) => vec![],
+                None => vec![source_q(d.name())],
+            }
+        })]
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::VISITS]
@@ -54,15 +61,9 @@ impl Stage<StudyConfig> for Visits {
             }
         }
     }
-    fn inputs(&self, cfg: &StudyConfig, part: &Partition) -> Vec<Input> {
+    fn files(&self, cfg: &StudyConfig, part: &Partition) -> Vec<std::path::PathBuf> {
         let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
-        match cfg.visits.import.get(&d) {
-            Some(p) => vec![Input::File(p.clone())],
-            None => vec![Input::Table {
-                table: &tables::Q,
-                partition: source_q(d.name()),
-            }],
-        }
+        cfg.visits.import.get(&d).cloned().into_iter().collect()
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = DomainName::parse(ctx.partition.get("domain"))?;

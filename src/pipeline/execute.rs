@@ -1,0 +1,109 @@
+//! Running one stage partition: the stage's code under `catch_unwind`, its
+//! outputs written atomically, then its record committed. Nothing here
+//! decides freshness or takes locks; the session does, before calling in.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+
+use crate::manifest::{self, FileEntry, Record};
+use crate::table;
+
+use super::{Ctx, Outputs, PipelineConfig, Stage};
+
+/// Runs the stage; a panic becomes this partition's error (a panic is a
+/// bug, but it must not take the process down half-way). The frames must
+/// be the stage's declared tables, in order.
+pub(super) fn run_stage<C: PipelineConfig>(
+    stage: &dyn Stage<C>,
+    ctx: &Ctx<'_, C>,
+    label: &str,
+    program: &str,
+) -> anyhow::Result<Outputs> {
+    let outputs = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stage.run(ctx)))
+        .unwrap_or_else(|payload| {
+            let msg = payload
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(anyhow::anyhow!("internal error (a bug in {program}): {msg}"))
+        })
+        .with_context(|| format!("{label} failed"))?;
+    let declared = stage.writes();
+    if outputs.frames.len() != declared.len()
+        || outputs
+            .frames
+            .iter()
+            .zip(&declared)
+            .any(|(f, t)| f.spec.name != t.name)
+    {
+        bail!("{label}: stage returned tables that differ from those it declares");
+    }
+    Ok(outputs)
+}
+
+/// Where a partition's outputs go: its tables (name in the record, path),
+/// and the folder of its other files.
+pub(super) struct Destination<'a> {
+    pub tables: Vec<(String, PathBuf)>,
+    pub files_dir: PathBuf,
+    /// The data folder, which recorded file names are relative to.
+    pub data: &'a Path,
+}
+
+/// Writes every output atomically (tables, then files) and returns their
+/// record entries; then removes the files `previous` recorded that this run
+/// did not write, so the folder shows exactly this run's outputs.
+pub(super) fn write_outputs(
+    outputs: &Outputs,
+    to: &Destination<'_>,
+    previous: Option<&Record>,
+    label: &str,
+) -> anyhow::Result<Vec<FileEntry>> {
+    let mut entries = Vec::new();
+    let mut put = |name: String, p: &Path, bytes: &[u8]| -> anyhow::Result<()> {
+        table::write_atomic(p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
+        let stat = manifest::Stat::of(p).with_context(|| format!("cannot stat {}", p.display()))?;
+        entries.push(FileEntry {
+            path: name,
+            hash: manifest::hash_bytes(bytes),
+            stat,
+        });
+        Ok(())
+    };
+    for ((name, p), frame) in to.tables.iter().zip(&outputs.frames) {
+        put(name.clone(), p, &table::encode(frame))?;
+    }
+    for (name, bytes) in &outputs.files {
+        let plain = !name.is_empty()
+            && !name.starts_with('.')
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+        if !plain {
+            bail!("{label}: output file name `{name}` is not a plain file name");
+        }
+        let p = to.files_dir.join(name);
+        let relative = p
+            .strip_prefix(to.data)
+            .unwrap_or(&p)
+            .to_string_lossy()
+            .into_owned();
+        put(relative, &p, bytes)?;
+    }
+    if let Some(prev) = previous {
+        for e in &prev.outputs {
+            if !entries.iter().any(|o| o.path == e.path) {
+                let _ = fs::remove_file(to.data.join(&e.path));
+            }
+        }
+    }
+    Ok(entries)
+}
+
+/// Commits the record, after the outputs are in place.
+pub(super) fn commit(data: &Path, record: &Record, label: &str) -> anyhow::Result<()> {
+    manifest::store(data, record).with_context(|| format!("cannot write the manifest record of {label}"))
+}

@@ -1,0 +1,164 @@
+//! Freshness: whether a partition's record still describes what it would
+//! compute now, and if not, every reason why.
+//!
+//! A partition is fresh when its record exists and is whole, and its logic
+//! version, its canonical settings, the content of every input and the
+//! content of every output are what the record says. A recorded hash is
+//! trusted without reading the file while the file's stat is unchanged
+//! (see `crate::manifest`).
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use crate::manifest::{self, FileEntry, Loaded, Record};
+
+use super::Partition;
+
+/// Why a partition is stale. Rendered as text only to be printed (and in
+/// `status --json`, as that text).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum StaleReason {
+    NeverRun,
+    /// The record could not be read: why.
+    RecordDamaged(String),
+    VersionChanged {
+        recorded: u32,
+        current: u32,
+    },
+    /// The settings that differ, by dotted path.
+    SettingsChanged(Vec<String>),
+    /// An input (named as in the record) is missing.
+    InputMissing(String),
+    /// An input the record does not list.
+    NewInput(String),
+    InputChanged(String),
+    /// An input the record lists and the stage no longer reads.
+    InputUnused(String),
+    OutputMissing(String),
+    /// An output the record does not list.
+    OutputUnrecorded(String),
+    /// An output whose content differs from what the run wrote.
+    OutputAltered(String),
+    /// A partition this one reads from is itself stale.
+    UpstreamStale {
+        stage: String,
+        partition: Partition,
+    },
+}
+
+impl fmt::Display for StaleReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StaleReason::NeverRun => write!(f, "never run"),
+            StaleReason::RecordDamaged(why) => write!(f, "manifest record damaged: {why}"),
+            StaleReason::VersionChanged { recorded, current } => {
+                write!(f, "logic version changed (v{recorded} -> v{current})")
+            }
+            StaleReason::SettingsChanged(keys) => write!(f, "settings changed: {}", keys.join(", ")),
+            StaleReason::InputMissing(name) => write!(f, "input {name} missing"),
+            StaleReason::NewInput(name) => write!(f, "new input {name}"),
+            StaleReason::InputChanged(name) => write!(f, "input {name} changed"),
+            StaleReason::InputUnused(name) => write!(f, "input {name} no longer used"),
+            StaleReason::OutputMissing(name) => write!(f, "output {name} missing"),
+            StaleReason::OutputUnrecorded(name) => write!(f, "output {name} not recorded"),
+            StaleReason::OutputAltered(name) => write!(f, "output {name} altered since it was written"),
+            StaleReason::UpstreamStale { stage, partition } => {
+                write!(f, "upstream {stage} {partition} is stale")
+            }
+        }
+    }
+}
+
+impl serde::Serialize for StaleReason {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+/// The outcome of checking one partition.
+pub(super) enum Check {
+    /// Fresh; `true` when some file was rehashed (its stat changed, its
+    /// content did not), so the record's stats are worth refreshing.
+    Fresh(Record, bool),
+    Stale(Vec<StaleReason>),
+}
+
+/// What a partition would be recorded with if it ran now.
+pub(super) struct Expected<'a> {
+    pub version: u32,
+    pub settings: &'a serde_json::Value,
+    /// Inputs and declared output tables: (name in the record, path).
+    pub inputs: &'a [(String, PathBuf)],
+    pub tables: &'a [(String, PathBuf)],
+    /// The data folder (recorded non-table outputs are relative to it).
+    pub data: &'a Path,
+}
+
+/// Compares a partition's record with what it would be recorded with now.
+/// Reads file content only where a stat changed.
+pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
+    let record = match loaded {
+        Loaded::Missing => return Check::Stale(vec![StaleReason::NeverRun]),
+        Loaded::Corrupt(why) => return Check::Stale(vec![StaleReason::RecordDamaged(why)]),
+        Loaded::Found(r) => r,
+    };
+    let mut reasons = Vec::new();
+    if record.version != now.version {
+        reasons.push(StaleReason::VersionChanged {
+            recorded: record.version,
+            current: now.version,
+        });
+    }
+    let changed = manifest::changed_settings(&record.settings, now.settings);
+    if !changed.is_empty() {
+        reasons.push(StaleReason::SettingsChanged(changed));
+    }
+    let mut restat = false;
+    let mut recorded: BTreeMap<&str, &FileEntry> =
+        record.inputs.iter().map(|e| (e.path.as_str(), e)).collect();
+    for (name, p) in now.inputs {
+        let known = recorded.remove(name.as_str());
+        match (manifest::current_hash(p, known), known) {
+            (None, _) => reasons.push(StaleReason::InputMissing(name.clone())),
+            (Some(_), None) => reasons.push(StaleReason::NewInput(name.clone())),
+            (Some((h, st)), Some(k)) => {
+                if h != k.hash {
+                    reasons.push(StaleReason::InputChanged(name.clone()));
+                } else if st != k.stat {
+                    restat = true;
+                }
+            }
+        }
+    }
+    for name in recorded.keys() {
+        reasons.push(StaleReason::InputUnused(name.to_string()));
+    }
+    let outs: BTreeMap<&str, &FileEntry> = record.outputs.iter().map(|e| (e.path.as_str(), e)).collect();
+    // Files beyond the declared tables are whatever the last run wrote.
+    let files: Vec<(String, PathBuf)> = record
+        .outputs
+        .iter()
+        .filter(|e| !now.tables.iter().any(|(n, _)| *n == e.path))
+        .map(|e| (e.path.clone(), now.data.join(&e.path)))
+        .collect();
+    for (name, p) in now.tables.iter().chain(&files) {
+        let known = outs.get(name.as_str()).copied();
+        match (manifest::current_hash(p, known), known) {
+            (None, _) => reasons.push(StaleReason::OutputMissing(name.clone())),
+            (Some(_), None) => reasons.push(StaleReason::OutputUnrecorded(name.clone())),
+            (Some((h, st)), Some(k)) => {
+                if h != k.hash {
+                    reasons.push(StaleReason::OutputAltered(name.clone()));
+                } else if st != k.stat {
+                    restat = true;
+                }
+            }
+        }
+    }
+    if reasons.is_empty() {
+        Check::Fresh(record, restat)
+    } else {
+        Check::Stale(reasons)
+    }
+}

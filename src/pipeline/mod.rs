@@ -1,0 +1,525 @@
+//! The stage frame: what a stage declares, and the runner that decides which
+//! partitions are stale, runs them in data-flow order and records them.
+//!
+//! A [`Stage`] names itself, its partition keys, the tables it reads (once:
+//! [`Read`] gives both the stage graph and each partition's inputs) and
+//! writes, its logic version, and its own slice of the configuration; its
+//! `run` turns input frames into output frames. The [`Session`] does all
+//! the disk work around it, each concern in its own module:
+//!
+//! - [`fresh`]: whether a partition is fresh, and if not why
+//!   ([`StaleReason`]), from its manifest record;
+//! - [`lock`]: an OS file lock per partition, so two processes never run
+//!   the same partition and a killed one leaves no lock held;
+//! - [`execute`]: running the stage under `catch_unwind`, writing its
+//!   outputs atomically, then committing the record;
+//! - [`session`]: the plan (which stages and partitions, in data-flow
+//!   order), `status`, and the parallel run.
+//!
+//! It knows nothing about the study itself (its stage names, its program
+//! name beyond what [`Pipeline::new`] is given, its command line); the
+//! study's stages live in `crate::study`.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::de::DeserializeOwned;
+
+use crate::seed::SeedPath;
+use crate::table::{self, Frame, TableSpec};
+use crate::ui::Ui;
+
+mod execute;
+pub mod fresh;
+mod lock;
+mod session;
+
+pub use fresh::StaleReason;
+pub use session::{Session, Status};
+
+/// What the frame needs from any configuration type.
+pub trait PipelineConfig: DeserializeOwned + Send + Sync {
+    /// The one global seed every random draw derives from.
+    fn seed(&self) -> u64;
+
+    /// Checks what serde cannot (settings that depend on each other) and
+    /// resolves relative paths, after parsing.
+    fn finish(&mut self, _src: &crate::config::Source<'_>) -> Result<(), crate::config::ConfigError> {
+        Ok(())
+    }
+}
+
+/// How a stage's partitioning reads in help texts, `dag` and data/README.md:
+/// `domain × oracle`, or `one partition` for a stage without keys.
+pub fn keys_label(keys: &[&str]) -> String {
+    if keys.is_empty() {
+        "one partition".to_string()
+    } else {
+        keys.join(" × ")
+    }
+}
+
+/// A partition: ordered `key=value` pairs, written as hive-style folders.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Partition(Vec<(String, String)>);
+
+impl Partition {
+    pub fn new(pairs: &[(&str, &str)]) -> Self {
+        Partition(
+            pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect(),
+        )
+    }
+
+    /// The partition of a stage that has no partition keys.
+    pub fn root() -> Self {
+        Partition(Vec::new())
+    }
+
+    /// `domain=catcher/oracle=strict`; empty for the root partition.
+    pub fn path(&self) -> String {
+        self.0
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join("/")
+    }
+
+    pub fn keys(&self) -> impl Iterator<Item = &str> {
+        self.0.iter().map(|(k, _)| k.as_str())
+    }
+
+    /// The value of `key`. Stages only ask for their own keys, so a missing
+    /// key is a programming error.
+    pub fn get(&self, key: &str) -> &str {
+        self.0
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
+            .unwrap_or_else(|| panic!("partition {} has no key `{key}`", self.path()))
+    }
+
+    /// True when every filter whose key this partition has agrees with it.
+    pub fn matches(&self, filters: &[(String, String)]) -> bool {
+        filters
+            .iter()
+            .all(|(fk, fv)| self.0.iter().find(|(k, _)| k == fk).is_none_or(|(_, v)| v == fv))
+    }
+
+    /// A new partition made of this one's values for `keys`, in that order.
+    pub fn project(&self, keys: &[&str]) -> Partition {
+        Partition(
+            keys.iter()
+                .map(|k| (k.to_string(), self.get(k).to_string()))
+                .collect(),
+        )
+    }
+}
+
+impl std::fmt::Display for Partition {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_empty() {
+            f.write_str("(all)")
+        } else {
+            f.write_str(&self.path())
+        }
+    }
+}
+
+/// One input of a stage partition.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Input {
+    /// A pipeline table, as written by the partition of its producing stage.
+    Table {
+        table: &'static TableSpec,
+        partition: Partition,
+    },
+    /// A file outside the pipeline (a user's Q table, say), hashed like any
+    /// other input so that editing it reruns what depends on it.
+    File(PathBuf),
+}
+
+/// One table a stage reads, and which of its partitions each partition of
+/// the stage reads. Declared once, so the stage graph (`dag`,
+/// `--downstream`, the graph checks) and each partition's inputs (what
+/// freshness hashes, what [`Ctx::read`] allows) cannot drift apart.
+pub struct Read<C> {
+    pub table: &'static TableSpec,
+    which: Which<C>,
+}
+
+enum Which<C> {
+    Same,
+    Keys(&'static [&'static str]),
+    With(fn(&C, &Partition) -> Vec<Partition>),
+}
+
+impl<C> Read<C> {
+    /// The reading partition's own partition of `table` (same keys).
+    pub fn same(table: &'static TableSpec) -> Self {
+        Read {
+            table,
+            which: Which::Same,
+        }
+    }
+
+    /// The partition of `table` made of the reading partition's values for
+    /// `keys`, in that order.
+    pub fn keys(table: &'static TableSpec, keys: &'static [&'static str]) -> Self {
+        Read {
+            table,
+            which: Which::Keys(keys),
+        }
+    }
+
+    /// Any partitions of `table` (possibly none), from the configuration
+    /// and the reading partition.
+    pub fn with(table: &'static TableSpec, f: fn(&C, &Partition) -> Vec<Partition>) -> Self {
+        Read {
+            table,
+            which: Which::With(f),
+        }
+    }
+
+    /// The partitions of the table that `part` reads.
+    pub fn partitions(&self, cfg: &C, part: &Partition) -> Vec<Partition> {
+        match self.which {
+            Which::Same => vec![part.clone()],
+            Which::Keys(keys) => vec![part.project(keys)],
+            Which::With(f) => f(cfg, part),
+        }
+    }
+}
+
+/// Every input of a stage partition: its tables, in declaration order, then
+/// its external files.
+pub fn inputs_of<C>(stage: &dyn Stage<C>, cfg: &C, part: &Partition) -> Vec<Input> {
+    let mut v: Vec<Input> = stage
+        .reads()
+        .iter()
+        .flat_map(|r| {
+            r.partitions(cfg, part).into_iter().map(|partition| Input::Table {
+                table: r.table,
+                partition,
+            })
+        })
+        .collect();
+    v.extend(stage.files(cfg, part).into_iter().map(Input::File));
+    v
+}
+
+/// A stage of the pipeline. Implementations hold no state; everything they
+/// compute is a function of the configuration and their input frames.
+pub trait Stage<C>: Send + Sync {
+    fn name(&self) -> &'static str;
+    /// One line for `--help` and `dag`.
+    fn about(&self) -> &'static str;
+    /// Bump when the stage's code changes what it writes.
+    fn version(&self) -> u32;
+    /// The keys of this stage's partitions, in folder order.
+    fn partition_keys(&self) -> &'static [&'static str];
+    /// Tables of upstream stages this stage reads, and which partitions.
+    fn reads(&self) -> Vec<Read<C>>;
+    /// Tables this stage writes, one file per partition each, in this order.
+    fn writes(&self) -> Vec<&'static TableSpec>;
+    fn partitions(&self, cfg: &C) -> Vec<Partition>;
+    /// This stage's own settings for one partition. Only what is returned
+    /// here can make the partition stale, so return exactly what `run` uses.
+    fn settings(&self, cfg: &C, part: &Partition) -> serde_json::Value;
+    /// Files outside the pipeline that a partition reads (a user's Q
+    /// table, say); none by default.
+    fn files(&self, _cfg: &C, _part: &Partition) -> Vec<PathBuf> {
+        Vec::new()
+    }
+    /// Whether the stage draws random numbers. If so, the global seed is part
+    /// of its settings, so changing the seed reruns it (and only it).
+    fn uses_seed(&self) -> bool {
+        true
+    }
+    /// Whether the stage spreads one partition's work over all threads
+    /// itself. Such a stage runs at most one partition per thread at a
+    /// time, so that only that many partitions' data is in memory; the
+    /// others run all their partitions at once.
+    fn parallel_inside(&self) -> bool {
+        false
+    }
+    /// Computes the partition's outputs: one frame per `writes()` table, and
+    /// any other files (a report, figures) for the partition's folder.
+    fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs>;
+}
+
+/// What a stage partition produces: its tables, and other files written to
+/// `<data>/<stage>/<partition>/<name>` (recorded and checked like tables).
+#[derive(Debug, Default)]
+pub struct Outputs {
+    pub frames: Vec<Frame>,
+    pub files: Vec<(String, Vec<u8>)>,
+}
+
+impl From<Vec<Frame>> for Outputs {
+    fn from(frames: Vec<Frame>) -> Self {
+        Outputs {
+            frames,
+            files: Vec::new(),
+        }
+    }
+}
+
+/// The folder of a stage partition's non-table files.
+pub fn files_dir(data: &Path, stage: &str, partition: &Partition) -> PathBuf {
+    let mut p = data.join(stage);
+    if !partition.0.is_empty() {
+        p = p.join(partition.path());
+    }
+    p
+}
+
+/// What a running stage partition may use: its configuration, its declared
+/// inputs, its seed and the user interface.
+pub struct Ctx<'a, C> {
+    pub cfg: &'a C,
+    pub partition: &'a Partition,
+    pub ui: &'a Ui,
+    stage: &'static str,
+    data: &'a Path,
+    inputs: &'a [Input],
+}
+
+impl<C: PipelineConfig> Ctx<'_, C> {
+    /// Reads one of the partition's declared input tables.
+    pub fn read(&self, table: &'static TableSpec, partition: &Partition) -> anyhow::Result<Frame> {
+        self.read_columns(table, partition, None)
+    }
+
+    /// Reads some columns (all with `None`) of a declared input table.
+    pub fn read_columns(
+        &self,
+        table: &'static TableSpec,
+        partition: &Partition,
+        columns: Option<&[&str]>,
+    ) -> anyhow::Result<Frame> {
+        let declared = self.inputs.iter().any(|i| {
+            matches!(i, Input::Table { table: t, partition: p } if t.name == table.name && p == partition)
+        });
+        if !declared {
+            bail!(
+                "stage `{}` read table `{}` partition {partition} without declaring it as an input",
+                self.stage,
+                table.name
+            );
+        }
+        Ok(table::read_columns(
+            &table_path(self.data, table, partition),
+            table,
+            columns,
+        )?)
+    }
+
+    /// Where a table's file for one partition lives (for error messages).
+    pub fn path_of(&self, table: &TableSpec, partition: &Partition) -> PathBuf {
+        table_path(self.data, table, partition)
+    }
+
+    /// Reads a declared external input file.
+    pub fn read_file(&self, path: &Path) -> anyhow::Result<Vec<u8>> {
+        if !self
+            .inputs
+            .iter()
+            .any(|i| matches!(i, Input::File(p) if p == path))
+        {
+            bail!(
+                "stage `{}` read {} without declaring it as an input",
+                self.stage,
+                path.display()
+            );
+        }
+        fs::read(path).with_context(|| format!("cannot read {}", path.display()))
+    }
+
+    /// The seed path of this stage partition: (global seed, stage, partition).
+    pub fn seed(&self) -> SeedPath {
+        SeedPath::new(self.cfg.seed())
+            .with(self.stage)
+            .with(&self.partition.path())
+    }
+
+    /// The global seed alone, for draws that several stages or partitions
+    /// must share (a run's train/test split, say).
+    pub fn global_seed(&self) -> SeedPath {
+        SeedPath::new(self.cfg.seed())
+    }
+}
+
+/// Where a table's file for one partition lives.
+pub fn table_path(data: &Path, table: &TableSpec, partition: &Partition) -> PathBuf {
+    let mut p = data.join(table.name);
+    if !partition.0.is_empty() {
+        p = p.join(partition.path());
+    }
+    p.join("part-0.parquet")
+}
+
+/// The commands of the frame itself; no stage may take their names.
+pub const COMMANDS: [&str; 3] = ["run", "status", "dag"];
+
+/// The stages of a study in data-flow order, checked for consistency.
+pub struct Pipeline<C> {
+    /// The program's name, as messages print it ("run `NAME fit` first").
+    program: &'static str,
+    stages: Vec<Box<dyn Stage<C>>>,
+}
+
+impl<C: PipelineConfig> Pipeline<C> {
+    /// Checks that names are unique and none is one of [`COMMANDS`], every
+    /// table has one producer, and every table read is written by an
+    /// earlier stage.
+    pub fn new(program: &'static str, stages: Vec<Box<dyn Stage<C>>>) -> anyhow::Result<Self> {
+        let mut producers: BTreeMap<&str, &str> = BTreeMap::new();
+        let mut names = Vec::new();
+        for s in &stages {
+            if names.contains(&s.name()) || COMMANDS.contains(&s.name()) {
+                bail!("stage name `{}` is taken", s.name());
+            }
+            for t in s.reads().iter().map(|r| r.table) {
+                if !producers.contains_key(t.name) {
+                    bail!(
+                        "stage `{}` reads table `{}`, which no earlier stage writes",
+                        s.name(),
+                        t.name
+                    );
+                }
+            }
+            for t in s.writes() {
+                if let Some(p) = producers.insert(t.name, s.name()) {
+                    bail!("table `{}` is written by both `{p}` and `{}`", t.name, s.name());
+                }
+            }
+            names.push(s.name());
+        }
+        Ok(Pipeline { program, stages })
+    }
+
+    pub fn program(&self) -> &'static str {
+        self.program
+    }
+
+    pub fn stages(&self) -> &[Box<dyn Stage<C>>] {
+        &self.stages
+    }
+
+    /// The names of the tables stage `i` reads, in declaration order.
+    pub fn read_tables(&self, i: usize) -> Vec<&'static TableSpec> {
+        self.stages[i].reads().iter().map(|r| r.table).collect()
+    }
+
+    pub fn index(&self, name: &str) -> Option<usize> {
+        self.stages.iter().position(|s| s.name() == name)
+    }
+
+    /// The stage that writes `table`.
+    pub fn producer(&self, table: &TableSpec) -> usize {
+        self.stages
+            .iter()
+            .position(|s| s.writes().iter().any(|t| t.name == table.name))
+            .expect("checked in Pipeline::new")
+    }
+
+    /// Stage `i` and every stage that depends on it, directly or not.
+    pub fn downstream(&self, i: usize) -> Vec<usize> {
+        let mut set = vec![i];
+        for j in i + 1..self.stages.len() {
+            let reads_from_set = self
+                .read_tables(j)
+                .iter()
+                .any(|t| set.contains(&self.producer(t)));
+            if reads_from_set {
+                set.push(j);
+            }
+        }
+        set
+    }
+
+    /// The stage graph as Mermaid (`mermaid`) or Graphviz (`dot`).
+    pub fn dag(&self, format: DagFormat) -> String {
+        let mut edges: BTreeMap<(usize, usize), Vec<&str>> = BTreeMap::new();
+        for j in 0..self.stages.len() {
+            for t in self.read_tables(j) {
+                edges.entry((self.producer(t), j)).or_default().push(t.name);
+            }
+        }
+        let keys = |s: &dyn Stage<C>| keys_label(s.partition_keys());
+        let mut out = String::new();
+        match format {
+            DagFormat::Mermaid => {
+                out.push_str("flowchart LR\n");
+                for s in &self.stages {
+                    out.push_str(&format!(
+                        "  {}[\"{}<br/><small>{}</small>\"]\n",
+                        s.name(),
+                        s.name(),
+                        keys(s.as_ref())
+                    ));
+                }
+                for ((a, b), tables) in &edges {
+                    out.push_str(&format!(
+                        "  {} -->|{}| {}\n",
+                        self.stages[*a].name(),
+                        tables.join(", "),
+                        self.stages[*b].name()
+                    ));
+                }
+            }
+            DagFormat::Dot => {
+                out.push_str(&format!("digraph {} {{\n  rankdir=LR;\n", self.program));
+                for s in &self.stages {
+                    out.push_str(&format!(
+                        "  \"{}\" [shape=box, label=\"{}\\n{}\"];\n",
+                        s.name(),
+                        s.name(),
+                        keys(s.as_ref())
+                    ));
+                }
+                for ((a, b), tables) in &edges {
+                    out.push_str(&format!(
+                        "  \"{}\" -> \"{}\" [label=\"{}\"];\n",
+                        self.stages[*a].name(),
+                        self.stages[*b].name(),
+                        tables.join(", ")
+                    ));
+                }
+                out.push_str("}\n");
+            }
+        }
+        out
+    }
+}
+
+/// The formats of [`Pipeline::dag`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DagFormat {
+    Mermaid,
+    Dot,
+}
+
+/// Which partitions a run covers.
+#[derive(Clone, Debug, Default)]
+pub struct Selection {
+    /// Run only this stage (and, with `downstream`, what depends on it).
+    pub stage: Option<String>,
+    pub downstream: bool,
+    /// `key=value` filters; a partition without the key is not filtered.
+    pub filters: Vec<(String, String)>,
+    /// Rerun selected partitions even when fresh.
+    pub force: bool,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default)]
+pub struct Summary {
+    pub ran: Vec<(String, String)>,
+    pub fresh: usize,
+}

@@ -1,0 +1,396 @@
+//! A pipeline bound to one configuration and one data folder: the plan
+//! (which stages and partitions, in data-flow order), `status`, and the run
+//! of each stale partition (lock, freshness, execute, commit).
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use rayon::prelude::*;
+
+use crate::manifest::{self, FileEntry, Loaded, Record};
+use crate::table;
+use crate::ui::Ui;
+
+use super::execute::{self, Destination};
+use super::fresh::{self, Check, Expected, StaleReason};
+use super::{
+    Ctx, Input, Partition, Pipeline, PipelineConfig, Selection, Stage, Summary, files_dir, inputs_of, lock,
+    table_path,
+};
+
+/// The freshness of one partition and, when stale, why.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Status {
+    pub stage: String,
+    pub partition: String,
+    pub fresh: bool,
+    pub reasons: Vec<StaleReason>,
+}
+
+impl Status {
+    /// The reasons as one line of text, `; ` between them.
+    pub fn why(&self) -> String {
+        let text: Vec<String> = self.reasons.iter().map(ToString::to_string).collect();
+        text.join("; ")
+    }
+}
+
+/// A pipeline bound to one configuration and one data folder.
+pub struct Session<'a, C> {
+    pub pipeline: &'a Pipeline<C>,
+    pub cfg: &'a C,
+    pub data: PathBuf,
+    pub ui: &'a Ui,
+}
+
+impl<C: PipelineConfig> Session<'_, C> {
+    /// A stage's settings for one partition, with the global seed added for
+    /// stages that draw random numbers.
+    fn settings(&self, stage: &dyn Stage<C>, part: &Partition) -> serde_json::Value {
+        let mut s = stage.settings(self.cfg, part);
+        if stage.uses_seed() {
+            match &mut s {
+                serde_json::Value::Object(m) => {
+                    m.insert("seed".into(), self.cfg.seed().into());
+                }
+                other => *other = serde_json::json!({"seed": self.cfg.seed(), "stage": other.clone()}),
+            }
+        }
+        s
+    }
+
+    fn stage_partitions(&self, i: usize) -> Vec<Partition> {
+        self.pipeline.stages[i].partitions(self.cfg)
+    }
+
+    fn relative(&self, p: &Path) -> String {
+        p.strip_prefix(&self.data)
+            .unwrap_or(p)
+            .to_string_lossy()
+            .into_owned()
+    }
+
+    /// The declared output tables: (name in the record, path).
+    fn output_paths(&self, stage: &dyn Stage<C>, part: &Partition) -> Vec<(String, PathBuf)> {
+        stage
+            .writes()
+            .iter()
+            .map(|t| {
+                let p = table_path(&self.data, t, part);
+                (self.relative(&p), p)
+            })
+            .collect()
+    }
+
+    /// The inputs: (name in the record, path).
+    fn input_paths(&self, inputs: &[Input]) -> Vec<(String, PathBuf)> {
+        inputs
+            .iter()
+            .map(|i| match i {
+                Input::Table { table, partition } => {
+                    let p = table_path(&self.data, table, partition);
+                    (self.relative(&p), p)
+                }
+                Input::File(p) => (p.to_string_lossy().into_owned(), p.clone()),
+            })
+            .collect()
+    }
+
+    fn check(&self, stage: &dyn Stage<C>, part: &Partition) -> Check {
+        let settings = self.settings(stage, part);
+        let inputs = self.input_paths(&inputs_of(stage, self.cfg, part));
+        let tables = self.output_paths(stage, part);
+        let now = Expected {
+            version: stage.version(),
+            settings: &settings,
+            inputs: &inputs,
+            tables: &tables,
+            data: &self.data,
+        };
+        fresh::check(manifest::load(&self.data, stage.name(), &part.path()), &now)
+    }
+
+    /// Every partition's freshness, in data-flow order. A partition whose
+    /// input comes from a stale partition is stale too.
+    pub fn status(&self) -> Vec<Status> {
+        let mut stale: BTreeSet<(usize, Partition)> = BTreeSet::new();
+        let mut out = Vec::new();
+        for (i, stage) in self.pipeline.stages.iter().enumerate() {
+            for part in self.stage_partitions(i) {
+                let mut reasons = match self.check(stage.as_ref(), &part) {
+                    Check::Fresh(..) => Vec::new(),
+                    Check::Stale(r) => r,
+                };
+                for input in inputs_of(stage.as_ref(), self.cfg, &part) {
+                    if let Input::Table { table, partition } = input {
+                        let j = self.pipeline.producer(table);
+                        if stale.contains(&(j, partition.clone())) {
+                            let why = StaleReason::UpstreamStale {
+                                stage: self.pipeline.stages[j].name().to_string(),
+                                partition,
+                            };
+                            if !reasons.contains(&why) {
+                                reasons.push(why);
+                            }
+                        }
+                    }
+                }
+                if !reasons.is_empty() {
+                    stale.insert((i, part.clone()));
+                }
+                out.push(Status {
+                    stage: stage.name().to_string(),
+                    partition: part.path(),
+                    fresh: reasons.is_empty(),
+                    reasons,
+                });
+            }
+        }
+        out
+    }
+
+    /// The stages a selection covers, in data-flow order.
+    fn selected_stages(&self, sel: &Selection) -> anyhow::Result<Vec<usize>> {
+        let Some(name) = &sel.stage else {
+            return Ok((0..self.pipeline.stages.len()).collect());
+        };
+        let i = self.pipeline.index(name).with_context(|| {
+            format!(
+                "no stage named `{name}`; stages are: {}",
+                self.pipeline
+                    .stages
+                    .iter()
+                    .map(|s| s.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?;
+        Ok(if sel.downstream {
+            self.pipeline.downstream(i)
+        } else {
+            vec![i]
+        })
+    }
+
+    /// Runs the selected stale partitions in data-flow order.
+    pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
+        let stages = self.selected_stages(sel)?;
+        let mut plan = Vec::new();
+        for &i in &stages {
+            for p in self.stage_partitions(i) {
+                let safe = p.0.iter().all(|(k, v)| {
+                    [k, v].iter().all(|x| {
+                        !x.is_empty()
+                            && *x != ".."
+                            && x.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+                    })
+                });
+                if !safe {
+                    bail!("partition {p}: keys and values may hold only letters, digits, - _ and .");
+                }
+            }
+            let parts: Vec<Partition> = self
+                .stage_partitions(i)
+                .into_iter()
+                .filter(|p| p.matches(&sel.filters))
+                .collect();
+            plan.push((i, parts));
+        }
+        self.check_filters(&stages, &plan, &sel.filters)?;
+        let mut summary = Summary::default();
+        for (i, parts) in plan {
+            let stage = self.pipeline.stages[i].as_ref();
+            // A stage's partitions depend only on upstream stages, so they may
+            // run at once; results are taken in partition order, and each
+            // partition's tables depend on nothing but its own inputs.
+            let run = |part: &Partition| self.run_partition(stage, part, sel.force);
+            let results: Vec<anyhow::Result<bool>> = if stage.parallel_inside() {
+                // At most one partition per thread in flight (a stage's
+                // serial part, its frames and encoding, still overlaps).
+                parts
+                    .chunks(rayon::current_num_threads().max(1))
+                    .flat_map(|chunk| chunk.par_iter().map(run).collect::<Vec<_>>())
+                    .collect()
+            } else {
+                parts.par_iter().map(run).collect()
+            };
+            for (part, ran) in parts.iter().zip(results) {
+                if ran? {
+                    summary.ran.push((stage.name().to_string(), part.to_string()));
+                } else {
+                    summary.fresh += 1;
+                }
+            }
+        }
+        Ok(summary)
+    }
+
+    fn check_filters(
+        &self,
+        stages: &[usize],
+        plan: &[(usize, Vec<Partition>)],
+        filters: &[(String, String)],
+    ) -> anyhow::Result<()> {
+        for (key, value) in filters {
+            let having: Vec<usize> = stages
+                .iter()
+                .copied()
+                .filter(|&i| self.pipeline.stages[i].partition_keys().contains(&key.as_str()))
+                .collect();
+            if having.is_empty() {
+                let keys: Vec<&str> = stages
+                    .iter()
+                    .flat_map(|&i| self.pipeline.stages[i].partition_keys().iter().copied())
+                    .collect();
+                bail!(
+                    "--partition {key}={value}: no selected stage has the key `{key}` (keys: {})",
+                    if keys.is_empty() {
+                        "none".into()
+                    } else {
+                        keys.join(", ")
+                    }
+                );
+            }
+            let matched = plan
+                .iter()
+                .any(|(i, parts)| having.contains(i) && !parts.is_empty());
+            if !matched {
+                let mut values: Vec<String> = having
+                    .iter()
+                    .flat_map(|&i| self.stage_partitions(i))
+                    .filter_map(|p| p.0.into_iter().find(|(k, _)| k == key).map(|(_, v)| v))
+                    .collect();
+                values.sort();
+                values.dedup();
+                bail!(
+                    "--partition {key}={value}: no partition matches; `{key}` takes: {}",
+                    values.join(", ")
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs one partition if it is stale (or `force`). Returns whether it ran.
+    fn run_partition(&self, stage: &dyn Stage<C>, part: &Partition, force: bool) -> anyhow::Result<bool> {
+        let label = format!("{} {part}", stage.name());
+        let dir = manifest::record_dir(&self.data, stage.name(), &part.path());
+        let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.ui)?;
+        // Under the lock nobody else writes this partition, so any temporary
+        // file in its folders was left by a killed process.
+        table::remove_stale_temporaries(&dir);
+        table::remove_stale_temporaries(&files_dir(&self.data, stage.name(), part));
+        for (_, p) in self.output_paths(stage, part) {
+            if let Some(parent) = p.parent() {
+                table::remove_stale_temporaries(parent);
+            }
+        }
+        // Checked under the lock: another process may have just run it.
+        if !force {
+            match self.check(stage, part) {
+                Check::Fresh(record, restat) => {
+                    if restat {
+                        self.refresh_stats(stage, part, record);
+                    }
+                    self.ui.detail(&format!("fresh  {label}"));
+                    return Ok(false);
+                }
+                Check::Stale(reasons) => {
+                    let why: Vec<String> = reasons.iter().map(ToString::to_string).collect();
+                    self.ui.detail(&format!("stale  {label}: {}", why.join("; ")));
+                }
+            }
+        }
+        let started = Instant::now();
+        let inputs = inputs_of(stage, self.cfg, part);
+        let previous = match manifest::load(&self.data, stage.name(), &part.path()) {
+            Loaded::Found(r) => Some(r),
+            _ => None,
+        };
+        let input_entries = self.hash_inputs(&inputs, previous.as_ref(), &label)?;
+        let ctx = Ctx {
+            cfg: self.cfg,
+            partition: part,
+            ui: self.ui,
+            stage: stage.name(),
+            data: &self.data,
+            inputs: &inputs,
+        };
+        let outputs = execute::run_stage(stage, &ctx, &label, self.pipeline.program())?;
+        let to = Destination {
+            tables: self.output_paths(stage, part),
+            files_dir: files_dir(&self.data, stage.name(), part),
+            data: &self.data,
+        };
+        let output_entries = execute::write_outputs(&outputs, &to, previous.as_ref(), &label)?;
+        let record = Record {
+            format: manifest::FORMAT,
+            stage: stage.name().to_string(),
+            partition: part.path(),
+            version: stage.version(),
+            settings: self.settings(stage, part),
+            inputs: input_entries,
+            outputs: output_entries,
+        };
+        execute::commit(&self.data, &record, &label)?;
+        self.ui.info(&format!(
+            "ran    {label} ({:.2} s)",
+            started.elapsed().as_secs_f64()
+        ));
+        Ok(true)
+    }
+
+    /// The record entries of a partition's inputs, hashed now (trusting the
+    /// previous record's hash where the stat is unchanged). A missing input
+    /// is an error that names the stage to run first.
+    fn hash_inputs(
+        &self,
+        inputs: &[Input],
+        previous: Option<&Record>,
+        label: &str,
+    ) -> anyhow::Result<Vec<FileEntry>> {
+        let mut entries = Vec::new();
+        for (input, (name, p)) in inputs.iter().zip(self.input_paths(inputs)) {
+            let known = previous.and_then(|r| r.inputs.iter().find(|e| e.path == name));
+            let Some((hash, stat)) = manifest::current_hash(&p, known) else {
+                let hint = match input {
+                    Input::Table { table, .. } => format!(
+                        "; run `{} {}` first",
+                        self.pipeline.program(),
+                        self.pipeline.stages[self.pipeline.producer(table)].name()
+                    ),
+                    Input::File(_) => String::new(),
+                };
+                bail!("{label}: input {} is missing{hint}", p.display());
+            };
+            entries.push(FileEntry {
+                path: name,
+                hash,
+                stat,
+            });
+        }
+        Ok(entries)
+    }
+
+    /// Records new stats for files whose content was rehashed and found
+    /// unchanged (after `touch`, say), so the next check reads nothing.
+    fn refresh_stats(&self, stage: &dyn Stage<C>, part: &Partition, mut record: Record) {
+        let mut paths: std::collections::BTreeMap<String, PathBuf> = self
+            .input_paths(&inputs_of(stage, self.cfg, part))
+            .into_iter()
+            .collect();
+        paths.extend(self.output_paths(stage, part));
+        for e in record.inputs.iter_mut().chain(record.outputs.iter_mut()) {
+            if let Some(p) = paths.get(&e.path)
+                && let Some((h, st)) = manifest::current_hash(p, Some(e))
+                && h == e.hash
+            {
+                e.stat = st;
+            }
+        }
+        // Best effort: a failed refresh only costs a rehash next time.
+        let _ = manifest::store(&self.data, &record);
+    }
+}

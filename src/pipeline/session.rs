@@ -202,6 +202,7 @@ impl<C: PipelineConfig> Session<'_, C> {
         let mut summary = Summary::default();
         for (i, parts) in plan {
             let stage = self.pipeline.stages[i].as_ref();
+            let started = Instant::now();
             // A stage's partitions depend only on upstream stages, so they may
             // run at once; results are taken in partition order, and each
             // partition's tables depend on nothing but its own inputs.
@@ -216,12 +217,22 @@ impl<C: PipelineConfig> Session<'_, C> {
             } else {
                 parts.par_iter().map(run).collect()
             };
+            let mut ran_here = 0;
             for (part, ran) in parts.iter().zip(results) {
                 if ran? {
                     summary.ran.push((stage.name().to_string(), part.to_string()));
+                    ran_here += 1;
                 } else {
                     summary.fresh += 1;
                 }
+            }
+            if ran_here > 0 {
+                self.ui.info(&format!(
+                    "stage  {}: {ran_here} of {} partitions ran ({:.1} s)",
+                    stage.name(),
+                    parts.len(),
+                    started.elapsed().as_secs_f64()
+                ));
             }
         }
         Ok(summary)

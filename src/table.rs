@@ -246,6 +246,19 @@ impl Column {
         }
     }
 
+    /// The column as an Arrow array, taking its buffer where the layouts
+    /// agree (numbers), so that encoding a large frame does not copy it.
+    fn into_arrow(self) -> ArrayRef {
+        match self {
+            Column::I32(v) => Arc::new(Int32Array::from(v)),
+            Column::I64(v) => Arc::new(Int64Array::from(v)),
+            Column::F64(v) => Arc::new(Float64Array::from(v)),
+            Column::OptF64(v) => Arc::new(Float64Array::from(v)),
+            Column::Bool(v) => Arc::new(BooleanArray::from(v)),
+            Column::Str(v) => Arc::new(StringArray::from_iter_values(v.iter())),
+        }
+    }
+
     fn to_arrow(&self) -> ArrayRef {
         match self {
             Column::I32(v) => Arc::new(Int32Array::from(v.clone())),
@@ -439,7 +452,18 @@ pub fn dynamic_spec(name: &str, columns: &[(String, DType, bool)]) -> &'static T
 /// Serialises a frame to Parquet bytes. Deterministic: the same frame always
 /// gives the same bytes (no timestamps or host names are embedded).
 pub fn encode(frame: &Frame) -> Vec<u8> {
-    let batch = frame.to_record_batch();
+    write_batch(frame.to_record_batch())
+}
+
+/// [`encode`], consuming the frame: its number columns become the Arrow
+/// arrays without a copy, and are freed as soon as the bytes are made.
+pub fn encode_owned(frame: Frame) -> Vec<u8> {
+    let schema = Arc::new(frame.spec.arrow_schema());
+    let arrays = frame.columns.into_iter().map(Column::into_arrow).collect();
+    write_batch(RecordBatch::try_new(schema, arrays).expect("frame was checked against its spec"))
+}
+
+fn write_batch(batch: RecordBatch) -> Vec<u8> {
     let props = WriterProperties::builder()
         .set_compression(Compression::SNAPPY)
         .set_created_by(concat!("blindspots ", env!("CARGO_PKG_VERSION")).to_string())
@@ -763,6 +787,11 @@ mod tests {
         let f = demo();
         let bytes = encode(&f);
         assert_eq!(bytes, encode(&f), "same frame, same bytes");
+        assert_eq!(
+            bytes,
+            encode_owned(f.clone()),
+            "consuming the frame changes no byte"
+        );
         let back = decode(Path::new("mem.parquet"), &bytes, &DEMO).unwrap();
         assert_eq!(back, f);
     }

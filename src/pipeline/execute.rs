@@ -57,7 +57,7 @@ pub(super) struct Destination<'a> {
 /// record entries; then removes the files `previous` recorded that this run
 /// did not write, so the folder shows exactly this run's outputs.
 pub(super) fn write_outputs(
-    outputs: &Outputs,
+    outputs: Outputs,
     to: &Destination<'_>,
     previous: Option<&Record>,
     label: &str,
@@ -73,8 +73,9 @@ pub(super) fn write_outputs(
         });
         Ok(())
     };
-    for ((name, p), frame) in to.tables.iter().zip(&outputs.frames) {
-        put(name.clone(), p, &table::encode(frame))?;
+    // One table's bytes at a time, each frame freed once encoded.
+    for ((name, p), frame) in to.tables.iter().zip(outputs.frames) {
+        put(name.clone(), p, &table::encode_owned(frame))?;
     }
     for (name, bytes) in &outputs.files {
         let plain = !name.is_empty()

@@ -335,7 +335,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             files_dir: files_dir(&self.data, stage.name(), part),
             data: &self.data,
         };
-        let output_entries = execute::write_outputs(&outputs, &to, previous.as_ref(), &label)?;
+        let output_entries = execute::write_outputs(outputs, &to, previous.as_ref(), &label)?;
         let record = Record {
             format: manifest::FORMAT,
             stage: stage.name().to_string(),

@@ -388,10 +388,16 @@ fn fit<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<
         })
         .collect::<anyhow::Result<_>>()?;
     bar.finish_and_clear();
+    // The frames need only each cell's key and row count: the rows (al
+    // copies expanded) and their roles go before the largest frames are
+    // built.
+    let keys: Vec<CellKey> = cells.iter().map(|c| c.key).collect();
+    let n_rows: Vec<i32> = cells.iter().map(|c| c.rows.len() as i32).collect();
+    drop((cells, preps));
     Ok(vec![
-        search_log_frame(&cells, &fitted)?,
-        models_frame(&cells, &fitted)?,
-        forest_frame(&cells, &fitted)?,
+        search_log_frame(&keys, &fitted)?,
+        models_frame(&keys, &n_rows, &fitted)?,
+        forest_frame(&keys, &fitted)?,
     ])
 }
 
@@ -439,18 +445,18 @@ impl ParamCols {
 }
 
 fn search_log_frame(
-    cells: &[Cell],
+    keys: &[CellKey],
     fitted: &[(Fitted, Option<model::SearchResult>)],
 ) -> anyhow::Result<Frame> {
     let (mut run, mut budget, mut config, mut fold, mut f1, mut mean, mut best) =
         (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
     let mut params = ParamCols::default();
-    for (cell, (_, search)) in cells.iter().zip(fitted) {
+    for (key, (_, search)) in keys.iter().zip(fitted) {
         let Some(s) = search else { continue };
         for (c, cfg) in s.configs.iter().enumerate() {
             for (f, score) in s.fold_scores[c].iter().enumerate() {
-                run.push(cell.key.run);
-                budget.push(cell.key.budget);
+                run.push(key.run);
+                budget.push(key.budget);
                 config.push(c as i32);
                 params.push(Some(cfg));
                 fold.push(f as i32);
@@ -475,17 +481,18 @@ fn search_log_frame(
     Ok(Frame::new(&tables::SEARCH_LOG, cols)?)
 }
 
-fn models_frame(cells: &[Cell], fitted: &[(Fitted, Option<model::SearchResult>)]) -> anyhow::Result<Frame> {
+fn models_frame(
+    keys: &[CellKey],
+    n_rows: &[i32],
+    fitted: &[(Fitted, Option<model::SearchResult>)],
+) -> anyhow::Result<Frame> {
     let mut params = ParamCols::default();
     for (m, _) in fitted {
         params.push(m.params.as_ref());
     }
     let mut cols = vec![
-        ("run", Column::I32(cells.iter().map(|c| c.key.run).collect())),
-        (
-            "budget",
-            Column::I32(cells.iter().map(|c| c.key.budget).collect()),
-        ),
+        ("run", Column::I32(keys.iter().map(|k| k.run).collect())),
+        ("budget", Column::I32(keys.iter().map(|k| k.budget).collect())),
         (
             "kind",
             Column::Str(
@@ -515,44 +522,48 @@ fn models_frame(cells: &[Cell], fitted: &[(Fitted, Option<model::SearchResult>)]
                 .collect(),
         ),
     ));
-    cols.push((
-        "n_rows",
-        Column::I32(cells.iter().map(|c| c.rows.len() as i32).collect()),
-    ));
+    cols.push(("n_rows", Column::I32(n_rows.to_vec())));
     Ok(Frame::new(&tables::MODELS, cols)?)
 }
 
-fn forest_frame(cells: &[Cell], fitted: &[(Fitted, Option<model::SearchResult>)]) -> anyhow::Result<Frame> {
-    let mut c: BTreeMap<&str, Vec<i32>> = BTreeMap::new();
-    let (mut threshold, mut value) = (vec![], vec![]);
-    for (cell, (m, _)) in cells.iter().zip(fitted) {
-        for (t, tree) in m.forest.trees.iter().enumerate() {
-            for (n, node) in tree.nodes.iter().enumerate() {
-                let mut push = |k: &'static str, v: i32| c.entry(k).or_default().push(v);
-                push("run", cell.key.run);
-                push("budget", cell.key.budget);
-                push("tree", t as i32);
-                push("node", n as i32);
-                push("feature", node.feature);
-                push("left", node.left);
-                push("right", node.right);
-                threshold.push(node.threshold);
-                value.push(node.value);
+fn forest_frame(keys: &[CellKey], fitted: &[(Fitted, Option<model::SearchResult>)]) -> anyhow::Result<Frame> {
+    // Columns sized exactly (the al partitions hold ten million nodes and
+    // more), filled in one pass.
+    let n: usize = fitted
+        .iter()
+        .flat_map(|(m, _)| &m.forest.trees)
+        .map(|t| t.nodes.len())
+        .sum();
+    let i32s = || Vec::<i32>::with_capacity(n);
+    let (mut run, mut budget, mut tree, mut node) = (i32s(), i32s(), i32s(), i32s());
+    let (mut feature, mut left, mut right) = (i32s(), i32s(), i32s());
+    let (mut threshold, mut value) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for (key, (m, _)) in keys.iter().zip(fitted) {
+        for (t, tr) in m.forest.trees.iter().enumerate() {
+            for (k, nd) in tr.nodes.iter().enumerate() {
+                run.push(key.run);
+                budget.push(key.budget);
+                tree.push(t as i32);
+                node.push(k as i32);
+                feature.push(nd.feature);
+                threshold.push(nd.threshold);
+                left.push(nd.left);
+                right.push(nd.right);
+                value.push(nd.value);
             }
         }
     }
-    let mut take = |k: &str| Column::I32(c.remove(k).unwrap_or_default());
     Ok(Frame::new(
         &tables::FOREST,
         vec![
-            ("run", take("run")),
-            ("budget", take("budget")),
-            ("tree", take("tree")),
-            ("node", take("node")),
-            ("feature", take("feature")),
+            ("run", Column::I32(run)),
+            ("budget", Column::I32(budget)),
+            ("tree", Column::I32(tree)),
+            ("node", Column::I32(node)),
+            ("feature", Column::I32(feature)),
             ("threshold", Column::F64(threshold)),
-            ("left", take("left")),
-            ("right", take("right")),
+            ("left", Column::I32(left)),
+            ("right", Column::I32(right)),
             ("value", Column::F64(value)),
         ],
     )?)

@@ -157,7 +157,57 @@ pub struct Tree {
     pub nodes: Vec<Node>,
 }
 
+/// Why a node table is not a tree.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum TreeError {
+    #[error("a tree needs at least one node")]
+    Empty,
+    #[error("node {node}: split feature {feature} is not one of the {n_features} features")]
+    Feature {
+        node: usize,
+        feature: i32,
+        n_features: usize,
+    },
+    #[error("node {node}: children {left} and {right} must come after it, below {n_nodes}")]
+    Children {
+        node: usize,
+        left: i32,
+        right: i32,
+        n_nodes: usize,
+    },
+}
+
 impl Tree {
+    /// A tree from a node table (a stored forest, say), checked: at least
+    /// one node, split features below `n_features`, and children after
+    /// their parent (pre-order), which also rules out cycles a walk could
+    /// loop on for ever.
+    pub fn from_nodes(nodes: Vec<Node>, n_features: usize) -> Result<Tree, TreeError> {
+        if nodes.is_empty() {
+            return Err(TreeError::Empty);
+        }
+        let n = nodes.len();
+        for (i, nd) in nodes.iter().enumerate().filter(|(_, nd)| !nd.is_leaf()) {
+            if nd.feature as usize >= n_features {
+                return Err(TreeError::Feature {
+                    node: i,
+                    feature: nd.feature,
+                    n_features,
+                });
+            }
+            let child_ok = |c: i32| c > i as i32 && (c as usize) < n;
+            if !child_ok(nd.left) || !child_ok(nd.right) {
+                return Err(TreeError::Children {
+                    node: i,
+                    left: nd.left,
+                    right: nd.right,
+                    n_nodes: n,
+                });
+            }
+        }
+        Ok(Tree { nodes })
+    }
+
     /// Index of the leaf that row `x` reaches.
     pub fn leaf_of(&self, x: &[f64]) -> usize {
         let mut i = 0usize;

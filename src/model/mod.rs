@@ -24,8 +24,8 @@ mod search;
 mod tests;
 
 pub use forest::{
-    Criterion, Forest, Grower, MIN_IMPURITY_DECREASE, Node, Tree, TreeParams, fit_forest, fit_forest_with,
-    sample_configs, search_space,
+    Criterion, Forest, Grower, MIN_IMPURITY_DECREASE, Node, Tree, TreeError, TreeParams, fit_forest,
+    fit_forest_with, sample_configs, search_space,
 };
 pub use metrics::{CalibrationRule, calibrate_with, predicted_rate, weighted_f1};
 pub use rf::{Binned, ForestError, MaxFeatures, RandomForest, RandomForestParams, RandomForestValidParams};

@@ -557,3 +557,40 @@ fn linfa_recursion_misses_splits_that_the_per_node_grower_finds() {
     }
     assert_eq!(tree.n_leaves(), 3);
 }
+
+#[test]
+fn a_node_table_is_checked_when_it_becomes_a_tree() {
+    let leaf = |value: f64| Node {
+        feature: -1,
+        threshold: 0.0,
+        left: -1,
+        right: -1,
+        value,
+    };
+    let split = |feature: i32, left: i32, right: i32| Node {
+        feature,
+        threshold: 1.5,
+        left,
+        right,
+        value: 0.5,
+    };
+    let ok = Tree::from_nodes(vec![split(1, 1, 2), leaf(0.0), leaf(1.0)], 2).unwrap();
+    assert_eq!(ok.nodes[ok.leaf_of(&[0.0, 2.0])].value, 1.0);
+    assert_eq!(Tree::from_nodes(vec![], 2), Err(TreeError::Empty));
+    assert!(matches!(
+        Tree::from_nodes(vec![split(2, 1, 2), leaf(0.0), leaf(1.0)], 2),
+        Err(TreeError::Feature {
+            node: 0,
+            feature: 2,
+            ..
+        })
+    ));
+    // A child before its parent (here a cycle back to the root), and one
+    // past the end.
+    for (left, right) in [(0, 2), (1, 3)] {
+        assert!(matches!(
+            Tree::from_nodes(vec![split(0, left, right), leaf(0.0), leaf(1.0)], 2),
+            Err(TreeError::Children { node: 0, .. })
+        ));
+    }
+}

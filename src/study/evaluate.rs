@@ -6,7 +6,8 @@
 use rayon::prelude::*;
 
 use super::domains::{DomainName, spec_for};
-use super::model::{read_calibrated, read_visit_weights};
+use super::model::read_visit_weights;
+use super::store::read_calibrated;
 use super::{CellKey, Method, StudyConfig, oracle, tables};
 use crate::domain::Domain;
 use crate::evaluate::{self as ev, Agent};

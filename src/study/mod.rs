@@ -11,6 +11,7 @@ pub mod oracle;
 pub mod predict;
 pub mod report;
 pub mod split;
+pub mod store;
 pub mod tables;
 pub mod train;
 pub mod visits;

@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{Context, bail};
 
 use super::domains::DomainName;
-use super::model::models_from_frames;
+use super::store::models_from_frames;
 use super::{CellKey, StudyConfig, tables};
 use crate::cli::{Exit, PredictArgs};
 use crate::domain::Domain;

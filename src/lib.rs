@@ -10,6 +10,7 @@ pub mod evaluate;
 pub mod feedback;
 pub mod manifest;
 pub mod model;
+pub mod names;
 pub mod oracle;
 pub mod pipeline;
 pub mod report;

@@ -37,34 +37,10 @@ pub enum FeedbackType {
     C,
 }
 
+// In the order of the paper's tables.
+crate::named!(FeedbackType, "feedback type", [RA => "R-A", RAM => "R-AM", DA => "D-A", DAM => "D-AM", C => "C"]);
+
 impl FeedbackType {
-    /// The paper's name of the type.
-    pub fn name(self) -> &'static str {
-        match self {
-            FeedbackType::RA => "R-A",
-            FeedbackType::RAM => "R-AM",
-            FeedbackType::DA => "D-A",
-            FeedbackType::DAM => "D-AM",
-            FeedbackType::C => "C",
-        }
-    }
-
-    /// The inverse of `name`, exact spelling only.
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::all().into_iter().find(|t| t.name() == s)
-    }
-
-    /// All five, in the order of the paper's tables.
-    pub fn all() -> [Self; 5] {
-        [
-            FeedbackType::RA,
-            FeedbackType::RAM,
-            FeedbackType::DA,
-            FeedbackType::DAM,
-            FeedbackType::C,
-        ]
-    }
-
     /// States drawn independently rather than along episodes.
     pub fn is_random(self) -> bool {
         matches!(self, FeedbackType::RA | FeedbackType::RAM)
@@ -78,12 +54,6 @@ impl FeedbackType {
     /// States come from episodes (the "biased sampling" column).
     pub fn is_trajectory(self) -> bool {
         !self.is_random()
-    }
-}
-
-impl std::fmt::Display for FeedbackType {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
     }
 }
 

@@ -267,18 +267,18 @@ fn chi_square_quantile(df: usize, z: f64) -> f64 {
 
 #[test]
 fn type_names_flags_and_parse() {
-    let names: Vec<&str> = FeedbackType::all().iter().map(|t| t.name()).collect();
+    let names: Vec<&str> = FeedbackType::ALL.iter().map(|t| t.name()).collect();
     assert_eq!(names, ["R-A", "R-AM", "D-A", "D-AM", "C"]);
-    for t in FeedbackType::all() {
-        assert_eq!(FeedbackType::parse(t.name()), Some(t));
+    for t in FeedbackType::ALL.iter().copied() {
+        assert_eq!(t.name().parse::<FeedbackType>().ok(), Some(t));
         assert_eq!(t.to_string(), t.name());
         assert_ne!(t.is_random(), t.is_trajectory());
     }
-    assert_eq!(FeedbackType::parse("r-a"), None);
-    assert_eq!(FeedbackType::parse("RA"), None);
-    assert_eq!(FeedbackType::parse(""), None);
+    assert_eq!("r-a".parse::<FeedbackType>().ok(), None);
+    assert_eq!("RA".parse::<FeedbackType>().ok(), None);
+    assert_eq!("".parse::<FeedbackType>().ok(), None);
     use FeedbackType::*;
-    let flags: Vec<(bool, bool)> = FeedbackType::all()
+    let flags: Vec<(bool, bool)> = FeedbackType::ALL
         .iter()
         .map(|t| (t.is_random(), t.has_am_noise()))
         .collect();
@@ -666,7 +666,7 @@ fn collect_appends_to_the_buffer() {
     let f = catcher();
     let view = f.view(&f.oracles[0]);
     let sp = f.split(0);
-    for kind in FeedbackType::all() {
+    for kind in FeedbackType::ALL.iter().copied() {
         let fresh = f.run(&f.oracles[0], kind, 300, &sp, 5);
         let mut out = fresh[..3].to_vec();
         collect(&f.target, &view, kind, 300, &sp, MAX_STEPS, &mut rng(5), &mut out);
@@ -795,7 +795,7 @@ fn same_seed_same_observations() {
     fn check<D: Domain>(f: &Fix<D>) {
         let sp = f.split(9);
         for o in &f.oracles {
-            for kind in FeedbackType::all() {
+            for kind in FeedbackType::ALL.iter().copied() {
                 let a = f.run(o, kind, 500, &sp, 77);
                 assert_eq!(a, f.run(o, kind, 500, &sp, 77), "{kind}");
                 assert_ne!(a, f.run(o, kind, 500, &sp, 78), "{kind}: seed ignored");
@@ -814,7 +814,7 @@ fn protocol<D: Domain>(f: &Fix<D>) -> [(u64, std::time::Duration); 2] {
         let view = f.view(o);
         for run in 0..50u64 {
             let sp = f.split(run);
-            for (ti, kind) in FeedbackType::all().into_iter().enumerate() {
+            for (ti, kind) in FeedbackType::ALL.iter().copied().enumerate() {
                 for b in 1..=30u64 {
                     let seed = (ti as u64) << 40 | b << 20 | run;
                     let t0 = std::time::Instant::now();
@@ -864,7 +864,7 @@ fn confusion_report() {
     let f = catcher();
     let sp = f.split(1);
     for o in &f.oracles {
-        for kind in FeedbackType::all() {
+        for kind in FeedbackType::ALL.iter().copied() {
             let obs = f.run(o, kind, 7500, &sp, 1);
             let c = confusion(&obs, &o.gt.sim_blind);
             println!(

@@ -70,9 +70,16 @@ impl Stage<StudyConfig> for Aggregate {
         out
     }
     fn settings(&self, cfg: &StudyConfig, part: &Partition) -> serde_json::Value {
-        match Method::parse(part.get("method")).expect("partitions come from the config") {
+        match part
+            .get("method")
+            .parse::<Method>()
+            .expect("partitions come from the config")
+        {
             Method::Ds => {
-                let t = FeedbackType::parse(part.get("type")).expect("partitions come from the config");
+                let t = part
+                    .get("type")
+                    .parse::<FeedbackType>()
+                    .expect("partitions come from the config");
                 serde_json::json!({
                     "variant": cfg.aggregate.variant(t),
                     "max_iter": cfg.aggregate.max_iter.0,
@@ -83,7 +90,7 @@ impl Stage<StudyConfig> for Aggregate {
         }
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         crate::with_domain!(d, |source, _target| aggregate(ctx, &source)).map(Outputs::from)
     }
 }
@@ -143,9 +150,15 @@ fn aggregate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Resul
             source.n_states()
         );
     }
-    let kind = FeedbackType::parse(part.get("type")).expect("partitions come from the config");
+    let kind = part
+        .get("type")
+        .parse::<FeedbackType>()
+        .expect("partitions come from the config");
     let cfg = &ctx.cfg.aggregate;
-    let method = Method::parse(part.get("method")).expect("partitions come from the config");
+    let method = part
+        .get("method")
+        .parse::<Method>()
+        .expect("partitions come from the config");
     let variant = (method == Method::Ds).then(|| cfg.variant(kind));
     let how = match method {
         Method::Ds => Aggregation::Ds(DsOptions {

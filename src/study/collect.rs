@@ -60,9 +60,8 @@ impl Stage<StudyConfig> for Collect {
         serde_json::json!({ "budgets": cfg.collect.budgets.values(), "max_steps": cfg.collect.max_steps.0 })
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
-        let kind = feedback::FeedbackType::parse(ctx.partition.get("type"))
-            .ok_or_else(|| anyhow::anyhow!("unknown feedback type {}", ctx.partition.get("type")))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
+        let kind: feedback::FeedbackType = ctx.partition.get("type").parse()?;
         crate::with_domain!(d, |source, target| collect(ctx, kind, &source, &target)).map(Outputs::from)
     }
 }

@@ -17,22 +17,7 @@ pub enum DomainName {
     Flappy,
 }
 
-impl DomainName {
-    pub fn name(self) -> &'static str {
-        match self {
-            DomainName::Catcher => "catcher",
-            DomainName::Flappy => "flappy",
-        }
-    }
-
-    pub fn parse(s: &str) -> anyhow::Result<Self> {
-        match s {
-            "catcher" => Ok(DomainName::Catcher),
-            "flappy" => Ok(DomainName::Flappy),
-            other => bail!("unknown domain `{other}`; expected catcher or flappy"),
-        }
-    }
-}
+crate::named!(DomainName, "domain", [Catcher => "catcher", Flappy => "flappy"]);
 
 /// Runs `$body` with `$source` and `$target` bound to the source and target
 /// worlds of the named domain, as concrete types (the `Domain` trait is

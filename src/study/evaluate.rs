@@ -62,7 +62,7 @@ impl Stage<StudyConfig> for Evaluate {
         super::aggregate::Aggregate.partitions(cfg)
     }
     fn settings(&self, cfg: &StudyConfig, part: &Partition) -> serde_json::Value {
-        match Method::parse(part.get("method")) {
+        match part.get("method").parse::<Method>().ok() {
             Some(Method::Ds) => serde_json::json!({
                 "oil_episodes": cfg.evaluate.oil_episodes.0,
                 "max_steps": cfg.evaluate.max_steps.0,
@@ -71,7 +71,7 @@ impl Stage<StudyConfig> for Evaluate {
         }
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         crate::with_domain!(d, |source, target| evaluate(ctx, &source, &target)).map(Outputs::from)
     }
 }
@@ -107,7 +107,7 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
             *x = true;
         }
     }
-    let with_oil = Method::parse(part.get("method")) == Some(Method::Ds);
+    let with_oil = part.get("method").parse::<Method>().ok() == Some(Method::Ds);
     let (episodes, max_steps) = (
         ctx.cfg.evaluate.oil_episodes.0,
         ctx.cfg.evaluate.max_steps.0 as usize,

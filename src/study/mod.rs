@@ -96,20 +96,7 @@ pub enum Method {
     Al,
 }
 
-impl Method {
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Ds => "ds",
-            Method::Mv => "mv",
-            Method::Al => "al",
-        }
-    }
-    pub fn parse(s: &str) -> Option<Self> {
-        [Method::Ds, Method::Mv, Method::Al]
-            .into_iter()
-            .find(|m| m.name() == s)
-    }
-}
+crate::named!(Method, "aggregation method", [Ds => "ds", Mv => "mv", Al => "al"]);
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -237,21 +224,7 @@ pub enum OracleKind {
     Lenient,
 }
 
-impl OracleKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            OracleKind::Strict => "strict",
-            OracleKind::Lenient => "lenient",
-        }
-    }
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "strict" => Some(OracleKind::Strict),
-            "lenient" => Some(OracleKind::Lenient),
-            _ => None,
-        }
-    }
-}
+crate::named!(OracleKind, "oracle", [Strict => "strict", Lenient => "lenient"]);
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

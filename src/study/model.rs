@@ -128,7 +128,7 @@ impl Stage<StudyConfig> for Oversample {
         serde_json::json!({ "oversample": cfg.model.oversample })
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         let mode = ctx.cfg.model.oversample;
         crate::with_domain!(d, |source, _target| {
             let cells = read_cells(ctx, &source)?;
@@ -329,7 +329,7 @@ impl Stage<StudyConfig> for Fit {
         })
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         crate::with_domain!(d, |source, _target| fit(ctx, &source)).map(Outputs::from)
     }
 }
@@ -467,7 +467,7 @@ impl Stage<StudyConfig> for Calibrate {
         serde_json::json!({ "calibration": cfg.model.calibration })
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         let rule = ctx.cfg.model.calibration;
         crate::with_domain!(d, |source, _target| {
             let cells = read_cells(ctx, &source)?;

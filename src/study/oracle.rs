@@ -59,14 +59,17 @@ impl Stage<StudyConfig> for Oracle {
             .collect()
     }
     fn settings(&self, cfg: &StudyConfig, part: &Partition) -> serde_json::Value {
-        let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
+        let d = part
+            .get("domain")
+            .parse::<DomainName>()
+            .expect("partitions come from the config");
         match percentile(cfg, d, part) {
             Some(p) => serde_json::json!({ "lenient_percentile": p }),
             None => serde_json::json!({}),
         }
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         let p = percentile(ctx.cfg, d, ctx.partition);
         crate::with_domain!(d, |source, target| {
             let read = |dom: &_, world| -> anyhow::Result<Vec<f64>> {
@@ -86,7 +89,11 @@ impl Stage<StudyConfig> for Oracle {
 }
 
 fn percentile(cfg: &StudyConfig, d: DomainName, part: &Partition) -> Option<f64> {
-    match OracleKind::parse(part.get("oracle")).expect("partitions come from the config") {
+    match part
+        .get("oracle")
+        .parse::<OracleKind>()
+        .expect("partitions come from the config")
+    {
         OracleKind::Strict => None,
         OracleKind::Lenient => Some(cfg.oracle.lenient_percentile.get(d)),
     }

@@ -36,7 +36,7 @@ fn parse_partition(s: &str) -> anyhow::Result<Partition> {
 
 pub fn predict(_cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
     let part = parse_partition(&a.model)?;
-    let d = DomainName::parse(part.get("domain"))?;
+    let d = part.get("domain").parse::<DomainName>()?;
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
 }
 

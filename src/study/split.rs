@@ -43,7 +43,7 @@ impl Stage<StudyConfig> for Split {
         serde_json::json!({ "runs": cfg.split.runs.0, "percent_data": cfg.split.percent_data.0 })
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         let cfg = &ctx.cfg.split;
         crate::with_domain!(d, |source, _target| {
             let splits: Vec<feedback::Split> = (0..cfg.runs.0)

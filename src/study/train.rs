@@ -48,7 +48,10 @@ impl Stage<StudyConfig> for Train {
             .collect()
     }
     fn settings(&self, cfg: &StudyConfig, part: &Partition) -> serde_json::Value {
-        let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
+        let d = part
+            .get("domain")
+            .parse::<DomainName>()
+            .expect("partitions come from the config");
         let t = cfg.train.get(d);
         let policy = *t.policy.get_ref();
         let mut s = serde_json::json!({ "policy": policy, "eval_episodes": t.eval_episodes.0 });
@@ -60,7 +63,10 @@ impl Stage<StudyConfig> for Train {
         s
     }
     fn files(&self, cfg: &StudyConfig, part: &Partition) -> Vec<std::path::PathBuf> {
-        let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
+        let d = part
+            .get("domain")
+            .parse::<DomainName>()
+            .expect("partitions come from the config");
         let t = cfg.train.get(d);
         match t.policy.get_ref() {
             PolicySource::Import => vec![import_path(t, part.get("world")).to_path_buf()],
@@ -68,7 +74,7 @@ impl Stage<StudyConfig> for Train {
         }
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         let t = ctx.cfg.train.get(d);
         let source_world = ctx.partition.get("world") == "source";
         crate::with_domain!(d, |source, target| {

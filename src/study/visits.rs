@@ -36,7 +36,10 @@ impl Stage<StudyConfig> for Visits {
     fn reads(&self) -> Vec<Read<StudyConfig>> {
         // The source Q table, unless the visit counts are imported.
         vec![Read::with(&tables::Q, |cfg, part| {
-            let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
+            let d = part
+                .get("domain")
+                .parse::<DomainName>()
+                .expect("partitions come from the config");
             match cfg.visits.import.get(&d) {
                 Some(_) => vec![],
                 None => vec![source_q(d.name())],
@@ -53,7 +56,10 @@ impl Stage<StudyConfig> for Visits {
             .collect()
     }
     fn settings(&self, cfg: &StudyConfig, part: &Partition) -> serde_json::Value {
-        let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
+        let d = part
+            .get("domain")
+            .parse::<DomainName>()
+            .expect("partitions come from the config");
         match cfg.visits.import.get(&d) {
             Some(p) => serde_json::json!({ "import": p.display().to_string() }),
             None => {
@@ -62,11 +68,14 @@ impl Stage<StudyConfig> for Visits {
         }
     }
     fn files(&self, cfg: &StudyConfig, part: &Partition) -> Vec<std::path::PathBuf> {
-        let d = DomainName::parse(part.get("domain")).expect("partitions come from the config");
+        let d = part
+            .get("domain")
+            .parse::<DomainName>()
+            .expect("partitions come from the config");
         cfg.visits.import.get(&d).cloned().into_iter().collect()
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = DomainName::parse(ctx.partition.get("domain"))?;
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
         crate::with_domain!(d, |source, target| visits(ctx, d, &source, &target)).map(Outputs::from)
     }
 }

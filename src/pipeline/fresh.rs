@@ -118,17 +118,11 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
     let mut recorded: BTreeMap<&str, &FileEntry> =
         record.inputs.iter().map(|e| (e.path.as_str(), e)).collect();
     for (name, p) in now.inputs {
-        let known = recorded.remove(name.as_str());
-        match (manifest::current_hash(p, known), known) {
-            (None, _) => reasons.push(StaleReason::InputMissing(name.clone())),
-            (Some(_), None) => reasons.push(StaleReason::NewInput(name.clone())),
-            (Some((h, st)), Some(k)) => {
-                if h != k.hash {
-                    reasons.push(StaleReason::InputChanged(name.clone()));
-                } else if st != k.stat {
-                    restat = true;
-                }
-            }
+        match compare(p, recorded.remove(name.as_str())) {
+            File::Missing => reasons.push(StaleReason::InputMissing(name.clone())),
+            File::Unrecorded => reasons.push(StaleReason::NewInput(name.clone())),
+            File::Changed => reasons.push(StaleReason::InputChanged(name.clone())),
+            File::Same { restat: r } => restat |= r,
         }
     }
     for name in recorded.keys() {
@@ -143,22 +137,39 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
         .map(|e| (e.path.clone(), now.data.join(&e.path)))
         .collect();
     for (name, p) in now.tables.iter().chain(&files) {
-        let known = outs.get(name.as_str()).copied();
-        match (manifest::current_hash(p, known), known) {
-            (None, _) => reasons.push(StaleReason::OutputMissing(name.clone())),
-            (Some(_), None) => reasons.push(StaleReason::OutputUnrecorded(name.clone())),
-            (Some((h, st)), Some(k)) => {
-                if h != k.hash {
-                    reasons.push(StaleReason::OutputAltered(name.clone()));
-                } else if st != k.stat {
-                    restat = true;
-                }
-            }
+        match compare(p, outs.get(name.as_str()).copied()) {
+            File::Missing => reasons.push(StaleReason::OutputMissing(name.clone())),
+            File::Unrecorded => reasons.push(StaleReason::OutputUnrecorded(name.clone())),
+            File::Changed => reasons.push(StaleReason::OutputAltered(name.clone())),
+            File::Same { restat: r } => restat |= r,
         }
     }
     if reasons.is_empty() {
         Check::Fresh(record, restat)
     } else {
         Check::Stale(reasons)
+    }
+}
+
+/// A file against its record entry.
+enum File {
+    Missing,
+    /// Present, but the record does not list it.
+    Unrecorded,
+    /// Its content differs from the recorded hash.
+    Changed,
+    /// Its content is the recorded one; `restat` when it had to be rehashed
+    /// (its stat changed).
+    Same {
+        restat: bool,
+    },
+}
+
+fn compare(p: &Path, known: Option<&FileEntry>) -> File {
+    match (manifest::current_hash(p, known), known) {
+        (None, _) => File::Missing,
+        (Some(_), None) => File::Unrecorded,
+        (Some((h, _)), Some(k)) if h != k.hash => File::Changed,
+        (Some((_, st)), Some(k)) => File::Same { restat: st != k.stat },
     }
 }

@@ -98,9 +98,11 @@ impl<C: PipelineConfig> Session<'_, C> {
             .collect()
     }
 
-    fn check(&self, stage: &dyn Stage<C>, part: &Partition) -> Check {
+    /// Checks a partition against its record; `inputs` are its inputs (from
+    /// [`inputs_of`], computed once by the caller).
+    fn check(&self, stage: &dyn Stage<C>, part: &Partition, inputs: &[Input]) -> Check {
         let settings = self.settings(stage, part);
-        let inputs = self.input_paths(&inputs_of(stage, self.cfg, part));
+        let inputs = self.input_paths(inputs);
         let tables = self.output_paths(stage, part);
         let now = Expected {
             version: stage.version(),
@@ -119,11 +121,12 @@ impl<C: PipelineConfig> Session<'_, C> {
         let mut out = Vec::new();
         for (i, stage) in self.pipeline.stages.iter().enumerate() {
             for part in self.stage_partitions(i) {
-                let mut reasons = match self.check(stage.as_ref(), &part) {
+                let inputs = inputs_of(stage.as_ref(), self.cfg, &part);
+                let mut reasons = match self.check(stage.as_ref(), &part, &inputs) {
                     Check::Fresh(..) => Vec::new(),
                     Check::Stale(r) => r,
                 };
-                for input in inputs_of(stage.as_ref(), self.cfg, &part) {
+                for input in inputs {
                     if let Input::Table { table, partition } = input {
                         let j = self.pipeline.producer(table);
                         if stale.contains(&(j, partition.clone())) {
@@ -298,12 +301,13 @@ impl<C: PipelineConfig> Session<'_, C> {
                 table::remove_stale_temporaries(parent);
             }
         }
+        let inputs = inputs_of(stage, self.cfg, part);
         // Checked under the lock: another process may have just run it.
         if !force {
-            match self.check(stage, part) {
+            match self.check(stage, part, &inputs) {
                 Check::Fresh(record, restat) => {
                     if restat {
-                        self.refresh_stats(stage, part, record);
+                        self.refresh_stats(stage, part, &inputs, record);
                     }
                     self.ui.detail(&format!("fresh  {label}"));
                     return Ok(false);
@@ -315,7 +319,6 @@ impl<C: PipelineConfig> Session<'_, C> {
             }
         }
         let started = Instant::now();
-        let inputs = inputs_of(stage, self.cfg, part);
         let previous = match manifest::load(&self.data, stage.name(), &part.path()) {
             Loaded::Found(r) => Some(r),
             _ => None,
@@ -387,11 +390,9 @@ impl<C: PipelineConfig> Session<'_, C> {
 
     /// Records new stats for files whose content was rehashed and found
     /// unchanged (after `touch`, say), so the next check reads nothing.
-    fn refresh_stats(&self, stage: &dyn Stage<C>, part: &Partition, mut record: Record) {
-        let mut paths: std::collections::BTreeMap<String, PathBuf> = self
-            .input_paths(&inputs_of(stage, self.cfg, part))
-            .into_iter()
-            .collect();
+    fn refresh_stats(&self, stage: &dyn Stage<C>, part: &Partition, inputs: &[Input], mut record: Record) {
+        let mut paths: std::collections::BTreeMap<String, PathBuf> =
+            self.input_paths(inputs).into_iter().collect();
         paths.extend(self.output_paths(stage, part));
         for e in record.inputs.iter_mut().chain(record.outputs.iter_mut()) {
             if let Some(p) = paths.get(&e.path)

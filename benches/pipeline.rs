@@ -36,7 +36,8 @@ fn main() {
         blindspots::config::load_with(&cfg_path, StudyConfig::finish).expect("pipeline.toml");
     // BENCH_ONLY=model (with BENCH_DATA of an earlier run): only the model
     // figures, for profiling.
-    let only_model = std::env::var("BENCH_ONLY").is_ok_and(|v| ["model", "tree", "al"].contains(&v.as_str()));
+    let only_model =
+        std::env::var("BENCH_ONLY").is_ok_and(|v| ["model", "tree", "ds", "al"].contains(&v.as_str()));
     for w in [World::Source, World::Target].into_iter().filter(|_| !only_model) {
         q_learning(&Catcher::new(w), &cfg.train.catcher.q_learning);
         q_learning(&Flappy::new(w), &cfg.train.flappy.q_learning);
@@ -169,10 +170,13 @@ fn model_cells(data: &std::path::Path, budget: i32) {
     let binned = rf::Binned::from_rows(&ds).unwrap();
     // BENCH_ONLY=tree: only our tree, ten times as often (for profiling).
     let only_tree = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "tree");
-    // BENCH_ONLY=al: only our al model cell, ten times as often.
-    let only_al = std::env::var("BENCH_ONLY").is_ok_and(|v| v == "al");
+    // BENCH_ONLY=ds or al: only our model cell of that method, ten times
+    // as often.
+    let only_cell = std::env::var("BENCH_ONLY")
+        .ok()
+        .filter(|v| ["ds", "al"].contains(&v.as_str()));
     let reps = if only_tree { 201 } else { 21 };
-    if !only_al {
+    if only_cell.is_none() {
         let ours = time_median(reps, |r| {
             std::hint::black_box(rf::fit(
                 &binned,
@@ -208,7 +212,10 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             linfa / ours
         );
     }
-    for method in ["ds", "al"].into_iter().filter(|&m| !only_al || m == "al") {
+    for method in ["ds", "al"]
+        .into_iter()
+        .filter(|&m| only_cell.as_ref().is_none_or(|c| c == m))
+    {
         let rows = cell_rows(
             data,
             &format!("domain=catcher/oracle=strict/type=R-AM/method={method}"),
@@ -229,7 +236,7 @@ fn model_cells(data: &std::path::Path, budget: i32) {
                 max_features: MaxFeatures::Sqrt,
             };
             let reps = match learner {
-                Learner::Forest if only_al => 151,
+                Learner::Forest if only_cell.is_some() => 151,
                 Learner::Forest => 15,
                 Learner::LinfaTrees => 3,
             };

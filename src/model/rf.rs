@@ -152,25 +152,27 @@ impl Stream {
     /// lanes of one output (Lemire's multiply-and-reject per lane, exact);
     /// a rejected lane is redrawn. Worth it only where rejection is rare:
     /// see [`Stream::lanes_worthwhile`].
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn below_lanes<const K: usize>(&mut self, n: u32) -> [u32; K] {
-        debug_assert!(n > 0 && n <= 1 << 16 && (2..=4).contains(&K));
-        let bits = 64 / K as u32;
-        let mask = (1u64 << bits) - 1;
-        let threshold = (1u64 << bits) % u64::from(n);
+        self.lanes(&Lanes::<K>::new(n))
+    }
+
+    /// [`Stream::below_lanes`] with its bounds computed once ([`Lanes`]).
+    #[inline]
+    fn lanes<const K: usize>(&mut self, l: &Lanes<K>) -> [u32; K] {
         let x = self.next_u64();
-        let lane = |k: usize| ((x >> (bits as usize * k)) & mask) * u64::from(n);
+        let lane = |k: usize| ((x >> (l.bits as usize * k)) & l.mask) * l.n;
         let mut out = [0u32; K];
         let mut rejected = false;
         for (k, o) in out.iter_mut().enumerate() {
             let m = lane(k);
-            rejected |= (m & mask) < threshold;
-            *o = (m >> bits) as u32;
+            rejected |= (m & l.mask) < l.threshold;
+            *o = (m >> l.bits) as u32;
         }
         if rejected {
             for (k, o) in out.iter_mut().enumerate() {
-                if (lane(k) & mask) < threshold {
-                    *o = self.below(u64::from(n)) as u32;
+                if (lane(k) & l.mask) < l.threshold {
+                    *o = self.below(l.n) as u32;
                 }
             }
         }
@@ -213,6 +215,32 @@ impl Stream {
             return (m >> 64) as u64;
         }
         (m >> 64) as u64
+    }
+}
+
+/// The bounds of `K`-lane draws over `0..n` ([`Stream::below_lanes`]),
+/// computed once per bootstrap rather than once per draw (the rejection
+/// bound is a division).
+pub(crate) struct Lanes<const K: usize> {
+    n: u64,
+    bits: u32,
+    mask: u64,
+    threshold: u64,
+}
+
+impl<const K: usize> Lanes<K> {
+    pub(crate) fn new(n: u32) -> Self {
+        assert!(
+            n > 0 && n <= 1 << 16 && (2..=4).contains(&K),
+            "{K} lanes over 0..{n}"
+        );
+        let bits = 64 / K as u32;
+        Lanes {
+            n: u64::from(n),
+            bits,
+            mask: (1u64 << bits) - 1,
+            threshold: (1u64 << bits) % u64::from(n),
+        }
     }
 }
 
@@ -364,7 +392,7 @@ impl Binned {
         m
     }
 
-    fn code(&self, f: usize, p: usize) -> u32 {
+    pub(crate) fn code(&self, f: usize, p: usize) -> u32 {
         self.codes[f * self.n + p]
     }
 }
@@ -469,15 +497,17 @@ impl Bootstrap {
                 let mut left = hits.len();
                 // Four 16-bit or three 21-bit draws from each 64-bit output.
                 if Stream::lanes_worthwhile::<4>(n) {
+                    let lanes = Lanes::<4>::new(n);
                     while left >= 4 {
-                        for c in s.below_lanes::<4>(n) {
+                        for c in s.lanes(&lanes) {
                             hits[c as usize] += 1;
                         }
                         left -= 4;
                     }
-                } else {
+                } else if n > 0 {
+                    let lanes = Lanes::<3>::new(n);
                     while left >= 3 {
-                        for c in s.below_lanes::<3>(n) {
+                        for c in s.lanes(&lanes) {
                             hits[c as usize] += 1;
                         }
                         left -= 3;
@@ -722,15 +752,36 @@ pub struct Bagged<'a> {
     ws: &'a mut Workspace,
     /// Feature-major bins of the points routed down the trees as they grow.
     routed: &'a [u32],
+    /// Whether the trees are grown only for the routed points' predictions:
+    /// then a depth-first cut leaves a node no routed point reaches
+    /// unsearched, as nothing read from the tree depends on it.
+    routed_only: bool,
     root: Totals,
 }
 
 impl<'a> Bagged<'a> {
-    /// `routed` holds the bins of points (not trained on) that every split
-    /// sends down the trees, feature-major (`routed[f * n + k]` for point
-    /// `k` of `n`), so that [`Growing::routed_leaves`] tells where each
-    /// ends.
-    pub fn new(data: &'a Binned, bag: &'a Bag, ws: &'a mut Workspace, routed: &'a [u32]) -> Self {
+    /// A bag whose trees are grown in full (as far as the cuts reach).
+    pub fn new(data: &'a Binned, bag: &'a Bag, ws: &'a mut Workspace) -> Self {
+        Self::with_routed(data, bag, ws, &[], false)
+    }
+
+    /// A bag whose trees serve only to predict the points `routed`: their
+    /// bins, feature-major (`routed[f * n + k]` for point `k` of `n`), sent
+    /// down every split so that [`Growing::routed_leaves`] tells where
+    /// each ends. Depth-first cuts grow only the nodes some routed point
+    /// reaches (best-first cuts need every frontier node's gain, and grow
+    /// them all).
+    pub fn routing(data: &'a Binned, bag: &'a Bag, ws: &'a mut Workspace, routed: &'a [u32]) -> Self {
+        Self::with_routed(data, bag, ws, routed, true)
+    }
+
+    fn with_routed(
+        data: &'a Binned,
+        bag: &'a Bag,
+        ws: &'a mut Workspace,
+        routed: &'a [u32],
+        routed_only: bool,
+    ) -> Self {
         let m = bag.points.len();
         let d = data.n_features;
         let n_routed = routed.len() / d;
@@ -766,6 +817,7 @@ impl<'a> Bagged<'a> {
             bag,
             ws,
             routed,
+            routed_only,
             root,
         }
     }
@@ -945,6 +997,13 @@ impl Growing<'_, '_> {
             })
     }
 
+    /// Whether node `i` matters to what is read off the tree: always, unless
+    /// the tree serves only its routed points and none reaches the node.
+    fn reached(&self, i: usize) -> bool {
+        let r = &self.bagged.ws.ranges[self.tree.nodes[i].range as usize];
+        !self.bagged.routed_only || r.rstart < r.rend
+    }
+
     /// Whether node `i` is split under `cut`, searching it if needed.
     fn can_split(&mut self, i: usize, cut: &Cut) -> bool {
         let g = &self.tree.nodes[i];
@@ -1096,7 +1155,7 @@ impl Growing<'_, '_> {
                 // Depth first; a node's children exist once it is split.
                 frontier.push(0);
                 while let Some(i) = frontier.pop() {
-                    if self.can_split(i, cut) {
+                    if self.reached(i) && self.can_split(i, cut) {
                         mark(expanded, self.tree.nodes.len(), i);
                         let g = &self.tree.nodes[i];
                         frontier.push(g.right as usize);
@@ -1277,7 +1336,7 @@ pub fn fit(
         } else {
             boot.all(data, &mut bag);
         }
-        let mut bagged = Bagged::new(data, &bag, &mut ws, &[]);
+        let mut bagged = Bagged::new(data, &bag, &mut ws);
         let mut growing = bagged.tree(&gp, derive(tree_seed, 1));
         growing.cut_into(&cut, &mut expanded, &mut frontier);
         if growing.tree().nodes.is_empty() {
@@ -1339,7 +1398,7 @@ pub fn cv_probabilities(
         boot.draw(data, derive(tree_seed, 0), &mut bag);
         // One bag for every group, and the same node streams: the groups'
         // trees share the nodes they have in common.
-        let mut bagged = Bagged::new(data, &bag, &mut ws, &routed);
+        let mut bagged = Bagged::routing(data, &bag, &mut ws, &routed);
         for (gp, members) in &groups {
             let members = || members.iter().copied().filter(|&c| t < configs[c].n_estimators);
             if members().next().is_none() {

@@ -248,7 +248,7 @@ fn grown_loose_and_cut_equals_grown_tight() {
                     };
                     // Grown all the way first, then cut: no node is
                     // searched by the tight cut.
-                    let mut bagged = Bagged::new(&data, &bag, &mut ws, &[]);
+                    let mut bagged = Bagged::new(&data, &bag, &mut ws);
                     let mut growing = bagged.tree(&gp, derive(ts, 1));
                     growing.cut_into(&cut_of(&loose), &mut expanded, &mut frontier);
                     let n_loose = growing.tree().n_nodes();
@@ -268,17 +268,68 @@ fn grown_loose_and_cut_equals_grown_tight() {
     // And the search's probabilities are the forests': all configurations
     // at once, so that each group's tree is grown by one member's cut
     // (best-first ones included) and read by the others.
-    let scored: Vec<usize> = (0..r.len()).collect();
-    let probs = cv_probabilities(&data, &mult, &scored, &configs, MaxFeatures::Sqrt, 9);
-    for (c, forest) in forests.iter().enumerate() {
-        for &i in &scored {
-            assert!(
-                (probs[c][i] - forest.predict_proba(r.row(i))).abs() < 1e-12,
-                "{:?}",
-                configs[c]
-            );
+    // Scoring every row, or a few (then the depth-first cuts grow only
+    // the nodes those rows reach, which must not change their values).
+    for step in [1, 7] {
+        let scored: Vec<usize> = (0..r.len()).step_by(step).collect();
+        let probs = cv_probabilities(&data, &mult, &scored, &configs, MaxFeatures::Sqrt, 9);
+        for (c, forest) in forests.iter().enumerate() {
+            for (k, &i) in scored.iter().enumerate() {
+                assert!(
+                    (probs[c][k] - forest.predict_proba(r.row(i))).abs() < 1e-12,
+                    "{:?}, every {step}th row",
+                    configs[c]
+                );
+            }
         }
     }
+}
+
+#[test]
+fn a_tree_grown_for_one_point_searches_only_its_path() {
+    // Unlimited depth on a noisy diagonal: grown in full, the tree has
+    // many nodes; grown to route one point, only that point's path is
+    // split (two children per split), and the point lands where it does
+    // in the full tree.
+    let mut r = diagonal();
+    for i in (0..r.len()).step_by(5) {
+        r.y[i] = !r.y[i];
+    }
+    let data = Binned::from_rows(&r).unwrap();
+    let mult = vec![1u32; r.len()];
+    let mut boot = Bootstrap::new(&data, &data.pool_multiplicity(&mult));
+    let (mut bag, mut ws) = (Bag::default(), Workspace::default());
+    boot.draw(&data, 3, &mut bag);
+    let gp = GrowParams {
+        criterion: Criterion::Gini,
+        min_samples_leaf: 1,
+        max_features: 1,
+    };
+    let cut = cut_of(&TreeParams::DEFAULT);
+    let (mut expanded, mut frontier) = (Vec::new(), Vec::new());
+    let full = {
+        let mut bagged = Bagged::new(&data, &bag, &mut ws);
+        let mut growing = bagged.tree(&gp, 11);
+        growing.cut_into(&cut, &mut expanded, &mut frontier);
+        growing.tree().to_tree(&expanded)
+    };
+    let point = data.point_of(17);
+    let routed: Vec<u32> = (0..r.n_features).map(|f| data.code(f, point)).collect();
+    let mut bagged = Bagged::routing(&data, &bag, &mut ws, &routed);
+    let mut growing = bagged.tree(&gp, 11);
+    growing.cut_into(&cut, &mut expanded, &mut frontier);
+    let splits = expanded.iter().filter(|&&e| e).count();
+    assert!(splits > 2, "the point's path has {splits} splits");
+    assert_eq!(growing.tree().n_nodes(), 1 + 2 * splits);
+    assert!(
+        full.nodes.len() > 4 * growing.tree().n_nodes(),
+        "{} nodes in full",
+        full.nodes.len()
+    );
+    let leaves: Vec<(usize, &[u32])> = growing.routed_leaves().filter(|(_, p)| !p.is_empty()).collect();
+    assert_eq!(leaves.len(), 1);
+    let path = growing.tree().to_tree(&expanded);
+    assert_eq!(path.predict(r.row(17)), full.predict(r.row(17)));
 }
 
 #[test]

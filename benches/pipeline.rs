@@ -120,14 +120,19 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Median seconds of `reps` calls of `f`.
-fn time_median(reps: usize, mut f: impl FnMut(usize)) -> f64 {
-    let mut t = Vec::with_capacity(reps);
-    for r in 0..reps {
-        let started = Instant::now();
-        f(r);
-        t.push(started.elapsed().as_secs_f64());
-    }
-    median(t)
+fn time_median(reps: usize, f: impl FnMut(usize)) -> f64 {
+    median(times(reps, f))
+}
+
+/// Seconds of each of `reps` calls of `f` (call `r` gets `r`).
+fn times(reps: usize, mut f: impl FnMut(usize)) -> Vec<f64> {
+    (0..reps)
+        .map(|r| {
+            let started = Instant::now();
+            f(r);
+            started.elapsed().as_secs_f64()
+        })
+        .collect()
 }
 
 /// The training rows of one (budget, run) cell of a `labels` partition,
@@ -226,7 +231,7 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             "model cell, Catcher R-AM {method} budget {budget}, {} rows:",
             rows.len()
         );
-        let mut times = Vec::new();
+        let mut medians = Vec::new();
         for learner in [Learner::Forest, Learner::LinfaTrees]
             .into_iter()
             .filter(|&l| l == Learner::Forest || std::env::var_os("BENCH_SKIP_LINFA").is_none())
@@ -236,11 +241,15 @@ fn model_cells(data: &std::path::Path, budget: i32) {
                 max_features: MaxFeatures::Sqrt,
             };
             let reps = match learner {
-                Learner::Forest if only_cell.is_some() => 151,
+                // BENCH_REPS=N overrides (e.g. a few under valgrind).
+                Learner::Forest if only_cell.is_some() => std::env::var("BENCH_REPS")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(151),
                 Learner::Forest => 15,
                 Learner::LinfaTrees => 3,
             };
-            let t = time_median(reps, |r| {
+            let all = times(reps, |r| {
                 let mut rng = SeedPath::new(r as u64).rng();
                 let prep = model::prepare(&rows, OversampleMode::Ours, &mut rng);
                 let (m, _) = model::fit_prepared(&rows, &prep, &visit, 10, &settings, &mut rng).unwrap();
@@ -251,11 +260,18 @@ fn model_cells(data: &std::path::Path, budget: i32) {
                     CalibrationRule::Authors,
                 ));
             });
-            times.push(t);
-            line += &format!(" {} {:.1} ms (median of {reps});", learner.name(), t * 1e3);
+            let fastest = all.iter().copied().fold(f64::INFINITY, f64::min);
+            let t = median(all);
+            medians.push(t);
+            line += &format!(
+                " {} {:.1} ms (median of {reps}, fastest {:.1});",
+                learner.name(),
+                t * 1e3,
+                fastest * 1e3
+            );
         }
-        if times.len() == 2 {
-            line += &format!(" {:.0}x", times[1] / times[0]);
+        if medians.len() == 2 {
+            line += &format!(" {:.0}x", medians[1] / medians[0]);
         }
         println!("{line}");
     }

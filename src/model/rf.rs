@@ -269,6 +269,8 @@ pub struct Binned {
     w: Vec<f64>,
     /// Pooled row of every input row.
     pool_of: Vec<u32>,
+    /// The pooled rows ordered by point, each point's in ascending order.
+    by_point: Vec<u32>,
 }
 
 /// Numbers the distinct keys of `0..n` by first occurrence: the id of
@@ -350,15 +352,19 @@ impl Binned {
             }
             values.push(v);
         }
+        let point: Vec<u32> = pool_reps.iter().map(|&r| point_of_row[r]).collect();
+        let mut by_point: Vec<u32> = (0..point.len() as u32).collect();
+        by_point.sort_by_key(|&r| point[r as usize]);
         Ok(Binned {
             n_features,
             n,
             codes,
             values,
-            point: pool_reps.iter().map(|&r| point_of_row[r]).collect(),
+            point,
             y: pool_reps.iter().map(|&r| y[r]).collect(),
             w: pool_reps.iter().map(|&r| w[r]).collect(),
             pool_of,
+            by_point,
         })
     }
 
@@ -419,33 +425,62 @@ impl Bag {
         )
     }
 
-    /// Fills the bag from each pooled row's (times drawn, distinct copies
-    /// drawn); points in ascending order. `acc` is scratch, one entry per
-    /// point, all zero on entry and on return. (Branch-free: which rows were
-    /// drawn is random, so branching on it would mispredict.)
-    fn fill(&mut self, data: &Binned, acc: &mut [Totals], drawn: impl Fn(usize) -> (u32, u32)) {
-        for r in 0..data.y.len() {
-            let (times, distinct) = drawn(r);
-            let (w, y) = (data.w[r], data.y[r]);
-            let a = &mut acc[data.point[r] as usize];
-            let weight = f64::from(times) * w;
-            a.pos += if y { weight } else { 0.0 };
-            a.neg += if y { 0.0 } else { weight };
-            // Rows of weight 0 are not in the tree (nor counted).
-            a.count += distinct * u32::from(w > 0.0);
+    /// Fills the bag from the drawable rows' (times drawn, distinct copies
+    /// drawn), given their copies: points in ascending order, each summing
+    /// its rows in ascending order.
+    fn fill(&mut self, data: &Binned, rows: &Drawable, drawn: impl Fn(usize, usize) -> (u32, u32)) {
+        self.points.clear();
+        self.rows.clear();
+        let mut start = 0;
+        for &(p, end) in &rows.points {
+            let mut a = Totals::default();
+            for &(r, c0, c1) in &rows.rows[start..end as usize] {
+                let (times, distinct) = drawn(c0 as usize, c1 as usize);
+                let (w, y) = (data.w[r as usize], data.y[r as usize]);
+                let weight = f64::from(times) * w;
+                // Branch-free: which rows were drawn is random.
+                a.pos += if y { weight } else { 0.0 };
+                a.neg += if y { 0.0 } else { weight };
+                a.count += distinct;
+            }
+            start = end as usize;
+            if a.count > 0 {
+                self.points.push(p);
+                self.rows.push(a);
+            }
         }
-        let n = acc.len();
-        self.points.resize(n, 0);
-        self.rows.resize(n, Totals::default());
-        let mut len = 0;
-        for (p, a) in acc.iter_mut().enumerate() {
-            self.points[len] = p as u32;
-            self.rows[len] = *a;
-            len += usize::from(a.count > 0);
-            *a = Totals::default();
+    }
+}
+
+/// The pooled rows a bootstrap can draw into a tree (at least one copy,
+/// weight above 0), grouped by point.
+#[derive(Default)]
+struct Drawable {
+    /// (pooled row, its copies `c0..c1`), by point, ascending within one.
+    rows: Vec<(u32, u32, u32)>,
+    /// (point, end of its entries in `rows`), ascending.
+    points: Vec<(u32, u32)>,
+}
+
+impl Drawable {
+    /// Rows of weight 0 are drawn (they are copies among the others) but
+    /// neither weigh nor count in the tree, so they are left out here.
+    fn new(data: &Binned, end: &[u32]) -> Drawable {
+        let mut d = Drawable::default();
+        for &r in &data.by_point {
+            let r = r as usize;
+            let c0 = if r == 0 { 0 } else { end[r - 1] };
+            if end[r] == c0 || data.w[r] <= 0.0 {
+                continue;
+            }
+            let p = data.point[r];
+            if d.points.last().is_none_or(|&(q, _)| q != p) {
+                d.points.push((p, d.rows.len() as u32));
+            }
+            d.rows.push((r as u32, c0, end[r]));
+            d.points.last_mut().expect("pushed above").1 = d.rows.len() as u32;
         }
-        self.points.truncate(len);
-        self.rows.truncate(len);
+        d
     }
 }
 
@@ -458,7 +493,7 @@ pub struct Bootstrap {
     /// copies (no count can then exceed 16 bits, and the counters stay in
     /// the L1 cache), else in 32.
     hits: Hits,
-    acc: Vec<Totals>,
+    drawable: Drawable,
 }
 
 enum Hits {
@@ -476,13 +511,13 @@ impl Bootstrap {
         }
         let n = at as usize;
         Bootstrap {
+            drawable: Drawable::new(data, &end),
             end,
             hits: if n < 1 << 16 {
                 Hits::Small(vec![0; n])
             } else {
                 Hits::Large(vec![0; n])
             },
-            acc: vec![Totals::default(); data.n],
         }
     }
 
@@ -523,7 +558,7 @@ impl Bootstrap {
                 if left == 1 {
                     hits[s.below_pair(n).0 as usize] += 1;
                 }
-                tally(data, &self.end, hits, &mut self.acc, bag);
+                tally(data, &self.drawable, hits, bag);
             }
             Hits::Large(hits) => {
                 hits.fill(0);
@@ -542,16 +577,15 @@ impl Bootstrap {
                         hits[s.below(n as u64) as usize] += 1;
                     }
                 }
-                tally(data, &self.end, hits, &mut self.acc, bag);
+                tally(data, &self.drawable, hits, bag);
             }
         }
     }
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
     pub fn all(&mut self, data: &Binned, bag: &mut Bag) {
-        let end = &self.end;
-        bag.fill(data, &mut self.acc, |r| {
-            let copies = end[r] - if r == 0 { 0 } else { end[r - 1] };
+        bag.fill(data, &self.drawable, |c0, c1| {
+            let copies = (c1 - c0) as u32;
             (copies, copies)
         });
     }
@@ -563,11 +597,9 @@ impl Bootstrap {
 
 /// Fills `bag` from the copies' hit counts: per pooled row, times drawn
 /// and distinct copies drawn.
-fn tally<H: Copy + Into<u32>>(data: &Binned, end: &[u32], hits: &[H], acc: &mut [Totals], bag: &mut Bag) {
-    bag.fill(data, acc, |r| {
-        let start = if r == 0 { 0 } else { end[r - 1] as usize };
-        let copies = &hits[start..end[r] as usize];
-        copies.iter().fold((0, 0), |(times, distinct), &h| {
+fn tally<H: Copy + Into<u32>>(data: &Binned, rows: &Drawable, hits: &[H], bag: &mut Bag) {
+    bag.fill(data, rows, |c0, c1| {
+        hits[c0..c1].iter().fold((0, 0), |(times, distinct), &h| {
             let h: u32 = h.into();
             (times + h, distinct + u32::from(h > 0))
         })
@@ -709,6 +741,8 @@ pub struct Workspace {
     sorted: Vec<(u32, u32)>,
     perm: Vec<usize>,
     spill: Vec<u32>,
+    /// The node buffer of the last tree dropped, for the next one.
+    spare: Vec<GNode>,
 }
 
 /// A set of rows some node holds.
@@ -825,7 +859,10 @@ impl<'a> Bagged<'a> {
     /// A tree of this bag, with `seed` deciding every node's feature draws;
     /// nothing searched yet.
     pub fn tree(&mut self, params: &GrowParams, seed: u64) -> Growing<'_, 'a> {
-        let mut tree = Grown::default();
+        let mut tree = Grown {
+            nodes: std::mem::take(&mut self.ws.spare),
+        };
+        tree.nodes.clear();
         if !self.ws.idx.is_empty() {
             tree.nodes.push(GNode::unsearched(0, 0, 0, self.root, 0, seed));
         }
@@ -977,14 +1014,29 @@ pub struct Growing<'b, 'a> {
     tree: Grown,
 }
 
+impl Drop for Growing<'_, '_> {
+    /// Hands the node buffer on to the bag's next tree.
+    fn drop(&mut self) {
+        self.bagged.ws.spare = std::mem::take(&mut self.tree.nodes);
+    }
+}
+
 impl Growing<'_, '_> {
     /// The tree as grown so far.
     pub fn tree(&self) -> &Grown {
         &self.tree
     }
 
-    /// Per node not split (yet), the routed points that end there.
+    /// Per node not split (yet) that some routed point reaches, the
+    /// routed points that end there.
     pub fn routed_leaves(&self) -> impl Iterator<Item = (usize, &[u32])> {
+        let ws = &*self.bagged.ws;
+        self.routed_leaf_spans()
+            .map(move |(i, a, b)| (i, &ws.ridx[a as usize..b as usize]))
+    }
+
+    /// [`Growing::routed_leaves`] as spans of [`Growing::routed_points`].
+    fn routed_leaf_spans(&self) -> impl Iterator<Item = (usize, u32, u32)> {
         let ws = &*self.bagged.ws;
         self.tree
             .nodes
@@ -993,8 +1045,14 @@ impl Growing<'_, '_> {
             .filter(|(_, g)| g.feature == LEAF)
             .map(move |(i, g)| {
                 let r = ws.ranges[g.range as usize];
-                (i, &ws.ridx[r.rstart as usize..r.rend as usize])
+                (i, r.rstart, r.rend)
             })
+            .filter(|&(_, a, b)| a < b)
+    }
+
+    /// The routed points, in the order of the leaves' spans.
+    fn routed_points(&self) -> &[u32] {
+        &self.bagged.ws.ridx
     }
 
     /// Whether node `i` matters to what is read off the tree: always, unless
@@ -1391,7 +1449,7 @@ pub fn cv_probabilities(
     let mut sums = vec![vec![0.0; distinct.len()]; configs.len()];
     let max_trees = configs.iter().map(|c| c.n_estimators).max().unwrap_or(0);
     let (mut bag, mut ws) = (Bag::default(), Workspace::default());
-    let (mut values, mut frontier) = (Vec::new(), Vec::new());
+    let (mut values, mut frontier, mut leaves) = (Vec::new(), Vec::new(), Vec::new());
     let mut expanded: Vec<Vec<bool>> = vec![Vec::new(); configs.len()];
     for t in 0..max_trees {
         let tree_seed = derive(seed, t as u64);
@@ -1414,13 +1472,15 @@ pub fn cv_probabilities(
                 growing.cut_into(&cuts[c], &mut expanded[c], &mut frontier);
             }
             // The tree's leaves are the same for every member.
-            let leaves: Vec<(usize, &[u32])> = growing.routed_leaves().collect();
+            leaves.clear();
+            leaves.extend(growing.routed_leaf_spans());
+            let routed = growing.routed_points();
             for c in members() {
                 expanded[c].resize(growing.tree().nodes.len(), false);
                 growing.tree().cut_values(&expanded[c], &mut values);
-                for &(node, points) in &leaves {
+                for &(node, a, b) in &leaves {
                     let v = values[node];
-                    for &k in points {
+                    for &k in &routed[a as usize..b as usize] {
                         sums[c][k as usize] += v;
                     }
                 }

@@ -326,7 +326,7 @@ fn a_tree_grown_for_one_point_searches_only_its_path() {
         "{} nodes in full",
         full.nodes.len()
     );
-    let leaves: Vec<(usize, &[u32])> = growing.routed_leaves().filter(|(_, p)| !p.is_empty()).collect();
+    let leaves: Vec<(usize, &[u32])> = growing.routed_leaves().collect();
     assert_eq!(leaves.len(), 1);
     let path = growing.tree().to_tree(&expanded);
     assert_eq!(path.predict(r.row(17)), full.predict(r.row(17)));

@@ -737,6 +737,9 @@ pub struct Workspace {
     bin_store: Vec<(u32, Totals)>,
     /// The splits of ranges taken so far, as lists through `next`.
     memo: Vec<SplitMemo>,
+    /// Per range and criterion, the search with the smallest
+    /// `min_samples_leaf` run on it so far ([`Searched`]).
+    searched: Vec<[Searched; 2]>,
     hist: Vec<Totals>,
     sorted: Vec<(u32, u32)>,
     perm: Vec<usize>,
@@ -756,6 +759,33 @@ struct Range {
     splits: u32,
 }
 
+/// The outcome of a split search on a range under `min_samples_leaf =
+/// msl` (0: none run). It is also the outcome under any larger `m` when it
+/// found no split, or a split leaving at least `m` rows on each side: the
+/// candidates valid under `m` are a subset of those valid under `msl`, the
+/// feature draws are the range's own, so the search under `m` stops at the
+/// same feature and its best candidate is the same one.
+#[derive(Clone, Copy, Default)]
+struct Searched {
+    msl: u32,
+    split: Option<Split>,
+}
+
+impl Searched {
+    /// The outcome under `msl` for a node of `count` rows, if this one
+    /// decides it.
+    fn answers(&self, msl: u32, count: u32) -> Option<Option<Split>> {
+        if self.msl == 0 || self.msl > msl {
+            return None;
+        }
+        match self.split {
+            None => Some(None),
+            Some(s) if s.left.count.min(count - s.left.count) >= msl => Some(Some(s)),
+            Some(_) => None,
+        }
+    }
+}
+
 /// A split taken of a range, and the ranges of its two sides.
 #[derive(Clone, Copy)]
 struct SplitMemo {
@@ -766,6 +796,7 @@ struct SplitMemo {
     next: u32,
 }
 
+#[derive(Clone, Copy)]
 struct Split {
     feature: usize,
     bin: u32,
@@ -791,6 +822,8 @@ pub struct Bagged<'a> {
     /// unsearched, as nothing read from the tree depends on it.
     routed_only: bool,
     root: Totals,
+    /// The trees' `max_features` (the same for all).
+    max_features: Option<usize>,
 }
 
 impl<'a> Bagged<'a> {
@@ -832,6 +865,8 @@ impl<'a> Bagged<'a> {
         ws.range_bins.clear();
         ws.bin_store.clear();
         ws.memo.clear();
+        ws.searched.clear();
+        ws.searched.push(Default::default());
         ws.ranges.push(Range {
             start: 0,
             end: m as u32,
@@ -853,12 +888,20 @@ impl<'a> Bagged<'a> {
             routed,
             routed_only,
             root,
+            max_features: None,
         }
     }
 
     /// A tree of this bag, with `seed` deciding every node's feature draws;
     /// nothing searched yet.
+    ///
+    /// All trees of one bag must search the same number of features (their
+    /// searches are shared: [`Searched`]).
     pub fn tree(&mut self, params: &GrowParams, seed: u64) -> Growing<'_, 'a> {
+        assert!(
+            *self.max_features.get_or_insert(params.max_features) == params.max_features,
+            "the trees of one bag search the same number of features"
+        );
         let mut tree = Grown {
             nodes: std::mem::take(&mut self.ws.spare),
         };
@@ -992,6 +1035,7 @@ impl<'a> Bagged<'a> {
         }
         let d = self.data.n_features;
         ws.range_bins.resize(ws.ranges.len() * d, (u32::MAX, 0));
+        ws.searched.resize(ws.ranges.len(), Default::default());
         ws.memo.push(SplitMemo {
             feature: f as u32,
             bin,
@@ -1093,7 +1137,21 @@ impl Growing<'_, '_> {
         if tot.pos <= 0.0 || tot.neg <= 0.0 || range.end - range.start < 2 || tot.count < min_split {
             return;
         }
-        let Some(split) = self.best_split(r, tot, node.seed) else {
+        // Another tree of the bag may have searched this range already.
+        let msl = self.params.min_samples_leaf.max(1);
+        let c = self.params.criterion as usize;
+        let known = self.bagged.ws.searched[r][c];
+        let found = match known.answers(msl, tot.count) {
+            Some(found) => found,
+            None => {
+                let found = self.best_split(r, tot, node.seed);
+                if known.msl == 0 || msl < known.msl {
+                    self.bagged.ws.searched[r][c] = Searched { msl, split: found };
+                }
+                found
+            }
+        };
+        let Some(split) = found else {
             return;
         };
         let (lr, rr) = self.bagged.split(r, split.feature, split.bin);
@@ -1436,6 +1494,9 @@ pub fn cv_probabilities(
             None => groups.push((gp, vec![c])),
         }
     }
+    // Smaller min_samples_leaf first: its searches answer the larger ones'
+    // on the ranges they share ([`Searched`]). (The order changes no result.)
+    groups.sort_by_key(|(gp, _)| (gp.criterion as u8, gp.min_samples_leaf));
     let cuts: Vec<Cut> = configs.iter().map(cut_of).collect();
     // Scored rows with equal features share a prediction: predict each
     // point once.

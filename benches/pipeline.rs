@@ -1,9 +1,13 @@
 //! Benchmarks, run on purpose with `make bench` (never by `make test`).
 //!
-//! Prints throughput figures for the hot parts of the stages that exist:
-//! tabular Q-learning (updates per second, per domain and world), the visit
-//! count, a whole `run` of the shipped pipeline.toml into a scratch folder,
-//! and a no-op `run` on that finished study (the manifest's fast path).
+//! Prints throughput figures for the hot parts of the stages: tabular
+//! Q-learning (updates per second, per domain and world), the visit count,
+//! the stages of the shipped pipeline.toml from `train` to `aggregate` on
+//! its full protocol (into a scratch folder, or `BENCH_DATA`), a no-op
+//! `aggregate` on that study (the manifest's fast path), and model learning
+//! per tree and per cell (Catcher R-AM, DS and all-labels, at the largest
+//! budget), ours next to linfa-trees. The later stages are timed by
+//! `make all` itself (its per-stage lines), not here.
 
 use std::time::Instant;
 

@@ -46,6 +46,10 @@ struct Global {
     /// The folder all tables and manifest records are written to
     #[arg(long, global = true, value_name = "DIR", default_value = "data")]
     data: PathBuf,
+    /// Override a setting of the config file, e.g. --set model.n_configs=5 or
+    /// --set model.calibration=nearest (repeatable; checked like the file)
+    #[arg(long = "set", global = true, value_name = "KEY=VALUE", value_parser = parse_filter)]
+    sets: Vec<(String, String)>,
     /// Print only warnings and errors
     #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
@@ -62,6 +66,13 @@ struct PartitionArgs {
     /// Rerun the selected partitions even when they are fresh
     #[arg(long)]
     force: bool,
+    /// Run only the selected stage(s): refuse, exit 1, when a partition they
+    /// read from is stale, instead of running it first
+    #[arg(long)]
+    single: bool,
+    /// List what would run, per stage (with -v, every partition), and run nothing
+    #[arg(long, short = 'n')]
+    dry_run: bool,
 }
 
 #[derive(Args, Debug)]
@@ -160,7 +171,7 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
             "Run every stale partition in data-flow order (or one stage with --stage)",
         )))
         .subcommand(StatusArgs::augment_args(Command::new("status").about(
-            "List every partition as fresh or stale, with the reason; exit 0 when all are fresh, 1 otherwise",
+            "Say which partitions are stale and why, grouped by stage and reason (-v: every partition; -q: nothing, only the exit code); exit 0 when all are fresh, 1 otherwise",
         )))
         .subcommand(DagArgs::augment_args(
             Command::new("dag").about("Print the stage graph (Mermaid or Graphviz DOT)"),
@@ -169,16 +180,24 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
         let reads: Vec<&str> = pipeline.read_tables(i).iter().map(|t| t.name).collect();
         let writes: Vec<&str> = stage.writes().iter().map(|t| t.name).collect();
         let keys = crate::pipeline::keys_label(stage.partition_keys());
+        let written = if writes.is_empty() {
+            format!("files under DIR/{}/", stage.name())
+        } else {
+            format!(
+                "{} (under DIR/<table>/<partition>/part-0.parquet)",
+                writes.join(", ")
+            )
+        };
         let long = format!(
-            "{}\n\nPartitions: {keys}\nReads: {}\nWrites: {} (under DIR/<table>/<partition>/part-0.parquet)\n\n\
-             Runs the stage's stale partitions only; upstream stages are not run (use `run`).",
+            "{}\n\nPartitions: {keys}\nReads: {}\nWrites: {written}\n\n\
+             Runs the stage's stale partitions, after the stale partitions of earlier stages they read \
+             from (as `dvc repro STAGE`); --single runs this stage only and refuses while what it reads is stale.",
             stage.about(),
             if reads.is_empty() {
                 "-".into()
             } else {
                 reads.join(", ")
             },
-            writes.join(", ")
         );
         cmd = cmd.subcommand(PartitionArgs::augment_args(
             Command::new(stage.name()).about(stage.about()).long_about(long),
@@ -236,6 +255,10 @@ pub fn main_with<C: PipelineConfig>(
     };
     match dispatch(pipeline, extras, &matches) {
         Ok(code) => code,
+        Err(e) if e.is::<crate::pipeline::UpstreamStale>() => {
+            eprintln!("refused: {e}");
+            Exit::Stale
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             Exit::Error
@@ -262,7 +285,7 @@ fn dispatch<C: PipelineConfig>(
     } else {
         Verbosity::Normal
     });
-    let cfg: C = crate::config::load_with(&global.config, C::finish)?;
+    let cfg: C = crate::config::load_with_sets(&global.config, &global.sets, C::finish)?;
     if let ("predict", Some(predict)) = (name, extras.predict) {
         return predict(&cfg, &global.data, &ui, &PredictArgs::from_arg_matches(sub)?);
     }
@@ -284,7 +307,7 @@ fn dispatch<C: PipelineConfig>(
                     "{}",
                     serde_json::to_string_pretty(&rows).context("status as JSON")?
                 );
-            } else {
+            } else if global.verbose {
                 for r in &rows {
                     if r.fresh {
                         println!("fresh  {:<10} {}", r.stage, r.partition);
@@ -294,17 +317,25 @@ fn dispatch<C: PipelineConfig>(
                 }
                 let stale = rows.iter().filter(|r| !r.fresh).count();
                 eprintln!("{} partitions, {stale} stale", rows.len());
+            } else if !global.quiet {
+                for line in crate::pipeline::status_lines(&rows) {
+                    println!("{line}");
+                }
             }
             let all_fresh = rows.iter().all(|r| r.fresh);
             return Ok(if all_fresh { Exit::Success } else { Exit::Stale });
         }
         "run" => {
             let args = RunArgs::from_arg_matches(sub)?;
+            if args.partitions.single && args.stage.is_none() {
+                bail!("--single needs --stage (a whole `run` has nothing upstream)");
+            }
             Selection {
                 stage: args.stage,
                 downstream: args.downstream,
                 filters: args.partitions.filters,
                 force: args.partitions.force,
+                single: args.partitions.single,
             }
         }
         stage => {
@@ -314,9 +345,48 @@ fn dispatch<C: PipelineConfig>(
                 downstream: false,
                 filters: args.filters,
                 force: args.force,
+                single: args.single,
             }
         }
     };
+    let dry_run = match name {
+        "run" => RunArgs::from_arg_matches(sub)?.partitions.dry_run,
+        _ => PartitionArgs::from_arg_matches(sub)?.dry_run,
+    };
+    if dry_run {
+        let plan = session.dry_run(&selection)?;
+        let total: usize = plan.iter().map(|(_, would, _)| would.len()).sum();
+        for (stage, would, of) in plan.iter().filter(|(_, would, _)| !would.is_empty()) {
+            println!("would run  {stage:<10} {} of {of} partitions", would.len());
+            let shown = if global.verbose {
+                would.len()
+            } else {
+                would.len().min(3)
+            };
+            for p in &would[..shown] {
+                println!(
+                    "             {}",
+                    if p.path().is_empty() {
+                        "(all)".into()
+                    } else {
+                        p.path()
+                    }
+                );
+            }
+            if shown < would.len() {
+                println!("             … and {} more (-v lists them)", would.len() - shown);
+            }
+        }
+        println!(
+            "{}",
+            if total == 0 {
+                "nothing to run: all selected partitions are fresh".to_string()
+            } else {
+                format!("{total} partitions would run")
+            }
+        );
+        return Ok(Exit::Success);
+    }
     let started = std::time::Instant::now();
     let summary = session.run(&selection)?;
     ui.info(&format!(

@@ -74,6 +74,151 @@ pub fn load_with<C: DeserializeOwned>(
     Ok(cfg)
 }
 
+/// [`load_with`], with `--set key=value` overrides applied to the file's
+/// text first (see [`apply_sets`]); an error on a line an override wrote
+/// says which override it came from.
+pub fn load_with_sets<C: DeserializeOwned>(
+    path: &Path,
+    sets: &[(String, String)],
+    finish: impl FnOnce(&mut C, &Source<'_>) -> Result<(), ConfigError>,
+) -> Result<C, ConfigError> {
+    if sets.is_empty() {
+        return load_with(path, finish);
+    }
+    let file_error = |message: String| ConfigError {
+        path: path.to_path_buf(),
+        position: None,
+        message,
+        line_text: None,
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| file_error(format!("cannot read the configuration: {e}")))?;
+    // The file as it is must parse (its errors point at its own lines).
+    parse::<toml::Table>(path, &text)?;
+    let (text, lines) = apply_sets(&text, sets).map_err(file_error)?;
+    let blame = |mut e: ConfigError| {
+        if let Some(set) = e
+            .position
+            .and_then(|(line, _)| lines.iter().find(|l| l.0 == line))
+        {
+            e.message = format!("{} (from --set {})", e.message, set.1);
+        }
+        e
+    };
+    let mut cfg = parse(path, &text).map_err(blame)?;
+    finish(&mut cfg, &Source { path, text: &text }).map_err(blame)?;
+    Ok(cfg)
+}
+
+/// Applies `key=value` overrides to a TOML text: the value replaces the
+/// key's value where the file has it (dotted keys reach into tables, and
+/// into inline tables), or is added under its table's header, or in a new
+/// table at the end. A value that is not TOML is taken as a string
+/// (`--set model.calibration=nearest`). Returns the text and, per
+/// override, the 1-based line it wrote with `key=value`.
+pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<(usize, String)>), String> {
+    let mut text = text.to_string();
+    let mut offsets: Vec<(usize, String)> = Vec::new();
+    for (key, value) in sets {
+        let parts: Vec<&str> = key.split('.').collect();
+        let bare = |p: &str| {
+            !p.is_empty()
+                && p.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        };
+        if !parts.iter().all(|p| bare(p)) {
+            return Err(format!(
+                "--set {key}={value}: expected a dotted key of plain names (e.g. model.n_configs=10)"
+            ));
+        }
+        let value_text = match toml::de::DeValue::parse(value) {
+            Ok(_) => value.clone(),
+            Err(_) => format!("{value:?}"),
+        };
+        let root = toml::de::DeTable::parse(&text)
+            .map_err(|e| format!("--set {key}={value}: {}", e.message().trim()))?;
+        // Follow the key as far as the file has it.
+        let mut table = root.get_ref();
+        let mut found = None;
+        for (depth, part) in parts.iter().enumerate() {
+            let Some((_, v)) = table.iter().find(|(k, _)| k.get_ref() == part) else {
+                break;
+            };
+            if depth + 1 == parts.len() {
+                found = Some(v.span());
+                break;
+            }
+            match v.get_ref() {
+                toml::de::DeValue::Table(t) => table = t,
+                _ => {
+                    return Err(format!(
+                        "--set {key}={value}: `{}` is not a table in the file",
+                        parts[..=depth].join(".")
+                    ));
+                }
+            }
+        }
+        let before = text.len();
+        let inserted = found.is_none();
+        let at = match found {
+            Some(span) => {
+                text.replace_range(span.clone(), &value_text);
+                span.start
+            }
+            None => {
+                let (section, leaf) = parts.split_at(parts.len() - 1);
+                let line = format!("{} = {value_text}\n", leaf[0]);
+                let header = format!("[{}]", section.join("."));
+                if section.is_empty() {
+                    // Top-level keys come before the first table.
+                    let at = text
+                        .match_indices('\n')
+                        .map(|(i, _)| i + 1)
+                        .chain(std::iter::once(0))
+                        .filter(|&i| text[i..].trim_start().starts_with('['))
+                        .min()
+                        .unwrap_or(text.len());
+                    text.insert_str(at, &line);
+                    at
+                } else if let Some(h) = text
+                    .match_indices(&header)
+                    .map(|(i, _)| i)
+                    .find(|&i| i == 0 || text[..i].ends_with('\n'))
+                {
+                    let at = text[h..].find('\n').map_or(text.len(), |e| h + e + 1);
+                    if at == text.len() && !text.ends_with('\n') {
+                        text.push('\n');
+                    }
+                    let at = at.min(text.len());
+                    text.insert_str(at, &line);
+                    at
+                } else {
+                    if !text.ends_with('\n') {
+                        text.push('\n');
+                    }
+                    text.push_str(&format!("\n{header}\n"));
+                    let at = text.len();
+                    text.push_str(&line);
+                    at
+                }
+            }
+        };
+        // Earlier overrides' places after this edit move with it.
+        let grown = text.len() as isize - before as isize;
+        for (o, _) in &mut offsets {
+            if *o > at || (inserted && *o == at) {
+                *o = (*o as isize + grown) as usize;
+            }
+        }
+        offsets.push((at, format!("{key}={value}")));
+    }
+    let lines = offsets
+        .into_iter()
+        .map(|(at, set)| (text[..at].matches('\n').count() + 1, set))
+        .collect();
+    Ok((text, lines))
+}
+
 /// The configuration file being loaded, for errors found after parsing.
 pub struct Source<'a> {
     pub path: &'a Path,
@@ -184,6 +329,73 @@ mod tests {
         let text = "seed = 1\n[section]\np = 0.5\nruns = 0\n";
         let s = parse::<Demo>(Path::new("x.toml"), text).unwrap_err().to_string();
         assert!(s.starts_with("x.toml:4:8:") && s.contains("at least 1"), "{s}");
+    }
+
+    fn set(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    }
+
+    #[test]
+    fn sets_replace_add_and_quote() {
+        let text = "seed = 1 # the seed\n[section]\np = 0.5\nruns = 3\n[other]\nt = { a = 1, b = 2 }\n";
+        let (out, lines) = apply_sets(
+            text,
+            &set(&[
+                ("section.runs", "7"),
+                ("seed", "9"),
+                ("other.t.b", "5"),
+                ("other.name", "nearest"),
+                ("top", "true"),
+                ("new.x", "[1, 2]"),
+            ]),
+        )
+        .unwrap();
+        let v: toml::Table = toml::from_str(&out).unwrap();
+        assert_eq!(v["section"]["runs"].as_integer(), Some(7));
+        assert_eq!(v["section"]["p"].as_float(), Some(0.5));
+        assert_eq!(v["seed"].as_integer(), Some(9));
+        assert_eq!(v["other"]["t"]["b"].as_integer(), Some(5));
+        assert_eq!(v["other"]["t"]["a"].as_integer(), Some(1));
+        // Not TOML: a string.
+        assert_eq!(v["other"]["name"].as_str(), Some("nearest"));
+        assert_eq!(v["top"].as_bool(), Some(true));
+        assert_eq!(v["new"]["x"].as_array().map(Vec::len), Some(2));
+        // The comment on the replaced line survives.
+        assert!(out.starts_with("seed = 9 # the seed\n"), "{out}");
+        // Each override's line holds its key.
+        for (line, kv) in &lines {
+            let key = kv.split('=').next().unwrap().rsplit('.').next().unwrap();
+            assert!(
+                out.lines().nth(line - 1).unwrap().contains(key),
+                "{kv} at {line} in {out}"
+            );
+        }
+        assert!(apply_sets(text, &set(&[("section.p.q", "1")])).is_err());
+        assert!(apply_sets(text, &set(&[("bad key", "1")])).is_err());
+    }
+
+    #[test]
+    fn a_bad_set_is_reported_against_the_override() {
+        let dir = std::env::temp_dir().join(format!("blindspots-sets-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("pipeline.toml");
+        std::fs::write(&path, "seed = 1\n[section]\np = 0.5\nruns = 3\n").unwrap();
+        let load = |sets: &[(&str, &str)]| load_with_sets::<Demo>(&path, &set(sets), |_, _| Ok(()));
+        assert_eq!(load(&[("section.runs", "4")]).unwrap().section.runs.0, 4);
+        let e = load(&[("section.runs", "0")]).unwrap_err().to_string();
+        assert!(
+            e.contains("at least 1") && e.contains("(from --set section.runs=0)"),
+            "{e}"
+        );
+        let e = load(&[("section.runz", "2")]).unwrap_err().to_string();
+        assert!(
+            e.contains("unknown field `runz`") && e.contains("--set section.runz=2"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

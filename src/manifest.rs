@@ -151,12 +151,44 @@ pub fn store(data: &Path, record: &Record) -> std::io::Result<()> {
     crate::table::write_atomic(&path, text.as_bytes())
 }
 
-/// Names the top-level keys whose values differ between two settings objects
-/// (dotted for nested tables), for `status` messages.
-pub fn changed_settings(old: &serde_json::Value, new: &serde_json::Value) -> Vec<String> {
-    fn walk(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+/// One setting that differs between a record and the config: its dotted
+/// path, and its value before and after (`None` where it is absent).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SettingChange {
+    pub key: String,
+    pub old: Option<serde_json::Value>,
+    pub new: Option<serde_json::Value>,
+}
+
+impl std::fmt::Display for SettingChange {
+    /// `key: old → new`, each value as JSON cut to 40 characters.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let show = |v: &Option<serde_json::Value>| match v {
+            None => "(none)".to_string(),
+            Some(v) => {
+                let t = v.to_string();
+                if t.chars().count() > 40 {
+                    format!("{}…", t.chars().take(39).collect::<String>())
+                } else {
+                    t
+                }
+            }
+        };
+        write!(f, "{}: {} → {}", self.key, show(&self.old), show(&self.new))
+    }
+}
+
+/// The settings that differ between two settings objects, by dotted path
+/// (nested tables walked), with both values, for `status` messages.
+pub fn changed_settings(old: &serde_json::Value, new: &serde_json::Value) -> Vec<SettingChange> {
+    fn walk(
+        prefix: &str,
+        a: Option<&serde_json::Value>,
+        b: Option<&serde_json::Value>,
+        out: &mut Vec<SettingChange>,
+    ) {
         match (a, b) {
-            (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+            (Some(serde_json::Value::Object(a)), Some(serde_json::Value::Object(b))) => {
                 let keys: BTreeMap<&String, ()> = a.keys().chain(b.keys()).map(|k| (k, ())).collect();
                 for k in keys.keys() {
                     let name = if prefix.is_empty() {
@@ -164,22 +196,23 @@ pub fn changed_settings(old: &serde_json::Value, new: &serde_json::Value) -> Vec
                     } else {
                         format!("{prefix}.{k}")
                     };
-                    match (a.get(*k), b.get(*k)) {
-                        (Some(x), Some(y)) => walk(&name, x, y, out),
-                        _ => out.push(name),
-                    }
+                    walk(&name, a.get(*k), b.get(*k), out);
                 }
             }
-            _ if a != b => out.push(if prefix.is_empty() {
-                "(settings)".into()
-            } else {
-                prefix.to_string()
+            _ if a != b => out.push(SettingChange {
+                key: if prefix.is_empty() {
+                    "(settings)".into()
+                } else {
+                    prefix.to_string()
+                },
+                old: a.cloned(),
+                new: b.cloned(),
             }),
             _ => {}
         }
     }
     let mut out = Vec::new();
-    walk("", old, new, &mut out);
+    walk("", Some(old), Some(new), &mut out);
     out
 }
 
@@ -192,14 +225,50 @@ mod tests {
     fn changed_settings_names_nested_keys() {
         let a = json!({"p": 0.95, "q": {"x": 1, "y": 2}});
         let b = json!({"p": 0.9, "q": {"x": 1, "y": 3}, "r": true});
-        assert_eq!(changed_settings(&a, &b), vec!["p", "q.y", "r"]);
+        let changed = changed_settings(&a, &b);
+        let keys: Vec<&str> = changed.iter().map(|c| c.key.as_str()).collect();
+        assert_eq!(keys, ["p", "q.y", "r"]);
+        let text: Vec<String> = changed.iter().map(ToString::to_string).collect();
+        assert_eq!(text, ["p: 0.95 → 0.9", "q.y: 2 → 3", "r: (none) → true"]);
         assert!(changed_settings(&a, &a).is_empty());
     }
 
     #[test]
-    fn canonical_settings_ignore_key_order() {
-        let a: serde_json::Value = serde_json::from_str(r#"{"b":1,"a":2}"#).unwrap();
-        let b: serde_json::Value = serde_json::from_str(r#"{"a":2,"b":1}"#).unwrap();
-        assert_eq!(a.to_string(), b.to_string());
+    fn stored_settings_are_canonical_whatever_the_key_order() {
+        // Two settings objects that differ only in key order (at two
+        // levels) are the same settings, and are stored as the same bytes,
+        // with keys sorted, so a record's text never depends on the order a
+        // config was written in.
+        let a: serde_json::Value = serde_json::from_str(r#"{"b":1,"a":{"d":[2,1],"c":true}}"#).unwrap();
+        let b: serde_json::Value = serde_json::from_str(r#"{"a":{"c":true,"d":[2,1]},"b":1}"#).unwrap();
+        assert!(changed_settings(&a, &b).is_empty());
+        let dir = std::env::temp_dir().join(format!("blindspots-manifest-{}", std::process::id()));
+        let texts: Vec<String> = [a, b]
+            .into_iter()
+            .enumerate()
+            .map(|(k, settings)| {
+                let data = dir.join(k.to_string());
+                let record = Record {
+                    format: FORMAT,
+                    stage: "s".into(),
+                    partition: "k=v".into(),
+                    version: 1,
+                    settings,
+                    inputs: Vec::new(),
+                    outputs: Vec::new(),
+                };
+                store(&data, &record).unwrap();
+                assert!(matches!(load(&data, "s", "k=v"), Loaded::Found(r) if r == record));
+                fs::read_to_string(record_path(&data, "s", "k=v")).unwrap()
+            })
+            .collect();
+        let _ = fs::remove_dir_all(&dir);
+        assert_eq!(texts[0], texts[1]);
+        let compact: String = texts[0].split_whitespace().collect();
+        assert!(
+            compact.contains(r#""settings":{"a":{"c":true,"d":[2,1]},"b":1}"#),
+            "{}",
+            texts[0]
+        );
     }
 }

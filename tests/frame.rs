@@ -16,7 +16,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, SystemTime};
 
 use blindspots::cli;
-use blindspots::manifest;
+use blindspots::manifest::{self, Loaded};
 use blindspots::pipeline::{
     Ctx, Outputs, Partition, Pipeline, PipelineConfig, Read, Selection, Session, Stage,
 };
@@ -444,7 +444,7 @@ fn comments_key_order_and_unrelated_keys_rerun_nothing() {
     assert!(s.run().is_empty());
     // Another stage's section: only that stage reruns.
     s.write_config(&edited.replace("factor = 1.0", "factor = 2.0"));
-    assert_eq!(s.stale(), vec!["sum  settings changed: factor"]);
+    assert_eq!(s.stale(), vec!["sum  settings changed: factor: 1.0 → 2.0"]);
     assert_eq!(s.run(), vec!["sum (all)"]);
 }
 
@@ -550,7 +550,22 @@ fn a_corrupt_or_foreign_input_is_named_in_the_error() {
     let f = s.file("values", "group=a");
     let bytes = fs::read(&f).unwrap();
     fs::write(&f, &bytes[..bytes.len() / 3]).unwrap();
-    // Running only `square` reads the damaged file: a clear error, exit 2.
+    // gen's record made to vouch for the damaged file (as for damage the
+    // manifest cannot see), so `square` runs and reads it: a clear error,
+    // exit 2.
+    let Loaded::Found(honest) = manifest::load(&s.data(), "gen", "group=a") else {
+        panic!("gen's record");
+    };
+    let vouch = |f: &Path| {
+        let mut record = honest.clone();
+        let (hash, stat) = manifest::hash_file(f).unwrap();
+        for e in record.outputs.iter_mut().filter(|e| f.ends_with(&e.path)) {
+            e.hash = hash.clone();
+            e.stat = stat;
+        }
+        manifest::store(&s.data(), &record).unwrap();
+    };
+    vouch(&f);
     let out = s
         .child(&["square", "--force", "-p", "group=a"], &[])
         .output()
@@ -568,6 +583,7 @@ fn a_corrupt_or_foreign_input_is_named_in_the_error() {
     )
     .unwrap();
     table::write_atomic(&f, &table::encode(&other)).unwrap();
+    vouch(&f);
     let out = s
         .child(&["square", "--force", "-p", "group=a"], &[])
         .output()
@@ -575,6 +591,7 @@ fn a_corrupt_or_foreign_input_is_named_in_the_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("column `v` is missing"), "{err}");
+    manifest::store(&s.data(), &honest).unwrap();
     // A full run repairs it: gen sees its output altered and reruns; its
     // bytes come out as before, so square stays fresh.
     assert_eq!(s.run(), vec!["gen group=a"]);
@@ -656,6 +673,27 @@ fn status_exit_code_and_json() {
             "{r}"
         );
     }
+    // As text: per stage, grouped by reason; -v per partition; -q silent.
+    let text = |args: &[&str]| {
+        let out = s.child(args, &[]).stdout(Stdio::piped()).output().unwrap();
+        (out.status.code(), String::from_utf8(out.stdout).unwrap())
+    };
+    let (code, out) = text(&["status"]);
+    assert_eq!(code, Some(1));
+    for line in [
+        "stale  gen        2 of 2 partitions",
+        "         2 × never run  (e.g. group=a)",
+        "stale  sum        1 of 1 partitions",
+        "5 of 5 partitions stale",
+    ] {
+        assert!(out.contains(line), "{line:?} not in {out}");
+    }
+    assert!(!out.contains("group=b"), "{out}");
+    let (_, out) = text(&["status", "-v"]);
+    assert!(out.contains("stale  gen        group=b  (never run)"), "{out}");
+    let (code, out) = text(&["status", "-q"]);
+    assert_eq!(code, Some(1));
+    assert!(!out.contains("stale"), "{out}");
     s.run();
     let (code, rows) = status_json(&s);
     assert_eq!(code, Some(0));
@@ -664,7 +702,84 @@ fn status_exit_code_and_json() {
         assert_eq!(r["fresh"], true, "{r}");
         assert!(r["reasons"].as_array().unwrap().is_empty(), "{r}");
     }
-    let out = s.child(&["status"], &[]).output().unwrap();
+    let (code, out) = text(&["status"]);
+    assert_eq!(code, Some(0));
+    assert!(out.contains("all 5 partitions are fresh"), "{out}");
+    assert!(!out.contains("fresh  gen"), "{out}");
+}
+
+#[test]
+fn a_stage_runs_what_it_reads_first_or_refuses_with_single() {
+    let s = Study::new("upstream");
+    let stage = |name: &str| Some(name.to_string());
+    let only_a = vec![("group".to_string(), "a".to_string())];
+    // --single on a new study: refused, naming the stale inputs, exit 1,
+    // nothing run.
+    let out = s.child(&["square", "--single"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("2 partitions the selection reads from are stale")
+            && err.contains("gen group=a")
+            && err.contains("gen group=b"),
+        "{err}"
+    );
+    assert!(!s.data().join("values").exists(), "{err}");
+    // A dry run lists the stage and what it reads, and runs nothing.
+    let out = s
+        .child(&["square", "--dry-run"], &[])
+        .stdout(Stdio::piped())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0));
+    for line in [
+        "would run  gen        2 of 2 partitions",
+        "would run  square     2 of 2 partitions",
+        "4 partitions would run",
+    ] {
+        assert!(text.contains(line), "{line:?} not in {text}");
+    }
+    assert!(!text.contains("would run  sum"), "{text}");
+    assert!(!s.data().join("values").exists(), "{text}");
+    // Without it, one stage (filtered) runs the partitions it reads first,
+    // and nothing else.
+    assert_eq!(
+        s.run_with(&Selection {
+            stage: stage("square"),
+            filters: only_a.clone(),
+            ..Default::default()
+        }),
+        vec!["gen group=a", "square group=a"]
+    );
+    // sum reads both squares: b's chain runs first; --force reruns only
+    // the selected stage.
+    assert_eq!(
+        s.run_with(&Selection {
+            stage: stage("sum"),
+            force: true,
+            ..Default::default()
+        }),
+        vec!["gen group=b", "square group=b", "sum (all)"]
+    );
+    // A changed setting upstream: the stage is not reported fresh.
+    s.write_config(&CONFIG.replace("n = 2000", "n = 2500"));
+    let out = s.child(&["sum", "--single"], &[]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(
+        s.run_with(&Selection {
+            stage: stage("sum"),
+            ..Default::default()
+        }),
+        vec![
+            "gen group=a",
+            "gen group=b",
+            "square group=a",
+            "square group=b",
+            "sum (all)"
+        ]
+    );
+    let out = s.child(&["sum", "--single"], &[]).output().unwrap();
     assert_eq!(out.status.code(), Some(0));
 }
 
@@ -703,7 +818,8 @@ fn stage_selection_downstream_and_force() {
             stage: stage("square"),
             downstream: true,
             filters: only_b,
-            force: true
+            force: true,
+            ..Default::default()
         }),
         vec!["square group=b", "sum (all)"]
     );

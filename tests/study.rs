@@ -91,10 +91,23 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
         "domain=catcher/oracle=strict",
     );
     assert_eq!(truth.len(), 900);
-    // Imported visit counts are the authors' own: 9 visits per episode.
+    // Imported visit counts are the authors' own: their file's counts sum
+    // to 81,009 (`awk -F, '{s += $NF} END {print s}'` on
+    // reference/authors/catcher/visits/state_counts.csv; our simulated
+    // counts never equal it), over all 900 states.
     let v = read(&dir.0, &tables::VISITS, Some(CATCHER_SOURCE), "domain=catcher");
-    assert_eq!(v.i64("count").iter().sum::<i64>() % 9, 0);
+    assert_eq!(v.i64("count").iter().sum::<i64>(), 81_009);
+    assert_eq!(v.len(), 900);
     assert!((v.f64("weight").iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    for world in ["source", "target"] {
+        let s = read(
+            &dir.0,
+            &tables::TRAIN_SUMMARY,
+            None,
+            &format!("domain=catcher/world={world}"),
+        );
+        assert_eq!(s.str("method")[0], "import", "catcher {world}");
+    }
     // The imported FlappyBird policies behave as docs/METHOD.md §9 says: pi_real
     // passes the pipe (+10, and some altitude reward).
     let s = read(&dir.0, &tables::TRAIN_SUMMARY, None, "domain=flappy/world=target");
@@ -288,6 +301,32 @@ fn check_predict(data: &Path) {
     full.extend(["--states", &input_s, "--out", &out_s]);
     let res = blindspots(&fixture("small.toml"), data, &full, None);
     assert!(res.status.success(), "{}", stderr(&res));
+    assert!(!stderr(&res).contains("stale"), "{}", stderr(&res));
+    // A model partition the study does not have is named, with what each
+    // key takes.
+    let mut misspelt = full.clone();
+    misspelt[2] = "domain=catcher/oracle=strict/type=RAM/method=ds";
+    let res = blindspots(&fixture("small.toml"), data, &misspelt, None);
+    assert_eq!(res.status.code(), Some(2));
+    assert!(
+        stderr(&res).contains("not a model partition of this study")
+            && stderr(&res).contains("type: R-A, R-AM, D-A, D-AM, C"),
+        "{}",
+        stderr(&res)
+    );
+    // A config the model no longer matches: it is used, with a warning.
+    let changed = fs::read_to_string(fixture("small.toml"))
+        .unwrap()
+        .replace("calibration = \"authors\"", "calibration = \"nearest\"");
+    let changed_cfg = write(data, "changed.toml", &changed);
+    let res = blindspots(&changed_cfg, data, &full, None);
+    assert!(res.status.success(), "{}", stderr(&res));
+    assert!(
+        stderr(&res).contains("the model is stale (calibrate ")
+            && stderr(&res).contains("settings changed: calibration"),
+        "{}",
+        stderr(&res)
+    );
     let pspec = dynamic_spec(
         "predictions",
         &[
@@ -381,6 +420,7 @@ fn bad_configuration_is_rejected_with_its_position() {
 
     let cfg = write(&dir.0, "p.toml", &small.replace("catcher = 0.95", "catcher = 95"));
     let out = blindspots(&cfg, &data, &["run"], None);
+    assert_eq!(out.status.code(), Some(2));
     assert!(
         stderr(&out).contains("strictly between 0 and 1"),
         "{}",
@@ -396,6 +436,7 @@ fn bad_configuration_is_rejected_with_its_position() {
         ),
     );
     let out = blindspots(&cfg, &data, &["run"], None);
+    assert_eq!(out.status.code(), Some(2));
     assert!(
         stderr(&out).contains("unknown variant `pong`, expected `catcher` or `flappy`"),
         "{}",

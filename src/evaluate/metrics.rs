@@ -181,7 +181,16 @@ mod tests {
         assert!(close(m.recall, 2.0 / 3.0));
         assert!(close(m.f1, 2.0 / 3.0));
         assert!(close(m.accuracy, 0.6));
-        // Scaling every weight does not change anything.
+        // Unequal weights [1, 4, 1, 1, 2]: TP 1 + 1 = 2, FP 4, FN 1, TN 2, so
+        // precision 2/6, recall 2/3, F1 = 2PR / (P + R) = (4/9) / 1, accuracy
+        // (2 + 2) / 9: the heavy false positive drags the scores down.
+        let w = [1.0, 4.0, 1.0, 1.0, 2.0];
+        let mw = metrics(&p, &pred, &truth, &w, &[true; 5]);
+        assert!(close(mw.precision, 1.0 / 3.0), "{mw:?}");
+        assert!(close(mw.recall, 2.0 / 3.0), "{mw:?}");
+        assert!(close(mw.f1, 4.0 / 9.0), "{mw:?}");
+        assert!(close(mw.accuracy, 4.0 / 9.0), "{mw:?}");
+        // Scaling every weight by one factor changes nothing.
         let m10 = metrics(&p, &pred, &truth, &[10.0; 5], &[true; 5]);
         for (a, b) in [
             (m.f1, m10.f1),

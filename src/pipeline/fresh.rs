@@ -26,8 +26,8 @@ pub enum StaleReason {
         recorded: u32,
         current: u32,
     },
-    /// The settings that differ, by dotted path.
-    SettingsChanged(Vec<String>),
+    /// The settings that differ, by dotted path, with their values.
+    SettingsChanged(Vec<manifest::SettingChange>),
     /// An input (named as in the record) is missing.
     InputMissing(String),
     /// An input the record does not list.
@@ -55,7 +55,10 @@ impl fmt::Display for StaleReason {
             StaleReason::VersionChanged { recorded, current } => {
                 write!(f, "logic version changed (v{recorded} -> v{current})")
             }
-            StaleReason::SettingsChanged(keys) => write!(f, "settings changed: {}", keys.join(", ")),
+            StaleReason::SettingsChanged(changes) => {
+                let text: Vec<String> = changes.iter().map(ToString::to_string).collect();
+                write!(f, "settings changed: {}", text.join(", "))
+            }
             StaleReason::InputMissing(name) => write!(f, "input {name} missing"),
             StaleReason::NewInput(name) => write!(f, "new input {name}"),
             StaleReason::InputChanged(name) => write!(f, "input {name} changed"),

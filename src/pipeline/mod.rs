@@ -35,9 +35,11 @@ mod execute;
 pub mod fresh;
 mod lock;
 mod session;
+mod summary;
 
 pub use fresh::StaleReason;
 pub use session::{Session, Status};
+pub use summary::status_lines;
 
 /// What the frame needs from any configuration type.
 pub trait PipelineConfig: DeserializeOwned + Send + Sync {
@@ -515,7 +517,21 @@ pub struct Selection {
     pub filters: Vec<(String, String)>,
     /// Rerun selected partitions even when fresh.
     pub force: bool,
+    /// With a stage: run only the selected stages, and refuse (with
+    /// [`UpstreamStale`]) when a partition they read from is stale, rather
+    /// than running it first.
+    pub single: bool,
 }
+
+/// A `--single` run refused: the stale partitions the selection reads from
+/// (`stage partition`), which would make its results stale on arrival.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "{} partitions the selection reads from are stale; run them first (drop --single, or use `run`):\n  {}",
+    .0.len(),
+    .0.join("\n  ")
+)]
+pub struct UpstreamStale(pub Vec<String>);
 
 /// What a run did.
 #[derive(Clone, Debug, Default)]

@@ -16,8 +16,8 @@ use crate::ui::Ui;
 use super::execute::{self, Destination};
 use super::fresh::{self, Check, Expected, StaleReason};
 use super::{
-    Ctx, Input, Partition, Pipeline, PipelineConfig, Selection, Stage, Summary, files_dir, inputs_of, lock,
-    table_path,
+    Ctx, Input, Partition, Pipeline, PipelineConfig, Selection, Stage, Summary, UpstreamStale, files_dir,
+    inputs_of, lock, table_path,
 };
 
 /// The freshness of one partition and, when stale, why.
@@ -179,6 +179,38 @@ impl<C: PipelineConfig> Session<'_, C> {
 
     /// Runs the selected stale partitions in data-flow order.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
+        let plan = self.plan(sel)?;
+        self.execute(sel, plan)
+    }
+
+    /// What [`Session::run`] would run, per stage in data-flow order: the
+    /// planned partitions that `status` calls stale (directly, or because
+    /// something they read from is), and with `force` every selected one.
+    pub fn dry_run(&self, sel: &Selection) -> anyhow::Result<Vec<(String, Vec<Partition>, usize)>> {
+        let plan = self.plan(sel)?;
+        let stale: BTreeSet<(String, String)> = self
+            .status()
+            .into_iter()
+            .filter(|r| !r.fresh)
+            .map(|r| (r.stage, r.partition))
+            .collect();
+        Ok(plan
+            .into_iter()
+            .map(|(i, parts, selected)| {
+                let name = self.pipeline.stages[i].name().to_string();
+                let n = parts.len();
+                let would: Vec<Partition> = parts
+                    .into_iter()
+                    .filter(|p| (sel.force && selected) || stale.contains(&(name.clone(), p.path())))
+                    .collect();
+                (name, would, n)
+            })
+            .collect())
+    }
+
+    /// The stages and partitions a selection covers, in data-flow order,
+    /// each marked whether it was selected (rather than read from).
+    fn plan(&self, sel: &Selection) -> anyhow::Result<Vec<(usize, Vec<Partition>, bool)>> {
         let stages = self.selected_stages(sel)?;
         let mut plan = Vec::new();
         for &i in &stages {
@@ -199,17 +231,47 @@ impl<C: PipelineConfig> Session<'_, C> {
                 .into_iter()
                 .filter(|p| p.matches(&sel.filters))
                 .collect();
-            plan.push((i, parts));
+            plan.push((i, parts, true));
         }
         self.check_filters(&stages, &plan, &sel.filters)?;
+        // A stage selection also covers what it reads from, as `dvc repro
+        // STAGE` does: stale upstream partitions run first (or, with
+        // `single`, make the run refuse), so a stage never reports fresh
+        // results computed from stale inputs.
+        if sel.stage.is_some() {
+            let upstream = self.upstream_of(&plan);
+            if sel.single {
+                let stale: Vec<String> = upstream
+                    .iter()
+                    .flat_map(|(i, parts)| parts.iter().map(move |p| (*i, p)))
+                    .filter(|(i, p)| {
+                        let stage = self.pipeline.stages[*i].as_ref();
+                        let inputs = inputs_of(stage, self.cfg, p);
+                        matches!(self.check(stage, p, &inputs), Check::Stale(_))
+                    })
+                    .map(|(i, p)| format!("{} {p}", self.pipeline.stages[i].name()))
+                    .collect();
+                if !stale.is_empty() {
+                    return Err(UpstreamStale(stale).into());
+                }
+            } else {
+                plan.extend(upstream.into_iter().map(|(i, parts)| (i, parts, false)));
+                plan.sort_by_key(|(i, ..)| *i);
+            }
+        }
+        Ok(plan)
+    }
+
+    fn execute(&self, sel: &Selection, plan: Vec<(usize, Vec<Partition>, bool)>) -> anyhow::Result<Summary> {
         let mut summary = Summary::default();
-        for (i, parts) in plan {
+        for (i, parts, selected) in plan {
             let stage = self.pipeline.stages[i].as_ref();
             let started = Instant::now();
             // A stage's partitions depend only on upstream stages, so they may
             // run at once; results are taken in partition order, and each
             // partition's tables depend on nothing but its own inputs.
-            let run = |part: &Partition| self.run_partition(stage, part, sel.force);
+            let force = sel.force && selected;
+            let run = |part: &Partition| self.run_partition(stage, part, force);
             let results: Vec<anyhow::Result<bool>> = if stage.parallel_inside() {
                 // At most one partition per thread in flight (a stage's
                 // serial part, its frames and encoding, still overlaps).
@@ -241,10 +303,45 @@ impl<C: PipelineConfig> Session<'_, C> {
         Ok(summary)
     }
 
+    /// The partitions of stages outside `plan` that the planned partitions
+    /// read from, directly or through each other, per stage in data-flow
+    /// order (partitions in the stage's order). Partitions of planned
+    /// stages are not added: a filter that left them out stands.
+    fn upstream_of(&self, plan: &[(usize, Vec<Partition>, bool)]) -> Vec<(usize, Vec<Partition>)> {
+        let planned: BTreeSet<usize> = plan.iter().map(|(i, ..)| *i).collect();
+        let mut need: BTreeSet<(usize, Partition)> = BTreeSet::new();
+        let mut queue: Vec<(usize, Partition)> = plan
+            .iter()
+            .flat_map(|(i, parts, _)| parts.iter().map(move |p| (*i, p.clone())))
+            .collect();
+        while let Some((i, part)) = queue.pop() {
+            for input in inputs_of(self.pipeline.stages[i].as_ref(), self.cfg, &part) {
+                if let Input::Table { table, partition } = input {
+                    let j = self.pipeline.producer(table);
+                    if !planned.contains(&j) && need.insert((j, partition.clone())) {
+                        queue.push((j, partition));
+                    }
+                }
+            }
+        }
+        let stages: BTreeSet<usize> = need.iter().map(|(j, _)| *j).collect();
+        stages
+            .into_iter()
+            .map(|j| {
+                let parts = self
+                    .stage_partitions(j)
+                    .into_iter()
+                    .filter(|p| need.contains(&(j, p.clone())))
+                    .collect();
+                (j, parts)
+            })
+            .collect()
+    }
+
     fn check_filters(
         &self,
         stages: &[usize],
-        plan: &[(usize, Vec<Partition>)],
+        plan: &[(usize, Vec<Partition>, bool)],
         filters: &[(String, String)],
     ) -> anyhow::Result<()> {
         for (key, value) in filters {
@@ -269,7 +366,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             }
             let matched = plan
                 .iter()
-                .any(|(i, parts)| having.contains(i) && !parts.is_empty());
+                .any(|(i, parts, _)| having.contains(i) && !parts.is_empty());
             if !matched {
                 let mut values: Vec<String> = having
                     .iter()
@@ -349,7 +446,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             outputs: output_entries,
         };
         execute::commit(&self.data, &record, &label)?;
-        self.ui.info(&format!(
+        self.ui.detail(&format!(
             "ran    {label} ({:.2} s)",
             started.elapsed().as_secs_f64()
         ));

@@ -34,10 +34,60 @@ fn parse_partition(s: &str) -> anyhow::Result<Partition> {
     Ok(Partition::new(&pairs))
 }
 
-pub fn predict(_cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
+pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
     let part = parse_partition(&a.model)?;
+    check_model_partition(cfg, data, ui, &part)?;
     let d = part.get("domain").parse::<DomainName>()?;
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
+}
+
+/// The model partition must be one of the study's; a stale model (its
+/// `fit` or `calibrate` partition, or what they read, no longer matches the
+/// config or the tables) is used, with a warning saying why.
+fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partition) -> anyhow::Result<()> {
+    let pipeline = super::pipeline()?;
+    let session = crate::pipeline::Session {
+        pipeline: &pipeline,
+        cfg,
+        data: data.to_path_buf(),
+        ui,
+    };
+    let path = part.path();
+    let rows: Vec<_> = session
+        .status()
+        .into_iter()
+        .filter(|r| r.stage == "fit" || r.stage == "calibrate")
+        .collect();
+    if !rows.iter().any(|r| r.partition == path) {
+        let mut values: Vec<Vec<String>> = vec![Vec::new(); KEYS.len()];
+        for r in rows.iter().filter(|r| r.stage == "fit") {
+            for (k, kv) in r.partition.split('/').enumerate() {
+                let v = kv.split_once('=').map_or(kv, |(_, v)| v).to_string();
+                if !values[k].contains(&v) {
+                    values[k].push(v);
+                }
+            }
+        }
+        let takes: Vec<String> = KEYS
+            .iter()
+            .zip(&values)
+            .map(|(k, v)| format!("{k}: {}", v.join(", ")))
+            .collect();
+        bail!(
+            "--model {path}: not a model partition of this study ({})",
+            takes.join("; ")
+        );
+    }
+    for r in rows.iter().filter(|r| r.partition == path && !r.fresh) {
+        let why: Vec<String> = r.reasons.iter().take(2).map(ToString::to_string).collect();
+        ui.warn(&format!(
+            "the model is stale ({} {path}: {}{}); its decisions may not match the config: `blindspots calibrate` updates it",
+            r.stage,
+            why.join("; "),
+            if r.reasons.len() > 2 { "; …" } else { "" }
+        ));
+    }
+    Ok(())
 }
 
 fn predict_with<D: Domain>(

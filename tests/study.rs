@@ -442,6 +442,34 @@ fn bad_configuration_is_rejected_with_its_position() {
         "{}",
         stderr(&out)
     );
+    // A list item twice, or sizes no machine holds: refused, exit 2.
+    for (from, to, says) in [
+        (
+            "domains = [\"catcher\", \"flappy\"]",
+            "domains = [\"catcher\", \"flappy\", \"catcher\"]",
+            "`domains` lists catcher twice",
+        ),
+        (
+            "budgets = [250, 1000]",
+            "budgets = [250, 1000, 250]",
+            "`collect.budgets` lists 250 twice",
+        ),
+        (
+            "budgets = [250, 1000]",
+            "budgets = [250, 2147483648]",
+            "more than the 10000000",
+        ),
+        (
+            "runs = 2",
+            "runs = 3000000000",
+            "split.runs = 3000000000: at most 100000",
+        ),
+    ] {
+        let cfg = write(&dir.0, "sizes.toml", &small.replace(from, to));
+        let out = blindspots(&cfg, &data, &["run"], None);
+        assert_eq!(out.status.code(), Some(2), "{to}: {}", stderr(&out));
+        assert!(stderr(&out).contains(says), "{to}: {}", stderr(&out));
+    }
     assert!(!data.exists(), "a rejected configuration writes nothing");
 }
 

@@ -298,6 +298,59 @@ impl PipelineConfig for StudyConfig {
                 "`collect.types` is empty: list some of \"R-A\", \"R-AM\", \"D-A\", \"D-AM\", \"C\"".into(),
             ));
         }
+        // Sizes a machine can hold: the tables keep budgets and runs in 32
+        // bits, and every (budget, run) cell is held in memory at once.
+        let n_budgets = match &self.collect.budgets {
+            Budgets::List(v) => v.len() as u64,
+            Budgets::Range { start, stop, step } => {
+                if stop.0 < start.0 {
+                    0
+                } else {
+                    (stop.0 - start.0) / step.0 + 1
+                }
+            }
+        };
+        if n_budgets > MAX_BUDGETS {
+            return Err(src.error(
+                None,
+                format!("`collect.budgets` holds {n_budgets} budgets; at most {MAX_BUDGETS}"),
+            ));
+        }
+        if let Some(b) = self
+            .collect
+            .budgets
+            .values()
+            .into_iter()
+            .find(|&b| b > MAX_BUDGET)
+        {
+            return Err(src.error(
+                None,
+                format!("collect.budgets: {b} labels is more than the {MAX_BUDGET} a budget may hold"),
+            ));
+        }
+        if self.split.runs.0 > MAX_RUNS {
+            return Err(src.error(
+                None,
+                format!("split.runs = {}: at most {MAX_RUNS}", self.split.runs.0),
+            ));
+        }
+        // A list item twice would make two partitions (or cells) of one
+        // name: refused, naming it.
+        fn once<T: PartialEq + std::fmt::Display>(
+            src: &Source<'_>,
+            key: &str,
+            items: &[T],
+        ) -> Result<(), ConfigError> {
+            match items.iter().enumerate().find(|(i, x)| items[..*i].contains(x)) {
+                Some((_, x)) => Err(src.error(None, format!("`{key}` lists {x} twice"))),
+                None => Ok(()),
+            }
+        }
+        once(src, "domains", &self.domains)?;
+        once(src, "oracle.oracles", &self.oracle.oracles)?;
+        once(src, "collect.types", &self.collect.types)?;
+        once(src, "aggregate.methods", &self.aggregate.methods)?;
+        once(src, "collect.budgets", &self.collect.budgets.values())?;
         if self.collect.budgets.values().is_empty() {
             return Err(src.error(
                 None,
@@ -328,6 +381,11 @@ impl PipelineConfig for StudyConfig {
         Ok(())
     }
 }
+
+/// The most runs, budgets, and labels per budget a study may ask for.
+pub const MAX_RUNS: u64 = 100_000;
+pub const MAX_BUDGETS: u64 = 10_000;
+pub const MAX_BUDGET: u64 = 10_000_000;
 
 /// One (budget, run) cell of a partition: the unit each table's rows are
 /// grouped by and each cell's seed is derived from. Ordered by budget,

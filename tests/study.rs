@@ -464,6 +464,21 @@ fn bad_configuration_is_rejected_with_its_position() {
             "runs = 3000000000",
             "split.runs = 3000000000: at most 100000",
         ),
+        (
+            "[train.catcher.q_learning]\ndiscount = 0.9",
+            "[train.catcher.q_learning]\ndiscount = 1.5",
+            "train.catcher.q_learning.discount = 1.5: expected a number in [0, 1]",
+        ),
+        (
+            "[train.catcher.q_learning]\ndiscount = 0.9\nlr_start = 0.5",
+            "[train.catcher.q_learning]\ndiscount = 0.9\nlr_start = nan",
+            "train.catcher.q_learning.lr_start = NaN: expected a number in (0, 1]",
+        ),
+        (
+            "max_episodes = 1000000",
+            "max_episodes = 0",
+            "train.catcher.q_learning.max_episodes = 0: expected at least 1",
+        ),
     ] {
         let cfg = write(&dir.0, "sizes.toml", &small.replace(from, to));
         let out = blindspots(&cfg, &data, &["run"], None);

@@ -64,6 +64,50 @@ impl Default for QParams {
 }
 
 impl QParams {
+    /// What is wrong with these settings, if anything: `(field, value,
+    /// what is allowed)`. A discount and an epsilon are in [0, 1], a
+    /// learning rate in (0, 1] (0 would learn nothing), and the episode,
+    /// step and check counts are at least 1.
+    pub fn problem(&self) -> Option<(&'static str, String, &'static str)> {
+        let unit = |v: f64| (0.0..=1.0).contains(&v);
+        let rate = |v: f64| v > 0.0 && v <= 1.0;
+        let reals = [
+            (
+                "discount",
+                self.discount,
+                unit(self.discount),
+                "a number in [0, 1]",
+            ),
+            (
+                "lr_start",
+                self.lr_start,
+                rate(self.lr_start),
+                "a number in (0, 1]",
+            ),
+            ("lr_end", self.lr_end, rate(self.lr_end), "a number in (0, 1]"),
+            (
+                "eps_start",
+                self.eps_start,
+                unit(self.eps_start),
+                "a number in [0, 1]",
+            ),
+            ("eps_end", self.eps_end, unit(self.eps_end), "a number in [0, 1]"),
+        ];
+        if let Some((name, v, _, allowed)) = reals.into_iter().find(|r| !r.2) {
+            return Some((name, v.to_string(), allowed));
+        }
+        let counts = [
+            ("max_steps", self.max_steps as u64),
+            ("check_every", self.check_every),
+            ("max_episodes", self.max_episodes),
+            ("curve_window", self.curve_window as u64),
+        ];
+        counts
+            .into_iter()
+            .find(|c| c.1 == 0)
+            .map(|(name, v)| (name, v.to_string(), "at least 1"))
+    }
+
     /// The settings this crate recommends per benchmark domain: the defaults,
     /// plus for FlappyBird greedy-evaluated checkpoint selection (20 episodes
     /// a check) within 300,000 episodes, since its policy never settles.

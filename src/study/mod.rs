@@ -289,6 +289,14 @@ impl PipelineConfig for StudyConfig {
                 _ => {}
             }
         }
+        for (d, t) in [("catcher", &self.train.catcher), ("flappy", &self.train.flappy)] {
+            if let Some((field, value, allowed)) = t.q_learning.problem() {
+                return Err(src.error(
+                    None,
+                    format!("train.{d}.q_learning.{field} = {value}: expected {allowed}"),
+                ));
+            }
+        }
         for p in self.visits.import.values_mut() {
             *p = base.join(&*p);
         }

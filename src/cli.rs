@@ -139,7 +139,8 @@ pub struct PredictArgs {
     /// A Parquet table of simulator states: one numeric column per state component
     #[arg(long, value_name = "PATH")]
     pub states: PathBuf,
-    /// Where to write the predictions (Parquet): row, components, sim_state_id, p_blind, blind_spot
+    /// Where to write the predictions (Parquet): row, components, sim_state_id, p_blind, blind_spot.
+    /// A new file or a regular file of yours: never the --states table, a file under --data, or a device
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
 }

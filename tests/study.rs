@@ -293,7 +293,7 @@ fn check_predict(data: &Path) {
     .unwrap();
     let input = data.join("states.parquet");
     fs::write(&input, encode(&frame)).unwrap();
-    let out = data.join("predictions.parquet");
+    let out = data.parent().unwrap().join("predictions.parquet");
     let model = "domain=catcher/oracle=strict/type=R-A/method=ds";
     let args = ["predict", "--model", model, "--run", "1", "--budget", "1000"];
     let mut full: Vec<&str> = args.to_vec();
@@ -302,6 +302,21 @@ fn check_predict(data: &Path) {
     let res = blindspots(&fixture("small.toml"), data, &full, None);
     assert!(res.status.success(), "{}", stderr(&res));
     assert!(!stderr(&res).contains("stale"), "{}", stderr(&res));
+    // --out never replaces the input, a pipeline table, or a device.
+    let table = data.join("q/domain=catcher/world=source/part-0.parquet");
+    let before = fs::read(&table).unwrap();
+    for (target, says) in [
+        (input_s.as_str(), "is the --states table"),
+        (table.to_str().unwrap(), "is inside the data folder"),
+        ("/dev/null", "is not a regular file"),
+    ] {
+        let mut args: Vec<&str> = args.to_vec();
+        args.extend(["--states", &input_s, "--out", target]);
+        let res = blindspots(&fixture("small.toml"), data, &args, None);
+        assert_eq!(res.status.code(), Some(2), "{target}: {}", stderr(&res));
+        assert!(stderr(&res).contains(says), "{target}: {}", stderr(&res));
+    }
+    assert_eq!(fs::read(&table).unwrap(), before);
     // A model partition the study does not have is named, with what each
     // key takes.
     let mut misspelt = full.clone();

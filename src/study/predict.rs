@@ -35,10 +35,49 @@ fn parse_partition(s: &str) -> anyhow::Result<Partition> {
 }
 
 pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
+    check_out(data, a)?;
     let part = parse_partition(&a.model)?;
     check_model_partition(cfg, data, ui, &part)?;
     let d = part.get("domain").parse::<DomainName>()?;
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
+}
+
+/// `--out` may only be a new file or a regular file of the user's: not the
+/// `--states` table itself, not a file inside the data folder (the
+/// pipeline's tables and records live there), not a device or FIFO.
+fn check_out(data: &Path, a: &PredictArgs) -> anyhow::Result<()> {
+    let out = &a.out;
+    if let Ok(meta) = std::fs::metadata(out) {
+        if !meta.is_file() {
+            bail!(
+                "--out {}: exists and is not a regular file; give a new file's path",
+                out.display()
+            );
+        }
+    }
+    // Where the file would be: its folder, resolved (the file may not exist).
+    let folder = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let folder = folder
+        .canonicalize()
+        .with_context(|| format!("--out {}: its folder does not exist", out.display()))?;
+    let target = folder.join(out.file_name().context("--out: a file name")?);
+    if a.states.canonicalize().is_ok_and(|s| s == target) {
+        bail!(
+            "--out {}: is the --states table; write the predictions elsewhere",
+            out.display()
+        );
+    }
+    if data.canonicalize().is_ok_and(|d| target.starts_with(d)) {
+        bail!(
+            "--out {}: is inside the data folder {}, which holds the pipeline's own tables; write it elsewhere",
+            out.display(),
+            data.display()
+        );
+    }
+    Ok(())
 }
 
 /// The model partition must be one of the study's; a stale model (its

@@ -47,13 +47,13 @@ pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyh
 /// pipeline's tables and records live there), not a device or FIFO.
 fn check_out(data: &Path, a: &PredictArgs) -> anyhow::Result<()> {
     let out = &a.out;
-    if let Ok(meta) = std::fs::metadata(out) {
-        if !meta.is_file() {
-            bail!(
-                "--out {}: exists and is not a regular file; give a new file's path",
-                out.display()
-            );
-        }
+    if let Ok(meta) = std::fs::metadata(out)
+        && !meta.is_file()
+    {
+        bail!(
+            "--out {}: exists and is not a regular file; give a new file's path",
+            out.display()
+        );
     }
     // Where the file would be: its folder, resolved (the file may not exist).
     let folder = match out.parent() {

@@ -120,8 +120,18 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
     let one = Dir::new("threads1");
     let two = Dir::new("threads2");
     for (d, n) in [(&one, "1"), (&two, "2")] {
-        let out = blindspots(&fixture("small.toml"), &d.0, &["-q", "run"], Some(n));
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let args: &[&str] = if n == "1" { &["-q", "run"] } else { &["run"] };
+        let out = blindspots(&fixture("small.toml"), &d.0, args, Some(n));
+        assert!(out.status.success(), "{}", stderr(&out));
+        if n == "2" {
+            // One line per stage, none per partition, and where the report is.
+            let err = stderr(&out);
+            let report = d.0.join("report").join("REPORT.md");
+            assert!(err.contains("stage  fit: "), "{err}");
+            assert!(err.contains(&format!("report: {}", report.display())), "{err}");
+            assert!(report.exists());
+            assert!(!err.contains("ran    "), "{err}");
+        }
     }
     let files = |d: &Path| {
         let mut m = BTreeMap::new();

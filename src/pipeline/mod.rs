@@ -249,6 +249,11 @@ pub trait Stage<C>: Send + Sync {
     fn parallel_inside(&self) -> bool {
         false
     }
+    /// The file of the partition's folder a user opens first (a report),
+    /// if any: its path is printed after the partition ran.
+    fn headline(&self) -> Option<&'static str> {
+        None
+    }
     /// Computes the partition's outputs: one frame per `writes()` table, and
     /// any other files (a report, figures) for the partition's folder.
     fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs>;

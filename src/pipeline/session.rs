@@ -282,22 +282,29 @@ impl<C: PipelineConfig> Session<'_, C> {
             } else {
                 parts.par_iter().map(run).collect()
             };
-            let mut ran_here = 0;
+            let mut ran_here = Vec::new();
             for (part, ran) in parts.iter().zip(results) {
                 if ran? {
                     summary.ran.push((stage.name().to_string(), part.to_string()));
-                    ran_here += 1;
+                    ran_here.push(part);
                 } else {
                     summary.fresh += 1;
                 }
             }
-            if ran_here > 0 {
+            if !ran_here.is_empty() {
                 self.ui.info(&format!(
-                    "stage  {}: {ran_here} of {} partitions ran ({:.1} s)",
+                    "stage  {}: {} of {} partitions ran ({:.1} s)",
                     stage.name(),
+                    ran_here.len(),
                     parts.len(),
                     started.elapsed().as_secs_f64()
                 ));
+            }
+            if let Some(file) = stage.headline() {
+                for part in ran_here {
+                    let path = files_dir(&self.data, stage.name(), part).join(file);
+                    self.ui.info(&format!("{}: {}", stage.name(), path.display()));
+                }
             }
         }
         Ok(summary)

@@ -20,6 +20,9 @@ impl Stage<StudyConfig> for Report {
     fn version(&self) -> u32 {
         1
     }
+    fn headline(&self) -> Option<&'static str> {
+        Some("REPORT.md")
+    }
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
     }

@@ -500,6 +500,11 @@ fn bad_configuration_is_rejected_with_its_position() {
             "train.catcher.q_learning.lr_start = NaN: expected a number in (0, 1]",
         ),
         (
+            "n_configs = 2",
+            "n_configs = 9223372036854775807",
+            "the search space holds 576 configurations",
+        ),
+        (
             "max_episodes = 1000000",
             "max_episodes = 0",
             "train.catcher.q_learning.max_episodes = 0: expected at least 1",

@@ -342,6 +342,16 @@ impl PipelineConfig for StudyConfig {
                 format!("split.runs = {}: at most {MAX_RUNS}", self.split.runs.0),
             ));
         }
+        let grid = crate::model::search_space().len() as u64;
+        if self.model.n_configs.0 > grid {
+            return Err(src.error(
+                None,
+                format!(
+                    "model.n_configs = {}: the search space holds {grid} configurations; at most {grid}",
+                    self.model.n_configs.0
+                ),
+            ));
+        }
         // A list item twice would make two partitions (or cells) of one
         // name: refused, naming it.
         fn once<T: PartialEq + std::fmt::Display>(

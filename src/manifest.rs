@@ -165,14 +165,7 @@ impl std::fmt::Display for SettingChange {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let show = |v: &Option<serde_json::Value>| match v {
             None => "(none)".to_string(),
-            Some(v) => {
-                let t = v.to_string();
-                if t.chars().count() > 40 {
-                    format!("{}…", t.chars().take(39).collect::<String>())
-                } else {
-                    t
-                }
-            }
+            Some(v) => crate::ui::clip(&v.to_string(), 40),
         };
         write!(f, "{}: {} → {}", self.key, show(&self.old), show(&self.new))
     }

@@ -70,3 +70,14 @@ impl Ui {
         bar
     }
 }
+
+/// `text` cut to `width` characters, with `…` where it was cut (for one
+/// line of a message).
+pub fn clip(text: &str, width: usize) -> String {
+    if text.chars().count() <= width {
+        return text.to_string();
+    }
+    let mut out: String = text.chars().take(width.saturating_sub(1)).collect();
+    out.push('…');
+    out
+}

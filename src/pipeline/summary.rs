@@ -29,16 +29,6 @@ fn kind(r: &StaleReason) -> String {
     }
 }
 
-/// `text` cut to `width` characters, with `…` where it was cut.
-fn cut(text: &str, width: usize) -> String {
-    if text.chars().count() <= width {
-        return text.to_string();
-    }
-    let mut out: String = text.chars().take(width.saturating_sub(1)).collect();
-    out.push('…');
-    out
-}
-
 /// The lines of `status` without `-v`, in stage order.
 pub fn status_lines(rows: &[Status]) -> Vec<String> {
     let stale = rows.iter().filter(|r| !r.fresh).count();
@@ -48,7 +38,7 @@ pub fn status_lines(rows: &[Status]) -> Vec<String> {
     // Stages in the order their rows come (data-flow order).
     let mut stages: Vec<&str> = Vec::new();
     for r in rows {
-        if stages.last() != Some(&r.stage.as_str()) && !stages.contains(&r.stage.as_str()) {
+        if !stages.contains(&r.stage.as_str()) {
             stages.push(&r.stage);
         }
     }
@@ -84,7 +74,7 @@ pub fn status_lines(rows: &[Status]) -> Vec<String> {
         }
         for (k, n, example) in groups {
             let example = if example.is_empty() { "all" } else { example };
-            let k = cut(&k, WIDTH);
+            let k = crate::ui::clip(&k, WIDTH);
             lines.push(if n == 1 {
                 format!("         {k}  ({example})")
             } else {

@@ -21,6 +21,7 @@
 //! study's stages live in `crate::study`.
 
 use std::collections::BTreeMap;
+use std::fmt;
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -531,12 +532,25 @@ pub struct Selection {
 /// A `--single` run refused: the stale partitions the selection reads from
 /// (`stage partition`), which would make its results stale on arrival.
 #[derive(Debug, thiserror::Error)]
-#[error(
-    "{} partitions the selection reads from are stale; run them first (drop --single, or use `run`):\n  {}",
-    .0.len(),
-    .0.join("\n  ")
-)]
 pub struct UpstreamStale(pub Vec<String>);
+
+impl fmt::Display for UpstreamStale {
+    /// The count, and the first ten partitions.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} partitions the selection reads from are stale; run them first (drop --single, or use `run`):",
+            self.0.len()
+        )?;
+        for p in self.0.iter().take(10) {
+            write!(f, "\n  {p}")?;
+        }
+        if self.0.len() > 10 {
+            write!(f, "\n  … and {} more (`status` says why)", self.0.len() - 10)?;
+        }
+        Ok(())
+    }
+}
 
 /// What a run did.
 #[derive(Clone, Debug, Default)]

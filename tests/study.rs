@@ -500,6 +500,16 @@ fn bad_configuration_is_rejected_with_its_position() {
             "train.catcher.q_learning.lr_start = NaN: expected a number in (0, 1]",
         ),
         (
+            "claim_k = 1.0",
+            "claim_k = -1.0",
+            "report.claim_k = -1: expected a number >= 0",
+        ),
+        (
+            "claim_k = 1.0",
+            "claim_k = 1.0\ntable_budget = 999",
+            "report.table_budget = 999: not one of collect.budgets ([250, 1000])",
+        ),
+        (
             "n_configs = 2",
             "n_configs = 9223372036854775807",
             "the search space holds 576 configurations",

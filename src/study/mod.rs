@@ -342,6 +342,24 @@ impl PipelineConfig for StudyConfig {
                 format!("split.runs = {}: at most {MAX_RUNS}", self.split.runs.0),
             ));
         }
+        let r = &self.report;
+        for (key, v) in [("claim_k", r.claim_k), ("wide_margin", r.wide_margin)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(src.error(None, format!("report.{key} = {v}: expected a number >= 0")));
+            }
+        }
+        if let Some(b) = r.table_budget
+            && !self.collect.budgets.values().contains(&b.0)
+        {
+            return Err(src.error(
+                None,
+                format!(
+                    "report.table_budget = {}: not one of collect.budgets ({:?})",
+                    b.0,
+                    self.collect.budgets.values()
+                ),
+            ));
+        }
         let grid = crate::model::search_space().len() as u64;
         if self.model.n_configs.0 > grid {
             return Err(src.error(

@@ -299,7 +299,7 @@ fn dispatch<C: PipelineConfig>(
         data: global.data.clone(),
         ui: &ui,
     };
-    let selection = match name {
+    let (selection, dry_run) = match name {
         "status" => {
             let args = StatusArgs::from_arg_matches(sub)?;
             let rows = session.status();
@@ -331,28 +331,26 @@ fn dispatch<C: PipelineConfig>(
             if args.partitions.single && args.stage.is_none() {
                 bail!("--single needs --stage (a whole `run` has nothing upstream)");
             }
-            Selection {
+            let selection = Selection {
                 stage: args.stage,
                 downstream: args.downstream,
                 filters: args.partitions.filters,
                 force: args.partitions.force,
                 single: args.partitions.single,
-            }
+            };
+            (selection, args.partitions.dry_run)
         }
         stage => {
             let args = PartitionArgs::from_arg_matches(sub)?;
-            Selection {
+            let selection = Selection {
                 stage: Some(stage.to_string()),
                 downstream: false,
                 filters: args.filters,
                 force: args.force,
                 single: args.single,
-            }
+            };
+            (selection, args.dry_run)
         }
-    };
-    let dry_run = match name {
-        "run" => RunArgs::from_arg_matches(sub)?.partitions.dry_run,
-        _ => PartitionArgs::from_arg_matches(sub)?.dry_run,
     };
     if dry_run {
         let plan = session.dry_run(&selection)?;

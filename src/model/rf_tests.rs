@@ -34,6 +34,15 @@ fn one_tree(p: TreeParams) -> TreeParams {
 
 /// The 10 × 10 lattice, blind iff `x == y` (a diagonal: the first split of
 /// any tree keeps the class ratio of one side close to the parent's).
+/// [`diagonal`] with every `k`th label flipped (so trees grow deep).
+fn noisy_diagonal(k: usize) -> Rows {
+    let mut r = diagonal();
+    for i in (0..r.len()).step_by(k) {
+        r.y[i] = !r.y[i];
+    }
+    r
+}
+
 fn diagonal() -> Rows {
     let mut x = Vec::new();
     let mut y = Vec::new();
@@ -291,10 +300,7 @@ fn a_tree_grown_for_one_point_searches_only_its_path() {
     // many nodes; grown to route one point, only that point's path is
     // split (two children per split), and the point lands where it does
     // in the full tree.
-    let mut r = diagonal();
-    for i in (0..r.len()).step_by(5) {
-        r.y[i] = !r.y[i];
-    }
+    let r = noisy_diagonal(5);
     let data = Binned::from_rows(&r).unwrap();
     let mult = vec![1u32; r.len()];
     let mut boot = Bootstrap::new(&data, &data.pool_multiplicity(&mult));
@@ -337,10 +343,7 @@ fn best_first_keeps_the_largest_gains() {
     // A noisy diagonal grown fully, then cut to L leaves: L leaves exactly
     // (the full tree has more), the root split kept, and every kept split's
     // gain at least that of every split left on the frontier.
-    let mut r = diagonal();
-    for i in (0..r.len()).step_by(7) {
-        r.y[i] = !r.y[i];
-    }
+    let r = noisy_diagonal(7);
     let data = Binned::from_rows(&r).unwrap();
     let full = tree_all(&r, &one_tree(TreeParams::DEFAULT), MaxFeatures::All, 3);
     assert!(full.n_leaves() > 20);

@@ -154,6 +154,15 @@ pub enum Budgets {
 }
 
 impl Budgets {
+    /// How many budgets [`Budgets::values`] lists, without listing them.
+    pub fn count(&self) -> u64 {
+        match self {
+            Budgets::List(v) => v.len() as u64,
+            Budgets::Range { start, stop, step } if stop.0 >= start.0 => (stop.0 - start.0) / step.0 + 1,
+            Budgets::Range { .. } => 0,
+        }
+    }
+
     pub fn values(&self) -> Vec<u64> {
         match self {
             Budgets::List(v) => v.iter().map(|b| b.0).collect(),
@@ -308,29 +317,16 @@ impl PipelineConfig for StudyConfig {
         }
         // Sizes a machine can hold: the tables keep budgets and runs in 32
         // bits, and every (budget, run) cell is held in memory at once.
-        let n_budgets = match &self.collect.budgets {
-            Budgets::List(v) => v.len() as u64,
-            Budgets::Range { start, stop, step } => {
-                if stop.0 < start.0 {
-                    0
-                } else {
-                    (stop.0 - start.0) / step.0 + 1
-                }
-            }
-        };
+        let n_budgets = self.collect.budgets.count();
         if n_budgets > MAX_BUDGETS {
             return Err(src.error(
                 None,
                 format!("`collect.budgets` holds {n_budgets} budgets; at most {MAX_BUDGETS}"),
             ));
         }
-        if let Some(b) = self
-            .collect
-            .budgets
-            .values()
-            .into_iter()
-            .find(|&b| b > MAX_BUDGET)
-        {
+        // Safe to list now that their number is bounded.
+        let budgets = self.collect.budgets.values();
+        if let Some(&b) = budgets.iter().find(|&&b| b > MAX_BUDGET) {
             return Err(src.error(
                 None,
                 format!("collect.budgets: {b} labels is more than the {MAX_BUDGET} a budget may hold"),
@@ -349,14 +345,13 @@ impl PipelineConfig for StudyConfig {
             }
         }
         if let Some(b) = r.table_budget
-            && !self.collect.budgets.values().contains(&b.0)
+            && !budgets.contains(&b.0)
         {
             return Err(src.error(
                 None,
                 format!(
-                    "report.table_budget = {}: not one of collect.budgets ({:?})",
-                    b.0,
-                    self.collect.budgets.values()
+                    "report.table_budget = {}: not one of collect.budgets ({budgets:?})",
+                    b.0
                 ),
             ));
         }
@@ -386,8 +381,8 @@ impl PipelineConfig for StudyConfig {
         once(src, "oracle.oracles", &self.oracle.oracles)?;
         once(src, "collect.types", &self.collect.types)?;
         once(src, "aggregate.methods", &self.aggregate.methods)?;
-        once(src, "collect.budgets", &self.collect.budgets.values())?;
-        if self.collect.budgets.values().is_empty() {
+        once(src, "collect.budgets", &budgets)?;
+        if budgets.is_empty() {
             return Err(src.error(
                 None,
                 "`collect.budgets` holds no budget (is start above stop?)".into(),

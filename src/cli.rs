@@ -139,10 +139,16 @@ pub struct PredictArgs {
     /// A Parquet table of simulator states: one numeric column per state component
     #[arg(long, value_name = "PATH")]
     pub states: PathBuf,
-    /// Where to write the predictions (Parquet): row, components, sim_state_id, p_blind, blind_spot.
+    /// Where to write the predictions (Parquet): row, the state components (Int64 for integer
+    /// input columns, Float64 for float ones), valid, sim_state_id, p_blind, blind_spot.
     /// A new file or a regular file of yours: never the --states table, a file under --data, or a device
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
+    /// Accept rows that are no state of the simulator (off its lattice, or not finite): they get
+    /// valid = false, sim_state_id = -1, p_blind null and blind_spot = true (ask for help),
+    /// instead of an error naming the first such row
+    #[arg(long)]
+    pub allow_unknown: bool,
 }
 
 /// The `predict` command's implementation, supplied by the study.

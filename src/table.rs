@@ -594,10 +594,56 @@ fn decode_columns(
     Frame::new(out_spec, out)
 }
 
-/// Reads the named columns of any Parquet file as numbers (Int32, Int64,
-/// Float32 or Float64 all accepted), for tables that users bring. Other
-/// columns are ignored. `expected` says in errors what the columns are for.
-pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<Vec<f64>>, TableError> {
+/// A numeric column a user brought, as integers or as floats (whatever the
+/// width and signedness it was stored with).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Numbers {
+    Int(Vec<i64>),
+    Float(Vec<f64>),
+}
+
+impl Numbers {
+    pub fn len(&self) -> usize {
+        match self {
+            Numbers::Int(v) => v.len(),
+            Numbers::Float(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Value `i` as a float (exact for integers below 2^53 in magnitude).
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            Numbers::Int(v) => v[i] as f64,
+            Numbers::Float(v) => v[i],
+        }
+    }
+
+    /// The column to write back: Int64 for integers, Float64 for floats.
+    pub fn into_column(self) -> Column {
+        match self {
+            Numbers::Int(v) => Column::I64(v),
+            Numbers::Float(v) => Column::F64(v),
+        }
+    }
+
+    pub fn dtype(&self) -> DType {
+        match self {
+            Numbers::Int(_) => DType::I64,
+            Numbers::Float(_) => DType::F64,
+        }
+    }
+}
+
+/// Reads the named columns of any Parquet file as numbers, for tables that
+/// users bring: every integer type (signed or unsigned, 8 to 64 bits) and
+/// every float type (16, 32, 64 bits). Other columns are ignored; a name
+/// that appears twice in the file is refused, as it is ambiguous.
+/// `expected` says in errors what the columns are for.
+pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<Numbers>, TableError> {
     let bytes = fs::read(path).map_err(|source| TableError::Io {
         path: path.to_path_buf(),
         source,
@@ -608,29 +654,42 @@ pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<V
     };
     let builder = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes)).map_err(corrupt)?;
     let schema = builder.schema().clone();
+    let input = |m: String| TableError::Input(format!("{}: {m}", path.display()));
     let mut indices = Vec::new();
+    let mut out = Vec::new();
     for &n in names {
-        let Ok(i) = schema.index_of(n) else {
-            return Err(TableError::Input(format!(
-                "{}: column `{n}` is missing; expected {expected}",
-                path.display()
-            )));
+        let at: Vec<usize> = (0..schema.fields().len())
+            .filter(|&i| schema.field(i).name() == n)
+            .collect();
+        let i = match at[..] {
+            [] => return Err(input(format!("column `{n}` is missing; expected {expected}"))),
+            [i] => i,
+            _ => {
+                return Err(input(format!(
+                    "column `{n}` appears {} times (columns {}); expected it once ({expected})",
+                    at.len(),
+                    at.iter()
+                        .map(|i| (i + 1).to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )));
+            }
         };
         let t = schema.field(i).data_type();
-        if !matches!(
-            t,
-            DataType::Int32 | DataType::Int64 | DataType::Float32 | DataType::Float64
-        ) {
-            return Err(TableError::Input(format!(
-                "{}: column `{n}` has type {t}; expected a number ({expected})",
-                path.display()
+        out.push(if t.is_integer() {
+            Numbers::Int(Vec::new())
+        } else if t.is_floating() {
+            Numbers::Float(Vec::new())
+        } else {
+            return Err(input(format!(
+                "column `{n}` has type {t}; expected an integer or float column ({expected})"
             )));
-        }
+        });
         indices.push(i);
     }
     let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), indices.clone());
     let reader = builder.with_projection(mask).build().map_err(corrupt)?;
-    let mut out = vec![Vec::new(); names.len()];
+    let mut rows = 0usize;
     for b in reader {
         let b = b.map_err(|e| TableError::Corrupt {
             path: path.to_path_buf(),
@@ -639,24 +698,80 @@ pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<V
         for (k, &n) in names.iter().enumerate() {
             let a = b.column(b.schema().index_of(n).expect("projected"));
             if a.null_count() > 0 {
-                return Err(TableError::Input(format!(
-                    "{}: column `{n}` holds nulls; expected {expected}",
-                    path.display()
+                let row = rows + (0..a.len()).find(|&i| a.is_null(i)).unwrap_or(0);
+                return Err(input(format!(
+                    "column `{n}` row {row} is null; expected {expected}"
                 )));
             }
-            let any = a.as_any();
-            if let Some(v) = any.downcast_ref::<Int32Array>() {
-                out[k].extend(v.values().iter().map(|&x| f64::from(x)));
-            } else if let Some(v) = any.downcast_ref::<Int64Array>() {
-                out[k].extend(v.values().iter().map(|&x| x as f64));
-            } else if let Some(v) = any.downcast_ref::<Float64Array>() {
-                out[k].extend(v.values().iter().copied());
-            } else if let Some(v) = any.downcast_ref::<arrow_array::Float32Array>() {
-                out[k].extend(v.values().iter().map(|&x| f64::from(x)));
-            }
+            push_numbers(a.as_ref(), &mut out[k]).map_err(|(i, v)| {
+                input(format!(
+                    "column `{n}` row {}: {v} is beyond the 64-bit signed integers; expected {expected}",
+                    rows + i
+                ))
+            })?;
         }
+        rows += b.num_rows();
     }
     Ok(out)
+}
+
+/// Appends an integer or float array to `out` (its kind chosen from the
+/// array's type); an unsigned value above `i64::MAX` is returned as
+/// (index, value).
+fn push_numbers(a: &dyn arrow_array::Array, out: &mut Numbers) -> Result<(), (usize, u64)> {
+    use arrow_array::types::*;
+    use arrow_array::{Array, PrimitiveArray};
+    fn ints<T: arrow_array::ArrowPrimitiveType>(a: &dyn Array, out: &mut Vec<i64>) -> bool
+    where
+        T::Native: Into<i64>,
+    {
+        match a.as_any().downcast_ref::<PrimitiveArray<T>>() {
+            Some(v) => {
+                out.extend(v.values().iter().map(|&x| x.into()));
+                true
+            }
+            None => false,
+        }
+    }
+    fn floats<T: arrow_array::ArrowPrimitiveType>(a: &dyn Array, out: &mut Vec<f64>) -> bool
+    where
+        T::Native: Into<f64>,
+    {
+        match a.as_any().downcast_ref::<PrimitiveArray<T>>() {
+            Some(v) => {
+                out.extend(v.values().iter().map(|&x| x.into()));
+                true
+            }
+            None => false,
+        }
+    }
+    match out {
+        Numbers::Int(v) => {
+            if let Some(u) = a.as_any().downcast_ref::<PrimitiveArray<UInt64Type>>() {
+                for (i, &x) in u.values().iter().enumerate() {
+                    v.push(i64::try_from(x).map_err(|_| (i, x))?);
+                }
+                return Ok(());
+            }
+            let done = ints::<Int8Type>(a, v)
+                || ints::<Int16Type>(a, v)
+                || ints::<Int32Type>(a, v)
+                || ints::<Int64Type>(a, v)
+                || ints::<UInt8Type>(a, v)
+                || ints::<UInt16Type>(a, v)
+                || ints::<UInt32Type>(a, v);
+            debug_assert!(done, "an integer type: {}", a.data_type());
+        }
+        Numbers::Float(v) => {
+            if let Some(h) = a.as_any().downcast_ref::<PrimitiveArray<Float16Type>>() {
+                v.extend(h.values().iter().map(|x| x.to_f64()));
+                return Ok(());
+            }
+            let done = floats::<Float32Type>(a, v) || floats::<Float64Type>(a, v);
+            debug_assert!(done, "a float type: {}", a.data_type());
+        }
+    }
+    Ok(())
 }
 
 fn check_schema(path: &Path, schema: &Schema, spec: &'static TableSpec) -> Result<(), TableError> {

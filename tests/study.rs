@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::Arc;
 
 use blindspots::study::tables;
 use blindspots::table::{self, TableSpec};
@@ -352,21 +353,28 @@ fn check_predict(data: &Path) {
         "{}",
         stderr(&res)
     );
-    let pspec = dynamic_spec(
-        "predictions",
-        &[
-            ("row", DType::I64, false),
-            ("player_x", DType::F64, false),
-            ("fruit_x", DType::F64, false),
-            ("fruit_y", DType::F64, false),
-            ("sim_state_id", DType::I32, false),
-            ("p_blind", DType::F64, false),
-            ("blind_spot", DType::Bool, false),
-        ]
-        .map(|(n, t, b)| (n.to_string(), t, b)),
-    );
-    let pred = table::read(&out, pspec).unwrap();
+    // The predictions' schema, given fruit_y's type (the other state
+    // columns are integers throughout).
+    let pspec = |y: DType| {
+        dynamic_spec(
+            "predictions",
+            &[
+                ("row", DType::I64, false),
+                ("player_x", DType::I64, false),
+                ("fruit_x", DType::I64, false),
+                ("fruit_y", y, false),
+                ("valid", DType::Bool, false),
+                ("sim_state_id", DType::I32, false),
+                ("p_blind", DType::F64, true),
+                ("blind_spot", DType::Bool, false),
+            ]
+            .map(|(n, t, b)| (n.to_string(), t, b)),
+        )
+    };
+    let pred = table::read(&out, pspec(DType::I64)).unwrap();
     assert_eq!(pred.len(), 900);
+    // Integer input columns come back as integers, unchanged.
+    assert!((0..900).all(|i| pred.i64("fruit_y")[i] == states[i][2]));
     // Every lattice state maps back to its own id (states listed in id order).
     assert!(
         pred.i32("sim_state_id")
@@ -374,15 +382,152 @@ fn check_predict(data: &Path) {
             .enumerate()
             .all(|(i, &s)| s == i as i32)
     );
+    assert!(pred.bool("valid").iter().all(|&v| v));
     let t = read(data, &tables::THRESHOLDS, None, model);
     let row = (0..t.len())
         .find(|&i| t.i32("run")[i] == 1 && t.i32("budget")[i] == 1000)
         .unwrap();
     let threshold = t.f64("threshold")[row];
-    for (p, b) in pred.f64("p_blind").iter().zip(pred.bool("blind_spot")) {
-        assert!((0.0..=1.0).contains(p));
-        assert_eq!(*b, *p >= threshold);
+    for (p, b) in pred.opt_f64("p_blind").iter().zip(pred.bool("blind_spot")) {
+        let p = p.expect("a P for every valid state");
+        assert!((0.0..=1.0).contains(&p));
+        assert_eq!(*b, p >= threshold);
     }
+    let decisions = pred.bool("blind_spot").to_vec();
+
+    // Any integer or float type is read, with the same decisions.
+    use arrow_array::{ArrayRef, Float32Array, Float64Array, Int16Array, UInt16Array};
+    let col = |c: usize| states.iter().map(move |s| s[c]);
+    let typed: Vec<(&str, ArrayRef)> = vec![
+        (
+            "player_x",
+            Arc::new(Int16Array::from_iter_values(col(0).map(|v| v as i16))),
+        ),
+        (
+            "fruit_x",
+            Arc::new(UInt16Array::from_iter_values(col(1).map(|v| v as u16))),
+        ),
+        (
+            "fruit_y",
+            Arc::new(Float32Array::from_iter_values(col(2).map(|v| v as f32))),
+        ),
+    ];
+    write_arrow(&input, &typed);
+    let res = blindspots(&fixture("small.toml"), data, &full, None);
+    assert!(res.status.success(), "{}", stderr(&res));
+    let pred = table::read(&out, pspec(DType::F64)).unwrap();
+    assert_eq!(pred.bool("blind_spot"), &decisions[..]);
+    assert!((0..900).all(|i| pred.f64("fruit_y")[i] == states[i][2] as f64));
+
+    // States no simulator has: refused with the row and its values, or with
+    // --allow-unknown marked invalid and never called safe.
+    let odd = [f64::NAN, f64::INFINITY, 12.5, -1.0, 1e18];
+    let mut ys: Vec<f64> = col(2).map(|v| v as f64).collect();
+    for (k, &v) in odd.iter().enumerate() {
+        ys[100 * k + 7] = v;
+    }
+    let with_odd = |ys: &[f64]| -> Vec<(&str, ArrayRef)> {
+        vec![
+            (
+                "player_x",
+                Arc::new(Int16Array::from_iter_values(col(0).map(|v| v as i16))),
+            ),
+            (
+                "fruit_x",
+                Arc::new(UInt16Array::from_iter_values(col(1).map(|v| v as u16))),
+            ),
+            ("fruit_y", Arc::new(Float64Array::from(ys.to_vec()))),
+        ]
+    };
+    write_arrow(&input, &with_odd(&ys));
+    let res = blindspots(&fixture("small.toml"), data, &full, None);
+    assert_eq!(res.status.code(), Some(2), "{}", stderr(&res));
+    assert!(
+        stderr(&res)
+            .contains("row 7: (player_x 0, fruit_x 0, fruit_y NaN) is not a state of the catcher simulator")
+            && stderr(&res).contains("--allow-unknown"),
+        "{}",
+        stderr(&res)
+    );
+    for (k, v) in odd.iter().enumerate().skip(1) {
+        let mut one = col(2).map(|v| v as f64).collect::<Vec<_>>();
+        one[3] = *v;
+        write_arrow(&input, &with_odd(&one));
+        let res = blindspots(&fixture("small.toml"), data, &full, None);
+        assert_eq!(res.status.code(), Some(2), "{k}: {}", stderr(&res));
+        assert!(
+            stderr(&res).contains(&format!("row 3: (player_x 0, fruit_x 0, fruit_y {v})")),
+            "{}",
+            stderr(&res)
+        );
+    }
+    write_arrow(&input, &with_odd(&ys));
+    let mut lenient = full.clone();
+    lenient.push("--allow-unknown");
+    let res = blindspots(&fixture("small.toml"), data, &lenient, None);
+    assert!(res.status.success(), "{}", stderr(&res));
+    assert!(
+        stderr(&res).contains("5 states unknown to the simulator"),
+        "{}",
+        stderr(&res)
+    );
+    let pred = table::read(&out, pspec(DType::F64)).unwrap();
+    for (i, &decision) in decisions.iter().enumerate() {
+        let odd_row = i % 100 == 7 && i / 100 < odd.len();
+        assert_eq!(pred.bool("valid")[i], !odd_row, "row {i}");
+        if odd_row {
+            assert_eq!(pred.i32("sim_state_id")[i], -1);
+            assert_eq!(pred.opt_f64("p_blind")[i], None);
+            assert!(
+                pred.bool("blind_spot")[i],
+                "row {i}: an unknown state is not called safe"
+            );
+        } else {
+            assert_eq!(pred.bool("blind_spot")[i], decision, "row {i}");
+        }
+    }
+    // A column name given twice is ambiguous.
+    let mut twice = with_odd(&col(2).map(|v| v as f64).collect::<Vec<_>>());
+    twice.push((
+        "fruit_x",
+        Arc::new(Int16Array::from_iter_values(col(1).map(|v| v as i16))),
+    ));
+    write_arrow(&input, &twice);
+    let res = blindspots(&fixture("small.toml"), data, &full, None);
+    assert_eq!(res.status.code(), Some(2), "{}", stderr(&res));
+    assert!(
+        stderr(&res).contains("column `fruit_x` appears 2 times (columns 2, 4)"),
+        "{}",
+        stderr(&res)
+    );
+    fs::write(&input, encode(&frame)).unwrap();
+
+    // A model whose tables are not those its run wrote is refused: a forest
+    // with bytes flipped, or one swapped in from another partition.
+    let forest = data.join(format!("forest/{model}/part-0.parquet"));
+    let good = fs::read(&forest).unwrap();
+    let mut flipped = good.clone();
+    let mid = flipped.len() / 2;
+    for b in &mut flipped[mid..mid + 64] {
+        *b ^= 0x5a;
+    }
+    let other = fs::read(data.join("forest/domain=catcher/oracle=strict/type=R-AM/method=ds/part-0.parquet"))
+        .unwrap();
+    for (what, bytes) in [("flipped", flipped), ("swapped", other)] {
+        fs::write(&forest, &bytes).unwrap();
+        let res = blindspots(&fixture("small.toml"), data, &full, None);
+        assert_eq!(res.status.code(), Some(2), "{what}: {}", stderr(&res));
+        assert!(
+            stderr(&res).contains("the fit tables do not match the record of the run that wrote them")
+                && stderr(&res).contains("altered since it was written"),
+            "{what}: {}",
+            stderr(&res)
+        );
+    }
+    fs::write(&forest, &good).unwrap();
+    let res = blindspots(&fixture("small.toml"), data, &full, None);
+    assert!(res.status.success(), "restored: {}", stderr(&res));
+
     // A table without the state columns.
     let bad_spec = dynamic_spec("bad", &[("player_x".to_string(), DType::I64, false)]);
     let bad = Frame::new(bad_spec, vec![("player_x", Column::I64(vec![0]))]).unwrap();
@@ -394,6 +539,26 @@ fn check_predict(data: &Path) {
         "{}",
         stderr(&res)
     );
+}
+
+/// A Parquet file of these columns, written with Arrow directly (any type,
+/// and names the project's own tables never repeat).
+fn write_arrow(path: &Path, columns: &[(&str, arrow_array::ArrayRef)]) {
+    use arrow_schema::{Field, Schema};
+    let fields: Vec<Field> = columns
+        .iter()
+        .map(|(n, a)| Field::new(*n, a.data_type().clone(), false))
+        .collect();
+    let batch = arrow_array::RecordBatch::try_new(
+        Arc::new(Schema::new(fields)),
+        columns.iter().map(|(_, a)| a.clone()).collect(),
+    )
+    .unwrap();
+    let mut buf = Vec::new();
+    let mut w = parquet::arrow::ArrowWriter::try_new(&mut buf, batch.schema(), None).unwrap();
+    w.write(&batch).unwrap();
+    w.close().unwrap();
+    fs::write(path, buf).unwrap();
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {

@@ -47,6 +47,23 @@ pub enum StaleReason {
     },
 }
 
+impl StaleReason {
+    /// Whether the partition's own outputs are not what its last run wrote
+    /// (or there was no run, or its record is unreadable): the tables
+    /// cannot be trusted at all, unlike a partition that is merely stale
+    /// against a changed config or input.
+    pub fn outputs_untrusted(&self) -> bool {
+        matches!(
+            self,
+            StaleReason::NeverRun
+                | StaleReason::RecordDamaged(_)
+                | StaleReason::OutputMissing(_)
+                | StaleReason::OutputUnrecorded(_)
+                | StaleReason::OutputAltered(_)
+        )
+    }
+}
+
 impl fmt::Display for StaleReason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -80,9 +80,10 @@ fn check_out(data: &Path, a: &PredictArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The model partition must be one of the study's; a stale model (its
-/// `fit` or `calibrate` partition, or what they read, no longer matches the
-/// config or the tables) is used, with a warning saying why.
+/// The model partition must be one of the study's, and its `fit` and
+/// `calibrate` tables those their runs recorded (not damaged, swapped or
+/// missing). A stale model (the config or an upstream table changed since)
+/// is used, with a warning saying why.
 fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partition) -> anyhow::Result<()> {
     let pipeline = super::pipeline()?;
     let session = crate::pipeline::Session {
@@ -116,6 +117,33 @@ fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partiti
             "--model {path}: not a model partition of this study ({})",
             takes.join("; ")
         );
+    }
+    // Tables that are not what the run that wrote them recorded (damaged,
+    // swapped, removed, or never written by a run) are refused: the
+    // decisions read off them would be no model's.
+    for r in rows.iter().filter(|r| r.partition == path) {
+        let broken: Vec<String> = r
+            .reasons
+            .iter()
+            .filter(|why| why.outputs_untrusted())
+            .map(ToString::to_string)
+            .collect();
+        if r.reasons
+            .iter()
+            .any(|why| matches!(why, crate::pipeline::StaleReason::NeverRun))
+        {
+            bail!(
+                "--model {path}: not fitted yet (`{}` has never run for it); `blindspots run` (or `blindspots calibrate`) fits it",
+                r.stage
+            );
+        }
+        if !broken.is_empty() {
+            bail!(
+                "--model {path}: the {} tables do not match the record of the run that wrote them ({}); `blindspots run` rebuilds them",
+                r.stage,
+                broken.join("; ")
+            );
+        }
     }
     for r in rows.iter().filter(|r| r.partition == path && !r.fresh) {
         let why: Vec<String> = r.reasons.iter().take(2).map(ToString::to_string).collect();
@@ -179,45 +207,117 @@ fn predict_with<D: Domain>(
     let names = source.component_names();
     let expected = format!("the {} state components {}", source.name(), names.join(", "));
     let cols = table::read_numeric(&a.states, names, &expected)?;
-    let n = cols.first().map_or(0, Vec::len);
+    let n = cols.first().map_or(0, table::Numbers::len);
     let mut x = vec![0.0; names.len()];
-    let (mut p, mut blind, mut ids) = (
+    let (mut p, mut blind, mut ids, mut valid) = (
+        Vec::with_capacity(n),
         Vec::with_capacity(n),
         Vec::with_capacity(n),
         Vec::with_capacity(n),
     );
+    let mut n_unknown = 0;
     for i in 0..n {
         for (c, col) in cols.iter().enumerate() {
-            x[c] = col[i];
+            x[c] = col.get(i);
         }
-        let prob = model.predict_proba(&x);
-        p.push(prob);
-        blind.push(prob >= model.threshold);
         let comps: Option<Vec<i32>> = x
             .iter()
-            .map(|&v| (v.fract() == 0.0 && v.abs() < 1e9).then_some(v as i32))
+            .map(|&v| {
+                (v.is_finite() && v.fract() == 0.0 && v.abs() <= f64::from(i32::MAX)).then_some(v as i32)
+            })
             .collect();
-        ids.push(comps.and_then(|c| source.state_id(&c)).map_or(-1, |s| s as i32));
+        let Some(id) = comps.and_then(|c| source.state_id(&c)) else {
+            if !a.allow_unknown {
+                bail!(
+                    "{}: row {i}: {} is not a state of the {} simulator ({}); give the simulator's states, or pass --allow-unknown to mark such rows valid = false",
+                    a.states.display(),
+                    describe_state(names, &x),
+                    source.name(),
+                    lattice(source)
+                );
+            }
+            // Unknown to the model, so never called safe: no P, and the
+            // agent asks for help there.
+            n_unknown += 1;
+            ids.push(-1);
+            p.push(None);
+            blind.push(true);
+            valid.push(false);
+            continue;
+        };
+        let prob = model.predict_proba(&x);
+        ids.push(id as i32);
+        p.push(Some(prob));
+        blind.push(prob >= model.threshold);
+        valid.push(true);
     }
     let mut specs = vec![("row".to_string(), DType::I64, false)];
-    specs.extend(names.iter().map(|n| (n.to_string(), DType::F64, false)));
+    specs.extend(
+        names
+            .iter()
+            .zip(&cols)
+            .map(|(n, c)| (n.to_string(), c.dtype(), false)),
+    );
     specs.extend([
+        ("valid".to_string(), DType::Bool, false),
         ("sim_state_id".to_string(), DType::I32, false),
-        ("p_blind".to_string(), DType::F64, false),
+        ("p_blind".to_string(), DType::F64, true),
         ("blind_spot".to_string(), DType::Bool, false),
     ]);
     let spec = table::dynamic_spec("predictions", &specs);
     let mut columns = vec![Column::I64((0..n as i64).collect())];
-    columns.extend(cols.into_iter().map(Column::F64));
-    let n_blind = blind.iter().filter(|&&b| b).count();
-    columns.extend([Column::I32(ids), Column::F64(p), Column::Bool(blind)]);
+    columns.extend(cols.into_iter().map(table::Numbers::into_column));
+    let n_blind = blind.iter().zip(&valid).filter(|&(&b, &v)| b && v).count();
+    columns.extend([
+        Column::Bool(valid),
+        Column::I32(ids),
+        Column::OptF64(p),
+        Column::Bool(blind),
+    ]);
     let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
     table::write_atomic(&a.out, &table::encode(&frame))
         .with_context(|| format!("cannot write {}", a.out.display()))?;
+    let unknown = if n_unknown > 0 {
+        format!(", {n_unknown} states unknown to the simulator (valid = false; ask for help there)")
+    } else {
+        String::new()
+    };
     ui.info(&format!(
-        "wrote {n} predictions to {}: {n_blind} predicted blind spots (ask for help where P > {:.4})",
+        "wrote {n} predictions to {}: {n_blind} predicted blind spots (ask for help where P >= {:.4}){unknown}",
         a.out.display(),
         model.threshold
     ));
     Ok(Exit::Success)
+}
+
+/// `(player_x 12.5, fruit_x 0, fruit_y NaN)`.
+fn describe_state(names: &[&str], x: &[f64]) -> String {
+    let parts: Vec<String> = names.iter().zip(x).map(|(n, v)| format!("{n} {v}")).collect();
+    format!("({})", parts.join(", "))
+}
+
+/// The values each component takes in the simulator, shortened:
+/// `player_x takes 0, 50, …, 450 (10 values)`.
+fn lattice<D: Domain>(d: &D) -> String {
+    let names = d.component_names();
+    let mut values: Vec<Vec<i32>> = vec![Vec::new(); names.len()];
+    for id in 0..d.n_states() {
+        for (c, &v) in d.state(id).iter().enumerate() {
+            values[c].push(v);
+        }
+    }
+    let parts: Vec<String> = names
+        .iter()
+        .zip(values)
+        .map(|(n, mut v)| {
+            v.sort_unstable();
+            v.dedup();
+            let shown = match v.len() {
+                0..=4 => v.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "),
+                k => format!("{}, {}, …, {} ({k} values)", v[0], v[1], v[k - 1]),
+            };
+            format!("{n} takes {shown}")
+        })
+        .collect();
+    parts.join("; ")
 }

@@ -238,6 +238,32 @@ impl Source<'_> {
         }
     }
 
+    /// An error pointing at the value of a dotted key (`collect.budgets`,
+    /// `collect.budgets.2` for an array's third item), or at the file alone
+    /// when the file does not spell that key (e.g. a budget from a range).
+    pub fn error_at(&self, key: &str, message: String) -> ConfigError {
+        self.error(self.span_of(key), message)
+    }
+
+    /// Where the value of a dotted key is written, if it is.
+    pub fn span_of(&self, key: &str) -> Option<std::ops::Range<usize>> {
+        use toml::de::{DeTable, DeValue};
+        let root = DeTable::parse(self.text).ok()?;
+        let mut span = root.span();
+        let top = DeValue::Table(root.into_inner());
+        let mut at = &top;
+        for part in key.split('.') {
+            let next = match at {
+                DeValue::Table(t) => t.iter().find(|(k, _)| k.get_ref() == part).map(|(_, v)| v),
+                DeValue::Array(a) => part.parse::<usize>().ok().and_then(|i| a.get(i)),
+                _ => None,
+            }?;
+            span = next.span();
+            at = next.get_ref();
+        }
+        Some(span)
+    }
+
     /// The folder relative paths in the file are resolved against.
     pub fn base_dir(&self) -> PathBuf {
         match self.path.parent() {
@@ -267,6 +293,24 @@ impl<'de> Deserialize<'de> for Fraction {
         } else {
             Err(serde::de::Error::custom(format!(
                 "{v} is not allowed here: expected a number strictly between 0 and 1"
+            )))
+        }
+    }
+}
+
+/// A number in (0, 1]: a share of something that may be all of it.
+#[derive(Clone, Copy, Debug, PartialEq, PartialOrd, Serialize)]
+#[serde(transparent)]
+pub struct Share(pub f64);
+
+impl<'de> Deserialize<'de> for Share {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = f64::deserialize(d)?;
+        if v > 0.0 && v <= 1.0 {
+            Ok(Share(v))
+        } else {
+            Err(serde::de::Error::custom(format!(
+                "{v} is not allowed here: expected a number above 0 and at most 1"
             )))
         }
     }

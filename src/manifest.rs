@@ -82,9 +82,17 @@ pub fn hash_bytes(bytes: &[u8]) -> String {
     blake3::hash(bytes).to_hex().to_string()
 }
 
-/// Hashes a file's content, returning the hash with the stat taken before
-/// reading (a write during hashing then shows up as a stat change next time).
+/// Hashes a regular file's content, returning the hash with the stat taken
+/// before reading (a write during hashing then shows up as a stat change
+/// next time). Anything else (a FIFO, a device, a folder) is an error.
 pub fn hash_file(path: &Path) -> std::io::Result<(String, Stat)> {
+    // A FIFO or a device (`/dev/zero`) would be read for ever.
+    if !fs::metadata(path)?.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file",
+        ));
+    }
     let stat = Stat::of(path)?;
     let mut hasher = blake3::Hasher::new();
     hasher.update_reader(fs::File::open(path)?)?;

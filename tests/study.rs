@@ -632,7 +632,8 @@ fn bad_configuration_is_rejected_with_its_position() {
         "{}",
         stderr(&out)
     );
-    // A list item twice, or sizes no machine holds: refused, exit 2.
+    // A list item twice, or sizes no machine holds: refused, exit 2, at
+    // the line of the value at fault (the `to` line holding `at`).
     for (from, to, says) in [
         (
             "domains = [\"catcher\", \"flappy\"]",
@@ -684,12 +685,44 @@ fn bad_configuration_is_rejected_with_its_position() {
             "max_episodes = 0",
             "train.catcher.q_learning.max_episodes = 0: expected at least 1",
         ),
+        (
+            "budgets = [250, 1000]",
+            "budgets = [1000, 250]",
+            "collect.budgets: 250 after 1000; list the budgets in increasing order",
+        ),
+        (
+            "[visits]\nepisodes = 2000",
+            "[visits]\nepisodes = 1000000000",
+            "visits.episodes = 1000000000: at most 100000000",
+        ),
+        (
+            "policy = \"q_learning\"\neval_episodes = 200\n\n[train.catcher.q",
+            "policy = \"q_learning\"\nimport = { source = \"a.csv\", target = \"b.csv\" }\neval_episodes = 200\n\n[train.catcher.q",
+            "train.catcher.import: policy = \"q_learning\" does not read it",
+        ),
     ] {
-        let cfg = write(&dir.0, "sizes.toml", &small.replace(from, to));
+        let text = small.replacen(from, to, 1);
+        assert_ne!(text, small, "{from}");
+        let cfg = write(&dir.0, "sizes.toml", &text);
         let out = blindspots(&cfg, &data, &["run"], None);
         assert_eq!(out.status.code(), Some(2), "{to}: {}", stderr(&out));
         assert!(stderr(&out).contains(says), "{to}: {}", stderr(&out));
+        // The line of the value at fault: the first one `to` changed.
+        let line = text.lines().zip(small.lines()).position(|(a, b)| a != b).unwrap() + 1;
+        assert!(
+            stderr(&out).contains(&format!("sizes.toml:{line}:")),
+            "{to}: line {line}: {}",
+            stderr(&out)
+        );
     }
+    // percent_data may open the whole world.
+    let cfg = write(
+        &dir.0,
+        "all.toml",
+        &small.replace("percent_data = 0.8", "percent_data = 1.0"),
+    );
+    let out = blindspots(&cfg, &data, &["status", "-q"], None);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     assert!(!data.exists(), "a rejected configuration writes nothing");
 }
 
@@ -735,10 +768,92 @@ fn bad_imported_tables_are_named_with_the_line() {
     let err = stderr(&out);
     assert!(err.contains("Q.csv") && err.contains("line 5"), "{err}");
 
+    // An empty or truncated Q table is refused, not read as zeros.
+    let truncated = good.lines().take(2000).collect::<Vec<_>>().join("\n");
+    for (text, found) in [("", "found 0"), (truncated.as_str(), "found 2000")] {
+        write(&dir.0, "Q.csv", text);
+        let out = blindspots(&cfg, &data, &["run", "--stage", "train"], None);
+        assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+        let err = stderr(&out);
+        assert!(
+            err.contains("Q.csv: expected one line per state and action (2700 lines)") && err.contains(found),
+            "{err}"
+        );
+    }
+
     fs::remove_file(dir.0.join("Q.csv")).unwrap();
     let out = blindspots(&cfg, &data, &["run", "--stage", "train"], None);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("Q.csv is missing"), "{}", stderr(&out));
+
+    // A device as the Q table (read for ever) or a folder: refused at once.
+    for (path, says) in [
+        ("/dev/zero", "not a regular file"),
+        ("/tmp", "not a regular file"),
+    ] {
+        let cfg = write(
+            &dir.0,
+            "device.toml",
+            &fs::read_to_string(&cfg)
+                .unwrap()
+                .replace(&dir.0.join("Q.csv").display().to_string(), path),
+        );
+        let out = blindspots_within(&cfg, &data, &["run", "--stage", "train"], 120);
+        assert_eq!(out.status.code(), Some(2), "{path}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains(&format!("{path} is {says}")),
+            "{path}: {}",
+            stderr(&out)
+        );
+    }
+
+    // A visit-count file that is not text names the file.
+    let visits = dir.0.join("state_counts.csv");
+    fs::write(&visits, [0xff, 0xfe, 0x00, 0x41]).unwrap();
+    let cfg = write(
+        &dir.0,
+        "visits.toml",
+        &fs::read_to_string(&cfg)
+            .unwrap()
+            .replace(
+                &dir.0.join("Q.csv").display().to_string(),
+                &abs("catcher/source/Q.csv"),
+            )
+            .replace(
+                &abs("catcher/visits/state_counts.csv"),
+                &visits.display().to_string(),
+            ),
+    );
+    let out = blindspots(&cfg, &data, &["run", "--stage", "visits"], None);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(&format!("{}: not UTF-8 text", visits.display())),
+        "{}",
+        stderr(&out)
+    );
+}
+
+/// [`blindspots`], killed (and failed) if it runs longer than `secs`.
+fn blindspots_within(config: &Path, data: &Path, args: &[&str], secs: u64) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_blindspots"))
+        .arg("--config")
+        .arg(config)
+        .arg("--data")
+        .arg(data)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(secs);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            child.kill().unwrap();
+            panic!("blindspots {args:?} still running after {secs} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    child.wait_with_output().unwrap()
 }
 
 #[test]

@@ -24,8 +24,9 @@ pub fn reference_dir() -> PathBuf {
     dir
 }
 
-/// The text of `reference/<rel>`.
-pub fn read_reference(rel: &str) -> Option<String> {
+/// The text of `reference/<rel>` (a missing file fails the test: the
+/// repository ships them).
+pub fn read_reference(rel: &str) -> String {
     let path = reference_dir().join(rel);
-    Some(std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display())))
+    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()))
 }

@@ -66,22 +66,20 @@ fn counts<D: Domain>(s: &D, t: &D, q_sim: &[f64], q_real: &[f64], p: f64) -> (us
     (strict.n_sim_blind(), lenient.n_sim_blind())
 }
 
-fn reference_pair<D: Domain>(s: &D, t: &D) -> Option<(Vec<f64>, Vec<f64>)> {
+fn reference_pair<D: Domain>(s: &D, t: &D) -> (Vec<f64>, Vec<f64>) {
     let dom = s.name();
-    let qs = parse_reference_q(s, &read_reference(&format!("{dom}/source/Q.csv"))?).unwrap();
-    let qt = parse_reference_q(t, &read_reference(&format!("{dom}/target/Q.csv"))?).unwrap();
-    Some((qs, qt))
+    let qs = parse_reference_q(s, &read_reference(&format!("{dom}/source/Q.csv"))).unwrap();
+    let qt = parse_reference_q(t, &read_reference(&format!("{dom}/target/Q.csv"))).unwrap();
+    (qs, qt)
 }
 
 #[test]
 fn authors_tables_give_spec_blind_spot_counts() {
     let (cs, ct) = (Catcher::new(World::Source), Catcher::new(World::Target));
-    let Some((qs, qt)) = reference_pair(&cs, &ct) else {
-        return;
-    };
+    let (qs, qt) = reference_pair(&cs, &ct);
     assert_eq!(counts(&cs, &ct, &qs, &qt, 0.95), (450, 121));
     let (fs, ft) = (Flappy::new(World::Source), Flappy::new(World::Target));
-    let (qs, qt) = reference_pair(&fs, &ft).unwrap();
+    let (qs, qt) = reference_pair(&fs, &ft);
     let (strict, lenient) = counts(&fs, &ft, &qs, &qt, 0.7);
     println!("flappy, authors' tables: {strict} strict and {lenient} lenient blind spots of 420");
     assert!(lenient <= strict && strict > 0);

@@ -39,6 +39,11 @@ mod session;
 mod summary;
 
 pub use fresh::StaleReason;
+
+/// The largest external input file a stage reads (Q tables and visit counts
+/// of the domains here are kilobytes; the cap keeps a wrong path from
+/// filling memory).
+pub const MAX_INPUT_FILE: u64 = 1 << 30;
 pub use session::{Session, Status};
 pub use summary::status_lines;
 
@@ -332,7 +337,8 @@ impl<C: PipelineConfig> Ctx<'_, C> {
         table_path(self.data, table, partition)
     }
 
-    /// Reads a declared external input file.
+    /// Reads a declared external input file: a regular file of at most
+    /// [`MAX_INPUT_FILE`] bytes.
     pub fn read_file(&self, path: &Path) -> anyhow::Result<Vec<u8>> {
         if !self
             .inputs
@@ -343,6 +349,17 @@ impl<C: PipelineConfig> Ctx<'_, C> {
                 "stage `{}` read {} without declaring it as an input",
                 self.stage,
                 path.display()
+            );
+        }
+        let meta = fs::metadata(path).with_context(|| format!("cannot read {}", path.display()))?;
+        if !meta.is_file() {
+            bail!("{}: not a regular file; expected a file", path.display());
+        }
+        if meta.len() > MAX_INPUT_FILE {
+            bail!(
+                "{}: {} bytes; an input file may hold at most {MAX_INPUT_FILE} bytes (1 GiB)",
+                path.display(),
+                meta.len()
             );
         }
         fs::read(path).with_context(|| format!("cannot read {}", path.display()))

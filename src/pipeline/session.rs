@@ -481,6 +481,12 @@ impl<C: PipelineConfig> Session<'_, C> {
                     ),
                     Input::File(_) => String::new(),
                 };
+                if std::fs::metadata(&p).is_ok_and(|m| !m.is_file()) {
+                    bail!(
+                        "{label}: input {} is not a regular file (a folder, FIFO or device); expected a file",
+                        p.display()
+                    );
+                }
                 bail!("{label}: input {} is missing{hint}", p.display());
             };
             entries.push(FileEntry {

@@ -6,8 +6,10 @@
 
 use crate::domain::Domain;
 
-/// Q table (`n_states * n_actions`, row-major) from a `Q.csv` text. States the
-/// file does not list keep Q = 0, as unvisited states do in the authors' code.
+/// Q table (`n_states * n_actions`, row-major) from a `Q.csv` text: one
+/// line per state and action, every one present (the authors' files list
+/// all of them), so that an empty or truncated file is refused rather than
+/// read as zeros.
 pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, String> {
     let n_actions = d.n_actions();
     let mut q = vec![0.0f64; d.n_states() * n_actions];
@@ -39,11 +41,21 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
         }
         q[i] = v;
     }
+    if let Some(i) = seen.iter().position(|&s| !s) {
+        return Err(format!(
+            "expected one line per state and action ({} lines), found {}; the first missing is state {:?} action {}",
+            seen.len(),
+            seen.iter().filter(|&&s| s).count(),
+            d.state(i / n_actions),
+            i % n_actions
+        ));
+    }
     Ok(q)
 }
 
-/// Visit counts per state of `source` from a `state_counts.csv` text; states
-/// the file does not list count 0.
+/// Visit counts per state of `source` from a `state_counts.csv` text: one
+/// line per state, every one present (unvisited ones with count 0, as in
+/// the authors' files).
 pub fn parse_reference_visits<D: Domain>(source: &D, text: &str) -> Result<Vec<u64>, String> {
     let mut counts = vec![0u64; source.n_states()];
     let mut seen = vec![false; counts.len()];
@@ -59,6 +71,14 @@ pub fn parse_reference_visits<D: Domain>(source: &D, text: &str) -> Result<Vec<u
                 source.state(id)
             ));
         }
+    }
+    if let Some(i) = seen.iter().position(|&s| !s) {
+        return Err(format!(
+            "expected one line per state ({} lines), found {}; the first missing is state {:?}",
+            seen.len(),
+            seen.iter().filter(|&&s| s).count(),
+            source.state(i)
+        ));
     }
     Ok(counts)
 }

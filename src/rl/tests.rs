@@ -59,9 +59,15 @@ fn random_argmax_breaks_ties_uniformly_and_only_on_ties() {
 #[test]
 fn parse_errors_name_the_line() {
     let c = Catcher::new(World::Source);
-    let ok = "[0, 0, 0],0,1.5\n\n[0, 0, 0],2,-3e-2\n";
-    let q = parse_reference_q(&c, ok).unwrap();
-    assert_eq!((q[0], q[1], q[2]), (1.5, 0.0, -0.03));
+    // A whole table: every state and action, Q = its index / 2.
+    let line = |s: usize, a: usize| format!("{:?},{a},{}\n", c.state(s), (3 * s + a) as f64 / 2.0);
+    let full: String = (0..c.n_states())
+        .flat_map(|s| (0..3).map(move |a| (s, a)))
+        .map(|(s, a)| line(s, a))
+        .collect();
+    let q = parse_reference_q(&c, &full.replace("[0, 0, 0],2,1\n", "\n[0, 0, 0],2,-3e-2\n")).unwrap();
+    assert_eq!((q[0], q[1], q[2], q[2699]), (0.0, 0.5, -0.03, 1349.5));
+    // Bad lines ahead of a whole table: the first is named.
     let cases = [
         ("[0, 0, 0],0,1\n0, 0, 0],0,1", "line 2: expected `[`"),
         ("[0, 0, 0,0,1", "line 1: expected `]`"),
@@ -80,14 +86,36 @@ fn parse_errors_name_the_line() {
         ),
     ];
     for (text, want) in cases {
-        let err = parse_reference_q(&c, text).unwrap_err();
+        let err = parse_reference_q(&c, &format!("{text}\n{full}")).unwrap_err();
         assert!(err.starts_with(want), "`{text}` gave `{err}`, wanted `{want}`");
     }
-    let v = parse_reference_visits(&c, "[0, 0, 50],7\n").unwrap();
-    assert_eq!(v[1], 7);
-    let err = parse_reference_visits(&c, "[0, 0, 50],7\n[0, 0, 0],-1").unwrap_err();
+    // An empty or truncated table is refused, not read as zeros.
+    let err = parse_reference_q(&c, "").unwrap_err();
+    assert!(
+        err.starts_with("expected one line per state and action (2700 lines), found 0; the first missing is state [0, 0, 0] action 0"),
+        "{err}"
+    );
+    let cut = &full[..full.len() - line(899, 2).len()];
+    let err = parse_reference_q(&c, cut).unwrap_err();
+    assert!(
+        err.contains("found 2699; the first missing is state [450, 450, 400] action 2"),
+        "{err}"
+    );
+
+    let visits: String = (0..c.n_states())
+        .map(|s| format!("{:?},{}\n", c.state(s), s % 7))
+        .collect();
+    let v = parse_reference_visits(&c, &visits).unwrap();
+    assert_eq!((v[1], v[899]), (1, 899 % 7));
+    let err = parse_reference_visits(&c, &format!("[0, 0, 50],7\n[0, 0, 0],-1\n{visits}")).unwrap_err();
     assert!(
         err.starts_with("line 2: expected a non-negative integer count"),
+        "{err}"
+    );
+    let half: String = visits.lines().take(450).map(|l| format!("{l}\n")).collect();
+    let err = parse_reference_visits(&c, &half).unwrap_err();
+    assert!(
+        err.starts_with("expected one line per state (900 lines), found 450"),
         "{err}"
     );
 }
@@ -100,9 +128,7 @@ fn reference_files_parse() {
         ("flappy", "source", 840),
         ("flappy", "target", 1260),
     ] {
-        let Some(text) = read_reference(&format!("{dom}/{world}/Q.csv")) else {
-            return;
-        };
+        let text = read_reference(&format!("{dom}/{world}/Q.csv"));
         let w = if world == "source" {
             World::Source
         } else {
@@ -116,7 +142,7 @@ fn reference_files_parse() {
         .unwrap();
         assert_eq!(q.len(), n);
     }
-    let text = read_reference("flappy/visits/state_counts.csv").unwrap();
+    let text = read_reference("flappy/visits/state_counts.csv");
     let v = parse_reference_visits(&Flappy::new(World::Source), &text).unwrap();
     assert_eq!(v.iter().sum::<u64>(), 585_065);
 }
@@ -125,9 +151,7 @@ fn reference_files_parse() {
 fn value_iteration_reproduces_authors_catcher_tables() {
     for world in [World::Source, World::Target] {
         let c = Catcher::new(world);
-        let Some(text) = read_reference(&format!("catcher/{}/Q.csv", world.name())) else {
-            return;
-        };
+        let text = read_reference(&format!("catcher/{}/Q.csv", world.name()));
         let reference = parse_reference_q(&c, &text).unwrap();
         let q = value_iteration(&c.model().unwrap(), 0.9, 1e-12);
         let worst = q
@@ -301,12 +325,10 @@ fn authors_flappy_policies_reproduce_paper_rewards_in_our_dynamics() {
     // every pipe.
     use crate::domain::flappy::FlappyOutcome;
     let (s, t) = (Flappy::new(World::Source), Flappy::new(World::Target));
-    let (Some(qs), Some(qt)) = (
+    let (qs, qt) = (
         read_reference("flappy/source/Q.csv"),
         read_reference("flappy/target/Q.csv"),
-    ) else {
-        return;
-    };
+    );
     let ps = greedy(&parse_reference_q(&s, &qs).unwrap(), 2);
     let pt = greedy(&parse_reference_q(&t, &qt).unwrap(), 2);
     let proj = projection_table(&s, &t);

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::aggregate::DsVariant;
 use crate::cli::Extras;
-use crate::config::{ConfigError, Fraction, Positive, Source};
+use crate::config::{ConfigError, Fraction, Positive, Share, Source};
 use crate::feedback::FeedbackType;
 use crate::pipeline::{Pipeline, PipelineConfig};
 use crate::rl::QParams;
@@ -127,8 +127,9 @@ impl AggregateConfig {
 pub struct SplitConfig {
     /// Independent runs of the protocol, each with its own split and draws.
     pub runs: Positive,
-    /// Fraction of the world open while feedback is collected (docs/METHOD.md §4.1).
-    pub percent_data: Fraction,
+    /// Share of the world open while feedback is collected (docs/METHOD.md §4.1);
+    /// 1 opens all of it.
+    pub percent_data: Share,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -267,8 +268,8 @@ impl PipelineConfig for StudyConfig {
     fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
         let base = src.base_dir();
         if self.domains.is_empty() {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "domains",
                 "`domains` is empty: list at least one of \"catcher\", \"flappy\"".into(),
             ));
         }
@@ -278,6 +279,7 @@ impl PipelineConfig for StudyConfig {
                 DomainName::Flappy => &mut self.train.flappy,
             };
             let span = Some(t.policy.span());
+            let name = d.name();
             match (*t.policy.get_ref(), &mut t.import) {
                 (PolicySource::ValueIteration, _) if d == DomainName::Flappy => {
                     return Err(src.error(
@@ -288,20 +290,29 @@ impl PipelineConfig for StudyConfig {
                 (PolicySource::Import, None) => {
                     return Err(src.error(
                         span,
-                        format!("train.{}.policy = \"import\" needs `import = {{ source = \"...\", target = \"...\" }}`", d.name()),
+                        format!("train.{name}.policy = \"import\" needs `import = {{ source = \"...\", target = \"...\" }}`"),
                     ));
                 }
-                (_, Some(imp)) => {
+                (PolicySource::Import, Some(imp)) => {
                     imp.source = base.join(&imp.source);
                     imp.target = base.join(&imp.target);
                 }
-                _ => {}
+                (policy, Some(_)) => {
+                    let policy = serde_json::to_value(policy).expect("plain data");
+                    return Err(src.error_at(
+                        &format!("train.{name}.import"),
+                        format!(
+                            "train.{name}.import: policy = {policy} does not read it; remove it, or set policy = \"import\""
+                        ),
+                    ));
+                }
+                (_, None) => {}
             }
         }
         for (d, t) in [("catcher", &self.train.catcher), ("flappy", &self.train.flappy)] {
             if let Some((field, value, allowed)) = t.q_learning.problem() {
-                return Err(src.error(
-                    None,
+                return Err(src.error_at(
+                    &format!("train.{d}.q_learning.{field}"),
                     format!("train.{d}.q_learning.{field} = {value}: expected {allowed}"),
                 ));
             }
@@ -310,8 +321,8 @@ impl PipelineConfig for StudyConfig {
             *p = base.join(&*p);
         }
         if self.collect.types.is_empty() {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "collect.types",
                 "`collect.types` is empty: list some of \"R-A\", \"R-AM\", \"D-A\", \"D-AM\", \"C\"".into(),
             ));
         }
@@ -319,36 +330,62 @@ impl PipelineConfig for StudyConfig {
         // bits, and every (budget, run) cell is held in memory at once.
         let n_budgets = self.collect.budgets.count();
         if n_budgets > MAX_BUDGETS {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "collect.budgets",
                 format!("`collect.budgets` holds {n_budgets} budgets; at most {MAX_BUDGETS}"),
             ));
         }
         // Safe to list now that their number is bounded.
         let budgets = self.collect.budgets.values();
-        if let Some(&b) = budgets.iter().find(|&&b| b > MAX_BUDGET) {
-            return Err(src.error(
-                None,
-                format!("collect.budgets: {b} labels is more than the {MAX_BUDGET} a budget may hold"),
+        if let Some(i) = budgets.iter().position(|&b| b > MAX_BUDGET) {
+            return Err(src.error_at(
+                &format!("collect.budgets.{i}"),
+                format!(
+                    "collect.budgets: {} labels is more than the {MAX_BUDGET} a budget may hold",
+                    budgets[i]
+                ),
             ));
         }
         if self.split.runs.0 > MAX_RUNS {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "split.runs",
                 format!("split.runs = {}: at most {MAX_RUNS}", self.split.runs.0),
             ));
+        }
+        // Episodes cost time, not memory; the bound keeps a typo (an extra
+        // few zeros) from running for days.
+        for (key, v) in [
+            ("train.catcher.eval_episodes", self.train.catcher.eval_episodes.0),
+            ("train.flappy.eval_episodes", self.train.flappy.eval_episodes.0),
+            (
+                "train.catcher.q_learning.max_episodes",
+                self.train.catcher.q_learning.max_episodes,
+            ),
+            (
+                "train.flappy.q_learning.max_episodes",
+                self.train.flappy.q_learning.max_episodes,
+            ),
+            ("visits.episodes", self.visits.episodes.0),
+            ("evaluate.oil_episodes", self.evaluate.oil_episodes.0),
+        ] {
+            if v > MAX_EPISODES {
+                return Err(src.error_at(key, format!("{key} = {v}: at most {MAX_EPISODES}")));
+            }
         }
         let r = &self.report;
         for (key, v) in [("claim_k", r.claim_k), ("wide_margin", r.wide_margin)] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(src.error(None, format!("report.{key} = {v}: expected a number >= 0")));
+                return Err(src.error_at(
+                    &format!("report.{key}"),
+                    format!("report.{key} = {v}: expected a number >= 0"),
+                ));
             }
         }
         if let Some(b) = r.table_budget
             && !budgets.contains(&b.0)
         {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "report.table_budget",
                 format!(
                     "report.table_budget = {}: not one of collect.budgets ({budgets:?})",
                     b.0
@@ -357,8 +394,8 @@ impl PipelineConfig for StudyConfig {
         }
         let grid = crate::model::search_space().len() as u64;
         if self.model.n_configs.0 > grid {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "model.n_configs",
                 format!(
                     "model.n_configs = {}: the search space holds {grid} configurations; at most {grid}",
                     self.model.n_configs.0
@@ -373,7 +410,7 @@ impl PipelineConfig for StudyConfig {
             items: &[T],
         ) -> Result<(), ConfigError> {
             match items.iter().enumerate().find(|(i, x)| items[..*i].contains(x)) {
-                Some((_, x)) => Err(src.error(None, format!("`{key}` lists {x} twice"))),
+                Some((i, x)) => Err(src.error_at(&format!("{key}.{i}"), format!("`{key}` lists {x} twice"))),
                 None => Ok(()),
             }
         }
@@ -382,21 +419,31 @@ impl PipelineConfig for StudyConfig {
         once(src, "collect.types", &self.collect.types)?;
         once(src, "aggregate.methods", &self.aggregate.methods)?;
         once(src, "collect.budgets", &budgets)?;
+        if let Some(i) = (1..budgets.len()).find(|&i| budgets[i] < budgets[i - 1]) {
+            return Err(src.error_at(
+                &format!("collect.budgets.{i}"),
+                format!(
+                    "collect.budgets: {} after {}; list the budgets in increasing order",
+                    budgets[i],
+                    budgets[i - 1]
+                ),
+            ));
+        }
         if budgets.is_empty() {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "collect.budgets",
                 "`collect.budgets` holds no budget (is start above stop?)".into(),
             ));
         }
         if self.aggregate.methods.is_empty() {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "aggregate.methods",
                 "`aggregate.methods` is empty: list some of \"ds\", \"mv\", \"al\"".into(),
             ));
         }
         if self.aggregate.tol.is_nan() || self.aggregate.tol <= 0.0 {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "aggregate.tol",
                 format!(
                     "aggregate.tol = {}: expected a positive number",
                     self.aggregate.tol
@@ -404,8 +451,8 @@ impl PipelineConfig for StudyConfig {
             ));
         }
         if self.oracle.oracles.is_empty() {
-            return Err(src.error(
-                None,
+            return Err(src.error_at(
+                "oracle.oracles",
                 "`oracle.oracles` is empty: list \"strict\" and/or \"lenient\"".into(),
             ));
         }
@@ -417,6 +464,8 @@ impl PipelineConfig for StudyConfig {
 pub const MAX_RUNS: u64 = 100_000;
 pub const MAX_BUDGETS: u64 = 10_000;
 pub const MAX_BUDGET: u64 = 10_000_000;
+/// The most episodes one setting may ask for (training, visits, evaluation).
+pub const MAX_EPISODES: u64 = 100_000_000;
 
 /// One (budget, run) cell of a partition: the unit each table's rows are
 /// grouped by and each cell's seed is derived from. Ordered by budget,

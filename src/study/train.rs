@@ -57,6 +57,8 @@ impl Stage<StudyConfig> for Train {
         let mut s = serde_json::json!({ "policy": policy, "eval_episodes": t.eval_episodes.0 });
         if policy == PolicySource::Import {
             s["import"] = import_path(t, part.get("world")).display().to_string().into();
+            // The greedy evaluation episodes stop after this many steps.
+            s["max_steps"] = t.q_learning.max_steps.into();
         } else {
             s["q_learning"] = serde_json::to_value(&t.q_learning).expect("plain data");
         }

@@ -88,7 +88,8 @@ fn visits<D: Domain>(
 ) -> anyhow::Result<Vec<Frame>> {
     let counts = match ctx.cfg.visits.import.get(&name) {
         Some(path) => {
-            let text = String::from_utf8(ctx.read_file(path)?)?;
+            let text = String::from_utf8(ctx.read_file(path)?)
+                .map_err(|e| anyhow!("{}: not UTF-8 text ({e})", path.display()))?;
             rl::parse_reference_visits(source, &text).map_err(|e| anyhow!("{}: {e}", path.display()))?
         }
         None => {

@@ -74,6 +74,7 @@ fn main() {
         cfg: &cfg,
         data: data.clone(),
         ui: &ui,
+        lock_timeout: blindspots::pipeline::LOCK_TIMEOUT,
     };
     // The full protocol of pipeline.toml, stage by stage up to aggregation
     // (model learning on the full protocol takes hours: one cell is timed

@@ -50,6 +50,10 @@ struct Global {
     /// --set model.calibration=nearest (repeatable; checked like the file)
     #[arg(long = "set", global = true, value_name = "KEY=VALUE", value_parser = parse_filter)]
     sets: Vec<(String, String)>,
+    /// Seconds to wait for a partition that another blindspots process is running
+    /// (its lock names the holder's pid) before giving up with an error
+    #[arg(long, global = true, value_name = "SECONDS", default_value_t = crate::pipeline::LOCK_TIMEOUT.as_secs())]
+    lock_timeout: u64,
     /// Print only warnings and errors
     #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
@@ -304,6 +308,7 @@ fn dispatch<C: PipelineConfig>(
         cfg: &cfg,
         data: global.data.clone(),
         ui: &ui,
+        lock_timeout: std::time::Duration::from_secs(global.lock_timeout),
     };
     let (selection, dry_run) = match name {
         "status" => {

@@ -296,6 +296,7 @@ impl Study {
             cfg: &cfg,
             data: self.data(),
             ui: &ui,
+            lock_timeout: blindspots::pipeline::LOCK_TIMEOUT,
         };
         s.run(sel)
             .unwrap()
@@ -316,6 +317,7 @@ impl Study {
             cfg: &cfg,
             data: self.data(),
             ui: &ui,
+            lock_timeout: blindspots::pipeline::LOCK_TIMEOUT,
         }
         .status()
     }
@@ -832,6 +834,7 @@ fn stage_selection_downstream_and_force() {
         cfg: &cfg,
         data: s.data(),
         ui: &ui,
+        lock_timeout: blindspots::pipeline::LOCK_TIMEOUT,
     };
     let err = session
         .run(&Selection {
@@ -956,6 +959,8 @@ fn two_runs_at_once_never_run_a_partition_twice() {
         String::from_utf8_lossy(&b.stderr)
     );
     assert!(err.contains("waiting for gen group=a"), "{err}");
+    // The waiting process names the holder.
+    assert!(err.contains("process (pid "), "{err}");
 
     // A process killed while holding a lock leaves nothing held.
     s.write_config(
@@ -969,6 +974,37 @@ fn two_runs_at_once_never_run_a_partition_twice() {
     c.wait().unwrap();
     s.write_config(&CONFIG.replace("a = 1.0", "a = 3.0"));
     assert_eq!(s.run(), vec!["gen group=a", "square group=a", "sum (all)"]);
+}
+
+#[test]
+fn a_held_lock_names_its_holder_and_is_waited_for_at_most_the_timeout() {
+    let s = Study::new("held");
+    s.write_config(CONFIG);
+    // Another process (here: this one) holds gen group=a's lock.
+    let dir = s.data().join("_manifest/gen/group=a");
+    fs::create_dir_all(&dir).unwrap();
+    let mut lock = fs::File::create(dir.join("lock")).unwrap();
+    lock.lock().unwrap();
+    use std::io::Write;
+    writeln!(lock, "4242").unwrap();
+    let started = std::time::Instant::now();
+    let out = s.child(&["run", "--lock-timeout", "1"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("waiting for gen group=a: another blindspots process (pid 4242) is running it (at most 1 s")
+            && err.contains("gen group=a: another blindspots process (pid 4242) has held its lock for over 1 s (--lock-timeout)"),
+        "{err}"
+    );
+    assert!(started.elapsed() < Duration::from_secs(60));
+    // The stage's other partition ran; gen group=a did not, nor did the
+    // stages after the failed one.
+    assert!(s.file("values", "group=b").exists() && !s.file("values", "group=a").exists());
+    drop(lock);
+    assert_eq!(
+        s.run(),
+        vec!["gen group=a", "square group=a", "square group=b", "sum (all)"]
+    );
 }
 
 /// A stage that spreads each partition over the pool (as fit does) and
@@ -1037,6 +1073,7 @@ fn a_stage_parallel_inside_runs_at_most_one_partition_per_thread() {
         cfg: &cfg,
         data: s.data(),
         ui: &ui,
+        lock_timeout: blindspots::pipeline::LOCK_TIMEOUT,
     };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap();
     let summary = pool.install(|| session.run(&Selection::default())).unwrap();

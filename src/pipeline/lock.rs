@@ -1,10 +1,14 @@
 //! One OS file lock per partition (`<record dir>/lock`): two processes never
-//! run the same partition at once, and a killed process holds no lock.
+//! run the same partition at once, and a killed process holds no lock. The
+//! holder writes its process id into the file, so that a process waiting
+//! for the lock can say who holds it.
 
 use std::fs;
+use std::io::{Read, Seek, Write};
 use std::path::Path;
+use std::time::{Duration, Instant};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 
 use crate::ui::Ui;
 
@@ -13,29 +17,73 @@ pub(super) struct PartitionLock {
     _file: fs::File,
 }
 
-/// Takes the lock in `dir`, waiting (and saying so) while another process
-/// holds it. `label` names the partition in messages, `program` the tool.
-pub(super) fn acquire(dir: &Path, label: &str, program: &str, ui: &Ui) -> anyhow::Result<PartitionLock> {
+/// How often a waiting process tries the lock again.
+const POLL: Duration = Duration::from_millis(100);
+
+/// Takes the lock in `dir`, waiting (and saying so, with the holder's
+/// process id) while another process holds it, for at most `timeout`.
+/// `label` names the partition in messages, `program` the tool.
+pub(super) fn acquire(
+    dir: &Path,
+    label: &str,
+    program: &str,
+    timeout: Duration,
+    ui: &Ui,
+) -> anyhow::Result<PartitionLock> {
     fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let path = dir.join("lock");
-    let file = fs::OpenOptions::new()
+    let mut file = fs::OpenOptions::new()
         .create(true)
         .truncate(false)
+        .read(true)
         .write(true)
         .open(&path)
         .with_context(|| format!("cannot open lock {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => {}
-        Err(fs::TryLockError::WouldBlock) => {
-            ui.info(&format!(
-                "waiting for {label}: another {program} process is running it"
-            ));
-            file.lock()
-                .with_context(|| format!("cannot lock {}", path.display()))?;
-        }
-        Err(fs::TryLockError::Error(e)) => {
-            return Err(e).with_context(|| format!("cannot lock {}", path.display()));
+    let started = Instant::now();
+    let mut said = false;
+    loop {
+        match file.try_lock() {
+            Ok(()) => break,
+            Err(fs::TryLockError::WouldBlock) => {
+                let holder = holder(&mut file);
+                if started.elapsed() >= timeout {
+                    bail!(
+                        "{label}: another {program} process ({holder}) has held its lock for over {} s (--lock-timeout); wait for it to finish, or stop it",
+                        timeout.as_secs()
+                    );
+                }
+                if !said {
+                    ui.info(&format!(
+                        "waiting for {label}: another {program} process ({holder}) is running it (at most {} s, --lock-timeout)",
+                        timeout.as_secs()
+                    ));
+                    said = true;
+                }
+                std::thread::sleep(POLL.min(timeout.saturating_sub(started.elapsed())));
+            }
+            Err(fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", path.display()));
+            }
         }
     }
+    // Best effort: the pid only serves messages.
+    let _ = file.set_len(0).and_then(|()| {
+        file.rewind()?;
+        writeln!(file, "{}", std::process::id())
+    });
     Ok(PartitionLock { _file: file })
+}
+
+/// "pid 1234", as far as the lock file says.
+fn holder(file: &mut fs::File) -> String {
+    let mut text = String::new();
+    let pid = file
+        .rewind()
+        .and_then(|()| file.read_to_string(&mut text))
+        .ok()
+        .and_then(|_| text.trim().parse::<u32>().ok());
+    match pid {
+        Some(p) => format!("pid {p}"),
+        None => "pid unknown".into(),
+    }
 }

@@ -44,7 +44,7 @@ pub use fresh::StaleReason;
 /// of the domains here are kilobytes; the cap keeps a wrong path from
 /// filling memory).
 pub const MAX_INPUT_FILE: u64 = 1 << 30;
-pub use session::{Session, Status};
+pub use session::{LOCK_TIMEOUT, Session, Status};
 pub use summary::status_lines;
 
 /// What the frame needs from any configuration type.

@@ -43,7 +43,12 @@ pub struct Session<'a, C> {
     pub cfg: &'a C,
     pub data: PathBuf,
     pub ui: &'a Ui,
+    /// How long to wait for a partition another process is running.
+    pub lock_timeout: std::time::Duration,
 }
+
+/// The default of `--lock-timeout`: longer than any one partition takes.
+pub const LOCK_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3600);
 
 impl<C: PipelineConfig> Session<'_, C> {
     /// A stage's settings for one partition, with the global seed added for
@@ -395,7 +400,7 @@ impl<C: PipelineConfig> Session<'_, C> {
     fn run_partition(&self, stage: &dyn Stage<C>, part: &Partition, force: bool) -> anyhow::Result<bool> {
         let label = format!("{} {part}", stage.name());
         let dir = manifest::record_dir(&self.data, stage.name(), &part.path());
-        let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.ui)?;
+        let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.lock_timeout, self.ui)?;
         // Under the lock nobody else writes this partition, so any temporary
         // file in its folders was left by a killed process.
         table::remove_stale_temporaries(&dir);

@@ -91,6 +91,7 @@ fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partiti
         cfg,
         data: data.to_path_buf(),
         ui,
+        lock_timeout: crate::pipeline::LOCK_TIMEOUT,
     };
     let path = part.path();
     let rows: Vec<_> = session

@@ -1007,6 +1007,37 @@ fn a_held_lock_names_its_holder_and_is_waited_for_at_most_the_timeout() {
     );
 }
 
+#[test]
+fn a_symlink_out_of_the_data_folder_is_refused_and_nothing_written_through_it() {
+    // A table folder and the manifest folder, each a symlink to a folder
+    // outside --data: the run refuses, naming the link, and writes nothing
+    // there.
+    for link in ["values", "_manifest"] {
+        let s = Study::new(&format!("symlink-{}", link.trim_start_matches('_')));
+        let outside = s.dir.join("outside");
+        fs::create_dir_all(&outside).unwrap();
+        fs::create_dir_all(s.data()).unwrap();
+        std::os::unix::fs::symlink(&outside, s.data().join(link)).unwrap();
+        let out = s.child(&["run"], &[]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{link}: {err}");
+        assert!(
+            err.contains(&format!("data/{link} leads to {}", outside.display()))
+                && err.contains("outside the data folder"),
+            "{link}: {err}"
+        );
+        let written: Vec<_> = fs::read_dir(&outside)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .collect();
+        assert!(
+            written.is_empty(),
+            "{link}: written through the symlink: {written:?}"
+        );
+    }
+}
+
 /// A stage that spreads each partition over the pool (as fit does) and
 /// counts how many of its partitions are in flight at once.
 struct Wide;

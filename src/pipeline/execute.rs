@@ -104,6 +104,36 @@ pub(super) fn write_outputs(
     Ok(entries)
 }
 
+/// Checks that `folder` (or, while it does not exist yet, its nearest
+/// existing ancestor) resolves to a place inside the data folder: a
+/// symlink that leads out of it is refused before anything is created
+/// or written through it.
+pub(super) fn inside_data(data: &Path, folder: &Path, label: &str) -> anyhow::Result<()> {
+    fs::create_dir_all(data).with_context(|| format!("cannot create {}", data.display()))?;
+    let root = data
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", data.display()))?;
+    let mut at = folder;
+    while !at.exists() {
+        match at.parent() {
+            Some(p) => at = p,
+            None => return Ok(()),
+        }
+    }
+    let real = at
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", at.display()))?;
+    if !real.starts_with(&root) {
+        bail!(
+            "{label}: {} leads to {}, outside the data folder {}; the tool writes only inside it (remove the symlink, or make --data that folder)",
+            at.display(),
+            real.display(),
+            root.display()
+        );
+    }
+    Ok(())
+}
+
 /// Commits the record, after the outputs are in place.
 pub(super) fn commit(data: &Path, record: &Record, label: &str) -> anyhow::Result<()> {
     manifest::store(data, record).with_context(|| format!("cannot write the manifest record of {label}"))

@@ -400,6 +400,17 @@ impl<C: PipelineConfig> Session<'_, C> {
     fn run_partition(&self, stage: &dyn Stage<C>, part: &Partition, force: bool) -> anyhow::Result<bool> {
         let label = format!("{} {part}", stage.name());
         let dir = manifest::record_dir(&self.data, stage.name(), &part.path());
+        // Every folder this partition writes to stays inside the data
+        // folder, also through symlinks.
+        let mut folders = vec![dir.clone(), files_dir(&self.data, stage.name(), part)];
+        folders.extend(
+            self.output_paths(stage, part)
+                .into_iter()
+                .filter_map(|(_, p)| p.parent().map(Path::to_path_buf)),
+        );
+        for f in &folders {
+            execute::inside_data(&self.data, f, &label)?;
+        }
         let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.lock_timeout, self.ui)?;
         // Under the lock nobody else writes this partition, so any temporary
         // file in its folders was left by a killed process.

@@ -1,4 +1,4 @@
-//! The command line: global options, `run`, `status`, `dag`, and one
+//! The command line: global options, `run`, `status`, `dag`, `gc`, and one
 //! subcommand per stage, generated from the pipeline's stage list.
 //!
 //! This module (with `main.rs`) is the only one that knows clap. It turns
@@ -99,6 +99,13 @@ struct StatusArgs {
 }
 
 #[derive(Args, Debug)]
+struct GcArgs {
+    /// List what would be removed (with -v, every file), and remove nothing
+    #[arg(long, short = 'n')]
+    dry_run: bool,
+}
+
+#[derive(Args, Debug)]
 struct DagArgs {
     /// Output format
     #[arg(long, value_enum, default_value_t = DagArg::Mermaid)]
@@ -186,6 +193,18 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
         )))
         .subcommand(DagArgs::augment_args(
             Command::new("dag").about("Print the stage graph (Mermaid or Graphviz DOT)"),
+        ))
+        .subcommand(GcArgs::augment_args(
+            Command::new("gc")
+                .about("Remove what the config would not write: stray files in table folders, partitions it no longer has")
+                .long_about(
+                    "Remove what the config would not write: files in a table's or a stage's folder that no \
+                     current partition wrote (a stray part-1.parquet, the tables of a dropped domain), the \
+                     manifest records of partitions the config no longer has and the outputs they list, then \
+                     the folders left empty. Nothing else under --data is touched, links are removed as links, \
+                     and temporary files of a write in progress are kept. Run it when no run is writing the \
+                     folder; --dry-run lists what would go.",
+                ),
         ));
     for (i, stage) in pipeline.stages().iter().enumerate() {
         let reads: Vec<&str> = pipeline.read_tables(i).iter().map(|t| t.name).collect();
@@ -277,6 +296,45 @@ pub fn main_with<C: PipelineConfig>(
     }
 }
 
+/// `gc`: lists (at most 10 paths without -v) and, unless `dry_run`,
+/// removes what the config would not write.
+fn gc<C: PipelineConfig>(
+    session: &Session<'_, C>,
+    ui: &Ui,
+    dry_run: bool,
+    verbose: bool,
+) -> anyhow::Result<Exit> {
+    let garbage = session.garbage();
+    let n = garbage.files.len();
+    if n == 0 {
+        ui.info("nothing to remove: every file under the data folder's tables and records is the config's");
+        return Ok(Exit::Success);
+    }
+    let verb = if dry_run { "would remove" } else { "remove" };
+    let shown = if verbose { n } else { n.min(10) };
+    for f in &garbage.files[..shown] {
+        println!("{verb}  {}", f.display());
+    }
+    if shown < n {
+        println!(
+            "{:width$}  … and {} more (-v lists them)",
+            "",
+            n - shown,
+            width = verb.len()
+        );
+    }
+    let mb = garbage.bytes as f64 / 1e6;
+    if dry_run {
+        println!("{n} files ({mb:.1} MB) would be removed; run `gc` without --dry-run to remove them");
+    } else {
+        let folders = garbage.remove(&session.data)?;
+        ui.info(&format!(
+            "removed {n} files ({mb:.1} MB) and {folders} empty folders"
+        ));
+    }
+    Ok(Exit::Success)
+}
+
 fn dispatch<C: PipelineConfig>(
     pipeline: &Pipeline<C>,
     extras: &Extras<C>,
@@ -311,6 +369,10 @@ fn dispatch<C: PipelineConfig>(
         lock_timeout: std::time::Duration::from_secs(global.lock_timeout),
     };
     let (selection, dry_run) = match name {
+        "gc" => {
+            let args = GcArgs::from_arg_matches(sub)?;
+            return gc(&session, &ui, args.dry_run, global.verbose);
+        }
         "status" => {
             let args = StatusArgs::from_arg_matches(sub)?;
             let rows = session.status();

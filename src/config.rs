@@ -25,18 +25,53 @@ pub struct ConfigError {
 
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        // A value can be megabytes long: the message and the quoted line
+        // are cut to a window around the column.
+        let message = crate::ui::clip(&self.message, MESSAGE_WIDTH);
         match self.position {
             Some((line, column)) => {
-                write!(f, "{}:{line}:{column}: {}", self.path.display(), self.message)?;
+                write!(f, "{}:{line}:{column}: {message}", self.path.display())?;
                 if let Some(text) = &self.line_text {
-                    write!(f, "\n  {line:>4} | {text}\n       | {:>column$}", "^")?;
+                    let (shown, caret) = window(text, column);
+                    write!(f, "\n  {line:>4} | {shown}\n       | {:>caret$}", "^")?;
                 }
                 Ok(())
             }
-            None => write!(f, "{}: {}", self.path.display(), self.message),
+            None => write!(f, "{}: {message}", self.path.display()),
         }
     }
 }
+
+/// At most this many characters of an error message are shown.
+const MESSAGE_WIDTH: usize = 400;
+/// At most this many characters of the quoted line are shown, around the
+/// error's column.
+const LINE_WIDTH: usize = 120;
+
+/// The part of `text` shown around 1-based `column`, and the caret's
+/// column in it.
+fn window(text: &str, column: usize) -> (String, usize) {
+    let n = text.chars().count();
+    if n <= LINE_WIDTH {
+        return (text.to_string(), column);
+    }
+    let start = column
+        .saturating_sub(LINE_WIDTH / 2)
+        .min(n.saturating_sub(LINE_WIDTH));
+    let mut shown: String = text.chars().skip(start).take(LINE_WIDTH).collect();
+    let mut caret = column - start;
+    if start > 0 {
+        shown.insert(0, '…');
+        caret += 1;
+    }
+    if start + LINE_WIDTH < n {
+        shown.push('…');
+    }
+    (shown, caret)
+}
+
+/// The largest configuration file read (a config is a few kilobytes).
+pub const MAX_CONFIG_BYTES: u64 = 16 << 20;
 
 /// Parses `text` (read from `path`) into `C`.
 pub fn parse<C: DeserializeOwned>(path: &Path, text: &str) -> Result<C, ConfigError> {
@@ -51,6 +86,31 @@ pub fn parse<C: DeserializeOwned>(path: &Path, text: &str) -> Result<C, ConfigEr
     })
 }
 
+/// Reads the configuration file: a regular file (a device or a FIFO would
+/// be read for ever) of at most [`MAX_CONFIG_BYTES`].
+fn read(path: &Path) -> Result<String, ConfigError> {
+    let refuse = |message: String| ConfigError {
+        path: path.to_path_buf(),
+        position: None,
+        message,
+        line_text: None,
+    };
+    match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() => {
+            return Err(refuse("not a regular file; give the path of a TOML file".into()));
+        }
+        Ok(m) if m.len() > MAX_CONFIG_BYTES => {
+            return Err(refuse(format!(
+                "{} bytes; a configuration is at most {MAX_CONFIG_BYTES} bytes",
+                m.len()
+            )));
+        }
+        Ok(_) => {}
+        Err(e) => return Err(refuse(format!("cannot read the configuration: {e}"))),
+    }
+    std::fs::read_to_string(path).map_err(|e| refuse(format!("cannot read the configuration: {e}")))
+}
+
 /// Reads and parses the configuration file at `path`.
 pub fn load<C: DeserializeOwned>(path: &Path) -> Result<C, ConfigError> {
     load_with(path, |_: &mut C, _| Ok(()))
@@ -63,12 +123,7 @@ pub fn load_with<C: DeserializeOwned>(
     path: &Path,
     finish: impl FnOnce(&mut C, &Source<'_>) -> Result<(), ConfigError>,
 ) -> Result<C, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-        path: path.to_path_buf(),
-        position: None,
-        message: format!("cannot read the configuration: {e}"),
-        line_text: None,
-    })?;
+    let text = read(path)?;
     let mut cfg = parse(path, &text)?;
     finish(&mut cfg, &Source { path, text: &text })?;
     Ok(cfg)
@@ -91,8 +146,7 @@ pub fn load_with_sets<C: DeserializeOwned>(
         message,
         line_text: None,
     };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| file_error(format!("cannot read the configuration: {e}")))?;
+    let text = read(path)?;
     // The file as it is must parse (its errors point at its own lines).
     parse::<toml::Table>(path, &text)?;
     let (text, lines) = apply_sets(&text, sets).map_err(file_error)?;

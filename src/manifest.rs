@@ -112,9 +112,12 @@ pub fn current_hash(path: &Path, known: Option<&FileEntry>) -> Option<(String, S
     hash_file(path).ok()
 }
 
+/// The folder of a data folder's records, `<data>/_manifest`.
+pub const FOLDER: &str = "_manifest";
+
 /// Where the records of a data folder live.
 pub fn record_dir(data: &Path, stage: &str, partition: &str) -> PathBuf {
-    let mut p = data.join("_manifest").join(stage);
+    let mut p = data.join(FOLDER).join(stage);
     if !partition.is_empty() {
         p = p.join(partition);
     }

@@ -1038,6 +1038,120 @@ fn a_symlink_out_of_the_data_folder_is_refused_and_nothing_written_through_it() 
     }
 }
 
+#[test]
+fn a_stray_file_in_a_partition_folder_is_stale_and_a_rerun_removes_it() {
+    let s = Study::new("stray");
+    s.run();
+    let before = s.snapshot();
+    let part = s.file("values", "group=a");
+    let stray = part.with_file_name("part-1.parquet");
+    fs::copy(&part, &stray).unwrap();
+    // A temporary file of a write in progress is not a stray.
+    fs::write(part.with_file_name(".part-0.parquet.tmp.99999"), b"x").unwrap();
+    assert_eq!(
+        s.stale(),
+        vec![
+            "gen group=a unexpected file values/group=a/part-1.parquet (not written by this partition's run; a rerun or gc removes it)",
+            "square group=a upstream gen group=a is stale",
+            "sum  upstream square group=a is stale",
+        ]
+    );
+    // The rerun writes the same values, so nothing downstream reruns.
+    assert_eq!(s.run(), vec!["gen group=a"]);
+    assert!(!stray.exists());
+    assert_eq!(s.snapshot(), before);
+    assert!(s.stale().is_empty(), "{:?}", s.stale());
+}
+
+#[test]
+fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
+    let s = Study::new("gc");
+    s.run();
+    // Drop group b; leave a stray file, a record of a stage this pipeline
+    // does not have with its output, a temporary file and a file of the
+    // user's outside the tables' folders.
+    s.write_config(&CONFIG.replace(r#"groups = ["a", "b"]"#, r#"groups = ["a"]"#));
+    s.run();
+    let mut kept = s.snapshot();
+    kept.retain(|k, _| !k.contains("group=b"));
+    let stray = s.file("squares", "group=a").with_file_name("part-1.parquet");
+    fs::write(&stray, b"stray").unwrap();
+    let old = s.data().join("_manifest/old/record.json");
+    fs::create_dir_all(old.parent().unwrap()).unwrap();
+    let record = fs::read_to_string(manifest::record_path(&s.data(), "sum", ""))
+        .unwrap()
+        .replace("totals/part-0.parquet", "old_table/part-0.parquet");
+    fs::write(&old, record).unwrap();
+    fs::create_dir_all(s.data().join("old_table")).unwrap();
+    fs::write(s.data().join("old_table/part-0.parquet"), b"old").unwrap();
+    let temporary = s.data().join("values/group=a/.part-0.parquet.tmp.99999");
+    fs::write(&temporary, b"x").unwrap();
+    let mine = s.data().join("notes.txt");
+    fs::write(&mine, b"mine").unwrap();
+    let expected: Vec<String> = [
+        "_manifest/gen/group=b/lock",
+        "_manifest/gen/group=b/record.json",
+        "_manifest/old/record.json",
+        "_manifest/square/group=b/lock",
+        "_manifest/square/group=b/record.json",
+        "old_table/part-0.parquet",
+        "squares/group=a/part-1.parquet",
+        "squares/group=b/part-0.parquet",
+        "values/group=b/part-0.parquet",
+    ]
+    .iter()
+    .map(|p| format!("data/{p}"))
+    .collect();
+    // The lines naming a path (in child mode the test harness's own text
+    // may start the first line).
+    let listed = |out: &std::process::Output, verb: &str| -> Vec<String> {
+        let mut v: Vec<String> = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| {
+                l.find(&format!("{verb}  "))
+                    .map(|i| l[i + verb.len()..].trim().to_string())
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let dry = s
+        .child(&["gc", "--dry-run"], &[])
+        .stdout(Stdio::piped())
+        .output()
+        .unwrap();
+    assert_eq!(
+        dry.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&dry.stderr)
+    );
+    assert_eq!(listed(&dry, "would remove"), expected);
+    assert!(stray.exists() && s.data().join("values/group=b").exists());
+    let out = s.child(&["gc"], &[]).stdout(Stdio::piped()).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert_eq!(listed(&out, "remove"), expected);
+    assert!(err.contains("removed 9 files"), "{err}");
+    for gone in [
+        "values/group=b",
+        "squares/group=b",
+        "_manifest/gen/group=b",
+        "_manifest/old",
+        "old_table",
+    ] {
+        assert!(!s.data().join(gone).exists(), "{gone} left behind");
+    }
+    assert!(temporary.exists() && mine.exists());
+    fs::remove_file(&temporary).unwrap();
+    let after = s.snapshot();
+    assert_eq!(after.keys().collect::<Vec<_>>(), kept.keys().collect::<Vec<_>>());
+    assert!(after == kept, "a kept table changed");
+    assert!(s.stale().is_empty(), "{:?}", s.stale());
+    let again = s.child(&["gc"], &[]).output().unwrap();
+    assert!(String::from_utf8_lossy(&again.stderr).contains("nothing to remove"));
+}
+
 /// A stage that spreads each partition over the pool (as fit does) and
 /// counts how many of its partitions are in flight at once.
 struct Wide;
@@ -1173,12 +1287,23 @@ fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
         build(vec![gen_(), Named("gen", vec![], vec![&SQUARES])]).as_deref(),
         Some("stage name `gen` is taken")
     );
-    for command in ["run", "status", "dag"] {
+    for command in ["run", "status", "dag", "gc"] {
         assert_eq!(
             build(vec![Named(command, vec![], vec![&VALUES])]),
             Some(format!("stage name `{command}` is taken"))
         );
     }
+    // A stage's folder is another stage's table's folder (its own table's
+    // is fine), or the manifest's.
+    assert_eq!(
+        build(vec![gen_(), Named("values", vec![], vec![&SQUARES])]).as_deref(),
+        Some("stage `values` has the name of table `values`, which `gen` writes")
+    );
+    assert_eq!(build(vec![Named("values", vec![], vec![&VALUES])]), None);
+    assert_eq!(
+        build(vec![Named("_manifest", vec![], vec![&VALUES])]).as_deref(),
+        Some("`_manifest` is the name of the manifest's folder: no stage or table may take it")
+    );
     // `predict` is the study's command, not the frame's: the frame accepts
     // the name, and the command line refuses it only when the study adds
     // that command.

@@ -9,8 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::Arc;
 
+mod common;
+
 use blindspots::study::tables;
 use blindspots::table::{self, TableSpec};
+use common::write_arrow;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -541,26 +544,6 @@ fn check_predict(data: &Path) {
     );
 }
 
-/// A Parquet file of these columns, written with Arrow directly (any type,
-/// and names the project's own tables never repeat).
-fn write_arrow(path: &Path, columns: &[(&str, arrow_array::ArrayRef)]) {
-    use arrow_schema::{Field, Schema};
-    let fields: Vec<Field> = columns
-        .iter()
-        .map(|(n, a)| Field::new(*n, a.data_type().clone(), false))
-        .collect();
-    let batch = arrow_array::RecordBatch::try_new(
-        Arc::new(Schema::new(fields)),
-        columns.iter().map(|(_, a)| a.clone()).collect(),
-    )
-    .unwrap();
-    let mut buf = Vec::new();
-    let mut w = parquet::arrow::ArrowWriter::try_new(&mut buf, batch.schema(), None).unwrap();
-    w.write(&batch).unwrap();
-    w.close().unwrap();
-    fs::write(path, buf).unwrap();
-}
-
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     fs::write(&p, text).unwrap();
@@ -683,7 +666,7 @@ fn bad_configuration_is_rejected_with_its_position() {
         (
             "max_episodes = 1000000",
             "max_episodes = 0",
-            "train.catcher.q_learning.max_episodes = 0: expected at least 1",
+            "train.catcher.q_learning.max_episodes = 0: expected an integer in [1, 100000000]",
         ),
         (
             "budgets = [250, 1000]",
@@ -699,6 +682,23 @@ fn bad_configuration_is_rejected_with_its_position() {
             "policy = \"q_learning\"\neval_episodes = 200\n\n[train.catcher.q",
             "policy = \"q_learning\"\nimport = { source = \"a.csv\", target = \"b.csv\" }\neval_episodes = 200\n\n[train.catcher.q",
             "train.catcher.import: policy = \"q_learning\" does not read it",
+        ),
+        // Found by tests/fuzz.rs: a panic (max_steps), an abort on a 16 GiB
+        // trace (max_iter), a buffer of curve_window rewards.
+        (
+            "budgets = [250, 1000]\nmax_steps = 100",
+            "budgets = [250, 1000]\nmax_steps = 2147483648",
+            "collect.max_steps = 2147483648: at most 1000000",
+        ),
+        (
+            "max_iter = 100",
+            "max_iter = 2147483648",
+            "aggregate.max_iter = 2147483648: at most 100000",
+        ),
+        (
+            "curve_window = 100",
+            "curve_window = 9223372036854775807",
+            "train.catcher.q_learning.curve_window = 9223372036854775807: expected an integer in [1, 1000000]",
         ),
     ] {
         let text = small.replacen(from, to, 1);

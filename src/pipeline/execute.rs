@@ -104,6 +104,15 @@ pub(super) fn write_outputs(
     Ok(entries)
 }
 
+/// Removes the files in the partition's folders that are not among its
+/// outputs `written` (see [`super::fresh::unexpected`]), and returns them.
+pub(super) fn remove_unexpected(to: &Destination<'_>, written: &[FileEntry]) -> Vec<PathBuf> {
+    let paths: Vec<PathBuf> = written.iter().map(|e| to.data.join(&e.path)).collect();
+    let expected = paths.iter().map(PathBuf::as_path).collect();
+    let stray = super::fresh::unexpected(&super::fresh::folders(&to.tables, &to.files_dir), &expected);
+    stray.into_iter().filter(|p| fs::remove_file(p).is_ok()).collect()
+}
+
 /// Checks that `folder` (or, while it does not exist yet, its nearest
 /// existing ancestor) resolves to a place inside the data folder: a
 /// symlink that leads out of it is refused before anything is created

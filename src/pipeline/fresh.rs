@@ -7,7 +7,7 @@
 //! trusted without reading the file while the file's stat is unchanged
 //! (see `crate::manifest`).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -40,6 +40,10 @@ pub enum StaleReason {
     OutputUnrecorded(String),
     /// An output whose content differs from what the run wrote.
     OutputAltered(String),
+    /// A file in one of the partition's folders that its run did not write
+    /// (Polars globs would read it as part of the table); a rerun or `gc`
+    /// removes it.
+    UnexpectedFile(String),
     /// A partition this one reads from is itself stale.
     UpstreamStale {
         stage: String,
@@ -83,6 +87,12 @@ impl fmt::Display for StaleReason {
             StaleReason::OutputMissing(name) => write!(f, "output {name} missing"),
             StaleReason::OutputUnrecorded(name) => write!(f, "output {name} not recorded"),
             StaleReason::OutputAltered(name) => write!(f, "output {name} altered since it was written"),
+            StaleReason::UnexpectedFile(name) => {
+                write!(
+                    f,
+                    "unexpected file {name} (not written by this partition's run; a rerun or gc removes it)"
+                )
+            }
             StaleReason::UpstreamStale { stage, partition } => {
                 write!(f, "upstream {stage} {partition} is stale")
             }
@@ -111,6 +121,8 @@ pub(super) struct Expected<'a> {
     /// Inputs and declared output tables: (name in the record, path).
     pub inputs: &'a [(String, PathBuf)],
     pub tables: &'a [(String, PathBuf)],
+    /// The folder of the partition's non-table files.
+    pub files_dir: &'a Path,
     /// The data folder (recorded non-table outputs are relative to it).
     pub data: &'a Path,
 }
@@ -164,6 +176,20 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
             File::Same { restat: r } => restat |= r,
         }
     }
+    let expected: BTreeSet<&Path> = now
+        .tables
+        .iter()
+        .chain(&files)
+        .map(|(_, p)| p.as_path())
+        .collect();
+    for p in unexpected(&folders(now.tables, now.files_dir), &expected) {
+        let name = p
+            .strip_prefix(now.data)
+            .unwrap_or(&p)
+            .to_string_lossy()
+            .into_owned();
+        reasons.push(StaleReason::UnexpectedFile(name));
+    }
     if reasons.is_empty() {
         Check::Fresh(record, restat)
     } else {
@@ -192,4 +218,40 @@ fn compare(p: &Path, known: Option<&FileEntry>) -> File {
         (Some((h, _)), Some(k)) if h != k.hash => File::Changed,
         (Some((_, st)), Some(k)) => File::Same { restat: st != k.stat },
     }
+}
+
+/// The folders a partition writes to: those of its tables and of its files.
+pub(super) fn folders(tables: &[(String, PathBuf)], files_dir: &Path) -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = tables
+        .iter()
+        .filter_map(|(_, p)| p.parent().map(Path::to_path_buf))
+        .collect();
+    out.push(files_dir.to_path_buf());
+    out.sort();
+    out.dedup();
+    out
+}
+
+/// The files in `folders` that are not in `expected`, sorted: anything but
+/// a folder (a partition's folder may hold other partitions' folders) or a
+/// temporary file of a write in progress.
+pub(super) fn unexpected(folders: &[PathBuf], expected: &BTreeSet<&Path>) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for dir in folders {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
+            let p = e.path();
+            if !is_dir
+                && !crate::table::is_temporary(&e.file_name().to_string_lossy())
+                && !expected.contains(p.as_path())
+            {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
 }

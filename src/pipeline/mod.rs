@@ -14,7 +14,8 @@
 //! - [`execute`]: running the stage under `catch_unwind`, writing its
 //!   outputs atomically, then committing the record;
 //! - [`session`]: the plan (which stages and partitions, in data-flow
-//!   order), `status`, and the parallel run.
+//!   order), `status`, and the parallel run;
+//! - [`gc`]: the files the current configuration would not write.
 //!
 //! It knows nothing about the study itself (its stage names, its program
 //! name beyond what [`Pipeline::new`] is given, its command line); the
@@ -28,12 +29,14 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use serde::de::DeserializeOwned;
 
+use crate::manifest;
 use crate::seed::SeedPath;
 use crate::table::{self, Frame, TableSpec};
 use crate::ui::Ui;
 
 mod execute;
 pub mod fresh;
+mod gc;
 mod lock;
 mod session;
 mod summary;
@@ -44,6 +47,7 @@ pub use fresh::StaleReason;
 /// of the domains here are kilobytes; the cap keeps a wrong path from
 /// filling memory).
 pub const MAX_INPUT_FILE: u64 = 1 << 30;
+pub use gc::Garbage;
 pub use session::{LOCK_TIMEOUT, Session, Status};
 pub use summary::status_lines;
 
@@ -389,7 +393,7 @@ pub fn table_path(data: &Path, table: &TableSpec, partition: &Partition) -> Path
 }
 
 /// The commands of the frame itself; no stage may take their names.
-pub const COMMANDS: [&str; 3] = ["run", "status", "dag"];
+pub const COMMANDS: [&str; 4] = ["run", "status", "dag", "gc"];
 
 /// The stages of a study in data-flow order, checked for consistency.
 pub struct Pipeline<C> {
@@ -424,6 +428,26 @@ impl<C: PipelineConfig> Pipeline<C> {
                 }
             }
             names.push(s.name());
+        }
+        // A stage's files and a table share `<data>/<name>/`: a folder must
+        // belong to one stage, so that its partitions' folders hold only
+        // their own outputs; `_manifest` holds the records.
+        for s in &stages {
+            if let Some(p) = producers.get(s.name())
+                && *p != s.name()
+            {
+                bail!(
+                    "stage `{}` has the name of table `{}`, which `{p}` writes",
+                    s.name(),
+                    s.name()
+                );
+            }
+        }
+        if producers.contains_key(manifest::FOLDER) || names.contains(&manifest::FOLDER) {
+            bail!(
+                "`{}` is the name of the manifest's folder: no stage or table may take it",
+                manifest::FOLDER
+            );
         }
         Ok(Pipeline { program, stages })
     }

@@ -109,11 +109,13 @@ impl<C: PipelineConfig> Session<'_, C> {
         let settings = self.settings(stage, part);
         let inputs = self.input_paths(inputs);
         let tables = self.output_paths(stage, part);
+        let files_dir = files_dir(&self.data, stage.name(), part);
         let now = Expected {
             version: stage.version(),
             settings: &settings,
             inputs: &inputs,
             tables: &tables,
+            files_dir: &files_dir,
             data: &self.data,
         };
         fresh::check(manifest::load(&self.data, stage.name(), &part.path()), &now)
@@ -459,6 +461,12 @@ impl<C: PipelineConfig> Session<'_, C> {
             data: &self.data,
         };
         let output_entries = execute::write_outputs(outputs, &to, previous.as_ref(), &label)?;
+        for p in execute::remove_unexpected(&to, &output_entries) {
+            self.ui.warn(&format!(
+                "{label}: removed {}, which its run did not write",
+                self.relative(&p)
+            ));
+        }
         let record = Record {
             format: manifest::FORMAT,
             stage: stage.name().to_string(),

@@ -63,11 +63,18 @@ impl Default for QParams {
     }
 }
 
+/// The most steps an episode may be cut at (Catcher's episodes end within
+/// ten steps; FlappyBird's at the first crash, which a good policy delays).
+pub const MAX_STEPS: u64 = 1_000_000;
+/// The most episodes (or episodes between checks) one setting may ask for.
+pub const MAX_EPISODES: u64 = 100_000_000;
+
 impl QParams {
     /// What is wrong with these settings, if anything: `(field, value,
     /// what is allowed)`. A discount and an epsilon are in [0, 1], a
     /// learning rate in (0, 1] (0 would learn nothing), and the episode,
-    /// step and check counts are at least 1.
+    /// step and check counts are at least 1 and at most [`MAX_STEPS`] or
+    /// [`MAX_EPISODES`].
     pub fn problem(&self) -> Option<(&'static str, String, &'static str)> {
         let unit = |v: f64| (0.0..=1.0).contains(&v);
         let rate = |v: f64| v > 0.0 && v <= 1.0;
@@ -96,16 +103,45 @@ impl QParams {
         if let Some((name, v, _, allowed)) = reals.into_iter().find(|r| !r.2) {
             return Some((name, v.to_string(), allowed));
         }
+        // The upper bounds keep a typo (a few extra zeros) from running for
+        // days or allocating without bound: the curve window is a buffer of
+        // that many rewards.
         let counts = [
-            ("max_steps", self.max_steps as u64),
-            ("check_every", self.check_every),
-            ("max_episodes", self.max_episodes),
-            ("curve_window", self.curve_window as u64),
+            (
+                "max_steps",
+                self.max_steps as u64,
+                MAX_STEPS,
+                "an integer in [1, 1000000]",
+            ),
+            (
+                "check_every",
+                self.check_every,
+                MAX_EPISODES,
+                "an integer in [1, 100000000]",
+            ),
+            (
+                "max_episodes",
+                self.max_episodes,
+                MAX_EPISODES,
+                "an integer in [1, 100000000]",
+            ),
+            (
+                "curve_window",
+                self.curve_window as u64,
+                MAX_STEPS,
+                "an integer in [1, 1000000]",
+            ),
+            (
+                "eval_episodes",
+                self.eval_episodes,
+                MAX_EPISODES,
+                "an integer in [0, 100000000]",
+            ),
         ];
         counts
             .into_iter()
-            .find(|c| c.1 == 0)
-            .map(|(name, v)| (name, v.to_string(), "at least 1"))
+            .find(|c| (c.1 == 0 && c.0 != "eval_episodes") || c.1 > c.2)
+            .map(|(name, v, _, allowed)| (name, v.to_string(), allowed))
     }
 
     /// The settings this crate recommends per benchmark domain: the defaults,

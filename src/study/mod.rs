@@ -357,19 +357,31 @@ impl PipelineConfig for StudyConfig {
         for (key, v) in [
             ("train.catcher.eval_episodes", self.train.catcher.eval_episodes.0),
             ("train.flappy.eval_episodes", self.train.flappy.eval_episodes.0),
-            (
-                "train.catcher.q_learning.max_episodes",
-                self.train.catcher.q_learning.max_episodes,
-            ),
-            (
-                "train.flappy.q_learning.max_episodes",
-                self.train.flappy.q_learning.max_episodes,
-            ),
             ("visits.episodes", self.visits.episodes.0),
             ("evaluate.oil_episodes", self.evaluate.oil_episodes.0),
         ] {
             if v > MAX_EPISODES {
                 return Err(src.error_at(key, format!("{key} = {v}: at most {MAX_EPISODES}")));
+            }
+        }
+        // Steps per episode, and EM iterations, cost time; DS also keeps a
+        // trace of one entry per iteration.
+        for (key, v, max) in [
+            ("visits.max_steps", self.visits.max_steps.0, crate::rl::MAX_STEPS),
+            (
+                "collect.max_steps",
+                self.collect.max_steps.0,
+                crate::rl::MAX_STEPS,
+            ),
+            (
+                "evaluate.max_steps",
+                self.evaluate.max_steps.0,
+                crate::rl::MAX_STEPS,
+            ),
+            ("aggregate.max_iter", self.aggregate.max_iter.0, MAX_ITER),
+        ] {
+            if v > max {
+                return Err(src.error_at(key, format!("{key} = {v}: at most {max}")));
             }
         }
         let r = &self.report;
@@ -465,7 +477,9 @@ pub const MAX_RUNS: u64 = 100_000;
 pub const MAX_BUDGETS: u64 = 10_000;
 pub const MAX_BUDGET: u64 = 10_000_000;
 /// The most episodes one setting may ask for (training, visits, evaluation).
-pub const MAX_EPISODES: u64 = 100_000_000;
+pub const MAX_EPISODES: u64 = crate::rl::MAX_EPISODES;
+/// The most EM iterations of Dawid-Skene (it converges within a hundred).
+pub const MAX_ITER: u64 = 100_000;
 
 /// One (budget, run) cell of a partition: the unit each table's rows are
 /// grouped by and each cell's seed is derived from. Ordered by budget,

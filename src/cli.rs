@@ -54,6 +54,10 @@ struct Global {
     /// (its lock names the holder's pid) before giving up with an error
     #[arg(long, global = true, value_name = "SECONDS", default_value_t = crate::pipeline::LOCK_TIMEOUT.as_secs())]
     lock_timeout: u64,
+    /// Refuse a run whose memory estimate exceeds this (e.g. 4G, 512M, 2.5GiB; `off` checks
+    /// nothing); by default 80% of the machine's memory
+    #[arg(long, global = true, value_name = "SIZE", default_value = "auto", value_parser = parse_memory)]
+    max_memory: MaxMemory,
     /// Print only warnings and errors
     #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
@@ -125,6 +129,70 @@ impl From<DagArg> for DagFormat {
             DagArg::Mermaid => DagFormat::Mermaid,
             DagArg::Dot => DagFormat::Dot,
         }
+    }
+}
+
+/// `--max-memory`: a size, the default share of the machine's memory, or
+/// no check.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum MaxMemory {
+    Auto,
+    Off,
+    Bytes(u64),
+}
+
+impl MaxMemory {
+    /// The limit in bytes; `Auto` is 80% of MemTotal (no check where
+    /// /proc/meminfo cannot be read).
+    fn bytes(self) -> Option<u64> {
+        match self {
+            MaxMemory::Off => None,
+            MaxMemory::Bytes(b) => Some(b),
+            MaxMemory::Auto => {
+                let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+                let kib: u64 = info
+                    .lines()
+                    .find_map(|l| l.strip_prefix("MemTotal:"))?
+                    .trim()
+                    .trim_end_matches("kB")
+                    .trim()
+                    .parse()
+                    .ok()?;
+                Some(kib * 1024 / 10 * 8)
+            }
+        }
+    }
+}
+
+/// `4G`, `512M`, `2.5GiB`, `1e9` (bytes; K, M, G and T are powers of 1024),
+/// `auto` or `off`.
+fn parse_memory(s: &str) -> Result<MaxMemory, String> {
+    let t = s.trim();
+    match t.to_ascii_lowercase().as_str() {
+        "auto" => return Ok(MaxMemory::Auto),
+        "off" | "none" => return Ok(MaxMemory::Off),
+        _ => {}
+    }
+    let lower = t.to_ascii_lowercase();
+    let body = lower.trim_end_matches("ib").trim_end_matches('b');
+    let (num, unit) = match body.char_indices().last() {
+        Some((i, c)) if "kmgt".contains(c) => (&body[..i], c),
+        _ => (body, ' '),
+    };
+    let power = match unit {
+        'k' => 1,
+        'm' => 2,
+        'g' => 3,
+        't' => 4,
+        _ => 0,
+    };
+    match num.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(MaxMemory::Bytes(
+            (v * 1024f64.powi(power)).min(u64::MAX as f64) as u64,
+        )),
+        _ => Err(format!(
+            "expected a size such as 4G, 512M or 2.5GiB (or auto, off), got `{s}`"
+        )),
     }
 }
 
@@ -410,6 +478,7 @@ fn dispatch<C: PipelineConfig>(
                 filters: args.partitions.filters,
                 force: args.partitions.force,
                 single: args.partitions.single,
+                max_memory: global.max_memory.bytes(),
             };
             (selection, args.partitions.dry_run)
         }
@@ -421,6 +490,7 @@ fn dispatch<C: PipelineConfig>(
                 filters: args.filters,
                 force: args.force,
                 single: args.single,
+                max_memory: global.max_memory.bytes(),
             };
             (selection, args.dry_run)
         }
@@ -449,12 +519,22 @@ fn dispatch<C: PipelineConfig>(
                 println!("             … and {} more (-v lists them)", would.len() - shown);
             }
         }
+        let peak = session.peak_memory(&selection)?;
         println!(
             "{}",
-            if total == 0 {
-                "nothing to run: all selected partitions are fresh".to_string()
-            } else {
-                format!("{total} partitions would run")
+            match peak {
+                None => "nothing to run: all selected partitions are fresh".to_string(),
+                Some(p) => format!(
+                    "{total} partitions would run; peak memory about {} (stage {}, {} partition(s) at once){}",
+                    crate::pipeline::human_bytes(p.bytes),
+                    p.stage,
+                    p.at_once,
+                    match selection.max_memory {
+                        Some(max) if p.bytes > max =>
+                            format!(", more than --max-memory {}", crate::pipeline::human_bytes(max)),
+                        _ => String::new(),
+                    }
+                ),
             }
         );
         return Ok(Exit::Success);

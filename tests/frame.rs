@@ -129,6 +129,10 @@ impl Stage<TestConfig> for Gen {
             .map(|g| Partition::new(&[("group", g)]))
             .collect()
     }
+    /// A thousand bytes per value, as a stage's estimate.
+    fn memory(&self, cfg: &TestConfig, _: &Partition) -> u64 {
+        cfg.generate.n * 1000
+    }
     fn settings(&self, cfg: &TestConfig, part: &Partition) -> serde_json::Value {
         let g = part.get("group");
         serde_json::json!({"n": cfg.generate.n, "cap": cfg.generate.cap, "offset": cfg.generate.offset.get(g).copied().unwrap_or(0.0)})
@@ -1150,6 +1154,73 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
     assert!(s.stale().is_empty(), "{:?}", s.stale());
     let again = s.child(&["gc"], &[]).output().unwrap();
     assert!(String::from_utf8_lossy(&again.stderr).contains("nothing to remove"));
+}
+
+#[test]
+fn a_run_over_max_memory_is_refused_before_anything_runs() {
+    // gen's estimate is 2 MB a partition (n = 2000), over the base of
+    // 16 MiB: 20.8 MB with both partitions at once, 18.8 MB one at a time.
+    let s = Study::new("memory");
+    let limit = ["--max-memory", "19MiB"];
+    let out = s
+        .child(&[&limit[..], &["run"]].concat(), &[("RAYON_NUM_THREADS", "2")])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("this run needs about 20 MiB at its peak, more than --max-memory 19 MiB: stage gen runs 2 partition(s) at once, the largest needing about 1.9 MiB"),
+        "{err}"
+    );
+    assert!(!s.data().join("values").exists(), "a refused run writes nothing");
+    // The dry run says the same.
+    let dry = s
+        .child(
+            &[&limit[..], &["run", "-n"]].concat(),
+            &[("RAYON_NUM_THREADS", "2")],
+        )
+        .stdout(Stdio::piped())
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&dry.stdout).contains("5 partitions would run; peak memory about 20 MiB (stage gen, 2 partition(s) at once), more than --max-memory 19 MiB"),
+        "{}",
+        String::from_utf8_lossy(&dry.stdout)
+    );
+    // One partition at a time fits; so does any run with the check off.
+    let one = s
+        .child(&[&limit[..], &["run"]].concat(), &[("RAYON_NUM_THREADS", "1")])
+        .output()
+        .unwrap();
+    assert_eq!(
+        one.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&one.stderr)
+    );
+    s.write_config(&CONFIG.replace("n = 2000", "n = 2001"));
+    let off = s
+        .child(&["--max-memory", "off", "run"], &[("RAYON_NUM_THREADS", "2")])
+        .output()
+        .unwrap();
+    assert_eq!(
+        off.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&off.stderr)
+    );
+    // Nothing to run needs nothing.
+    let fresh = s.child(&["--max-memory", "1K", "run"], &[]).output().unwrap();
+    assert_eq!(
+        fresh.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&fresh.stderr)
+    );
+    // A size that is none.
+    let bad = s.child(&["--max-memory", "lots", "run"], &[]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected a size such as 4G, 512M or 2.5GiB"));
 }
 
 /// A stage that spreads each partition over the pool (as fit does) and

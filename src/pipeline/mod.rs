@@ -259,6 +259,13 @@ pub trait Stage<C>: Send + Sync {
     fn parallel_inside(&self) -> bool {
         false
     }
+    /// About how many bytes one partition holds at its peak while it runs,
+    /// beyond [`BASE_MEMORY`]; 0 (the default) when that is small. The
+    /// runner adds up the partitions in flight at once and refuses a run
+    /// whose peak exceeds `--max-memory` before anything runs.
+    fn memory(&self, _cfg: &C, _part: &Partition) -> u64 {
+        0
+    }
     /// The file of the partition's folder a user opens first (a report),
     /// if any: its path is printed after the partition ran.
     fn headline(&self) -> Option<&'static str> {
@@ -568,6 +575,43 @@ pub struct Selection {
     /// [`UpstreamStale`]) when a partition they read from is stale, rather
     /// than running it first.
     pub single: bool,
+    /// Refuse to start (with the estimate) when the run's peak memory, by
+    /// the stages' own estimates ([`Stage::memory`]), would exceed this
+    /// many bytes; `None` checks nothing.
+    pub max_memory: Option<u64>,
+}
+
+/// The largest memory estimate of a run: the stage whose partitions in
+/// flight at once (one per thread) need the most, with the process's base.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Peak {
+    pub bytes: u64,
+    pub stage: String,
+    /// How many partitions run at once, and the largest one's estimate.
+    pub at_once: usize,
+    pub largest: u64,
+}
+
+/// What the process itself holds whatever runs: code, the configuration,
+/// the thread pool (measured at 9–12 MB on the study's small stages).
+pub const BASE_MEMORY: u64 = 16 << 20;
+
+/// A byte count for people: "1.4 GiB", "310 MiB", "12 KiB".
+pub fn human_bytes(b: u64) -> String {
+    const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
+    let mut v = b as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u + 1 < UNITS.len() {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{b} B")
+    } else if v < 10.0 {
+        format!("{v:.1} {}", UNITS[u])
+    } else {
+        format!("{v:.0} {}", UNITS[u])
+    }
 }
 
 /// A `--single` run refused: the stale partitions the selection reads from

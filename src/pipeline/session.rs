@@ -16,8 +16,8 @@ use crate::ui::Ui;
 use super::execute::{self, Destination};
 use super::fresh::{self, Check, Expected, StaleReason};
 use super::{
-    Ctx, Input, Partition, Pipeline, PipelineConfig, Selection, Stage, Summary, UpstreamStale, files_dir,
-    inputs_of, lock, table_path,
+    BASE_MEMORY, Ctx, Input, Partition, Peak, Pipeline, PipelineConfig, Selection, Stage, Summary,
+    UpstreamStale, files_dir, human_bytes, inputs_of, lock, table_path,
 };
 
 /// The freshness of one partition and, when stale, why.
@@ -184,10 +184,53 @@ impl<C: PipelineConfig> Session<'_, C> {
         })
     }
 
-    /// Runs the selected stale partitions in data-flow order.
+    /// Runs the selected stale partitions in data-flow order, after
+    /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
+        if let Some(max) = sel.max_memory
+            && let Some(peak) = self.peak_memory(sel)?
+            && peak.bytes > max
+        {
+            bail!(
+                "this run needs about {} at its peak, more than --max-memory {}: stage {} runs {} partition(s) at once, the largest needing about {}. Run fewer partitions at once (RAYON_NUM_THREADS=1), select fewer (-p key=value), shrink the study (split.runs, collect.budgets), or raise --max-memory",
+                human_bytes(peak.bytes),
+                human_bytes(max),
+                peak.stage,
+                peak.at_once,
+                human_bytes(peak.largest)
+            );
+        }
         let plan = self.plan(sel)?;
         self.execute(sel, plan)
+    }
+
+    /// The memory estimate of what [`Session::run`] would run: per stage,
+    /// the largest partitions that can be in flight at once (one per
+    /// thread), and the stage where that is most. `None` when nothing
+    /// would run.
+    pub fn peak_memory(&self, sel: &Selection) -> anyhow::Result<Option<Peak>> {
+        let threads = rayon::current_num_threads().max(1);
+        let mut peak: Option<Peak> = None;
+        for (name, would, _) in self.dry_run(sel)? {
+            if would.is_empty() {
+                continue;
+            }
+            let stage = &self.pipeline.stages[self.pipeline.index(&name).expect("planned stages exist")];
+            let mut each: Vec<u64> = would.iter().map(|p| stage.memory(self.cfg, p)).collect();
+            each.sort_unstable_by(|a, b| b.cmp(a));
+            let at_once = threads.min(each.len());
+            let bytes =
+                BASE_MEMORY.saturating_add(each[..at_once].iter().fold(0u64, |a, &b| a.saturating_add(b)));
+            if peak.as_ref().is_none_or(|p| bytes > p.bytes) {
+                peak = Some(Peak {
+                    bytes,
+                    stage: name,
+                    at_once,
+                    largest: each[0],
+                });
+            }
+        }
+        Ok(peak)
     }
 
     /// What [`Session::run`] would run, per stage in data-flow order: the

@@ -33,6 +33,9 @@ impl Stage<StudyConfig> for Aggregate {
     fn parallel_inside(&self) -> bool {
         true
     }
+    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::memory::AGGREGATE.of(cfg)
+    }
     fn version(&self) -> u32 {
         1
     }

@@ -27,6 +27,9 @@ impl Stage<StudyConfig> for Collect {
     fn parallel_inside(&self) -> bool {
         true
     }
+    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::memory::COLLECT.of(cfg)
+    }
     fn version(&self) -> u32 {
         1
     }

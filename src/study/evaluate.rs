@@ -36,6 +36,9 @@ impl Stage<StudyConfig> for Evaluate {
     fn parallel_inside(&self) -> bool {
         true
     }
+    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::memory::EVALUATE.of(cfg)
+    }
     fn version(&self) -> u32 {
         1
     }

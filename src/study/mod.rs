@@ -6,6 +6,7 @@ pub mod aggregate;
 pub mod collect;
 pub mod domains;
 pub mod evaluate;
+pub mod memory;
 pub mod model;
 pub mod oracle;
 pub mod predict;

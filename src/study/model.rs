@@ -109,6 +109,9 @@ impl Stage<StudyConfig> for Oversample {
     fn parallel_inside(&self) -> bool {
         true
     }
+    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::memory::OVERSAMPLE.of(cfg)
+    }
     fn version(&self) -> u32 {
         1
     }
@@ -296,6 +299,9 @@ impl Stage<StudyConfig> for Fit {
     fn parallel_inside(&self) -> bool {
         true
     }
+    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::memory::FIT.of(cfg)
+    }
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
         // 3: the project's forest (scikit-learn semantics), `P >= 0.5` in CV.
@@ -441,6 +447,9 @@ impl Stage<StudyConfig> for Calibrate {
     }
     fn parallel_inside(&self) -> bool {
         true
+    }
+    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::memory::CALIBRATE.of(cfg)
     }
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.

@@ -1,0 +1,65 @@
+//! The study's memory estimates, one per stage that holds a whole
+//! partition's observations (collect and every stage after it).
+//!
+//! A partition of those stages holds every (budget, run) cell of one
+//! domain × oracle × type (× method): `runs × Σ budgets` observation rows,
+//! and its peak memory grows linearly in them. The bytes per row are the
+//! peak resident memory measured with one thread on `studies/quick.toml`
+//! at `split.runs = 20` (205,000 rows a partition), less the process's
+//! base, taking the larger of the two domains and adding about 15%:
+//!
+//! | stage | measured B/row (Catcher, FlappyBird) | used |
+//! |---|---|---|
+//! | collect | 110, 130 | 150 |
+//! | aggregate | 135, 136 | 160 |
+//! | oversample | 190, 234 | 270 |
+//! | fit | 340, 381 | 440 |
+//! | calibrate | 260, 320 | 370 |
+//! | evaluate | 190, 228 | 260 |
+//!
+//! The stages before collect (train, visits, oracle, split) hold Q tables
+//! and visit counts of a few megabytes, within the runner's base.
+
+use super::StudyConfig;
+
+/// Peak bytes per observation row of one partition.
+pub struct PerRow(u64);
+
+pub const COLLECT: PerRow = PerRow(150);
+pub const AGGREGATE: PerRow = PerRow(160);
+pub const OVERSAMPLE: PerRow = PerRow(270);
+pub const FIT: PerRow = PerRow(440);
+pub const CALIBRATE: PerRow = PerRow(370);
+pub const EVALUATE: PerRow = PerRow(260);
+
+impl PerRow {
+    /// The estimate for one partition of the study `cfg`.
+    pub fn of(&self, cfg: &StudyConfig) -> u64 {
+        self.0.saturating_mul(observation_rows(cfg))
+    }
+}
+
+/// The observation rows of one partition: every budget's labels, per run.
+pub fn observation_rows(cfg: &StudyConfig) -> u64 {
+    let labels: u64 = cfg
+        .collect
+        .budgets
+        .values()
+        .iter()
+        .fold(0u64, |a, &b| a.saturating_add(b));
+    labels.saturating_mul(cfg.split.runs.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_full_protocol_is_estimated_from_its_rows() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/pipeline.toml")).unwrap();
+        let cfg: StudyConfig = crate::config::parse(std::path::Path::new("pipeline.toml"), &text).unwrap();
+        // 50 runs × (250 + 500 + … + 7500) labels.
+        assert_eq!(observation_rows(&cfg), 50 * 250 * (30 * 31 / 2));
+        assert_eq!(OVERSAMPLE.of(&cfg), 270 * 5_812_500);
+    }
+}

@@ -1223,6 +1223,24 @@ fn a_run_over_max_memory_is_refused_before_anything_runs() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("expected a size such as 4G, 512M or 2.5GiB"));
 }
 
+#[test]
+fn a_misspelt_partition_key_or_value_is_named_with_the_valid_ones_and_the_nearest() {
+    let s = Study::new("typo");
+    let says = |args: &[&str]| {
+        let out = s.child(args, &[]).output().unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        String::from_utf8_lossy(&out.stderr).trim().to_string()
+    };
+    assert_eq!(
+        says(&["run", "-p", "grop=a"]),
+        "error: --partition grop=a: no selected stage has the key `grop` (keys: group); did you mean `group`?"
+    );
+    assert_eq!(
+        says(&["square", "-p", "group=c"]),
+        "error: --partition group=c: no partition matches (`group` takes: a, b)"
+    );
+}
+
 /// A stage that spreads each partition over the pool (as fit does) and
 /// counts how many of its partitions are in flight at once.
 struct Wide;

@@ -408,17 +408,23 @@ impl<C: PipelineConfig> Session<'_, C> {
                 .filter(|&i| self.pipeline.stages[i].partition_keys().contains(&key.as_str()))
                 .collect();
             if having.is_empty() {
-                let keys: Vec<&str> = stages
+                let mut keys: Vec<&str> = Vec::new();
+                for k in stages
                     .iter()
                     .flat_map(|&i| self.pipeline.stages[i].partition_keys().iter().copied())
-                    .collect();
+                {
+                    if !keys.contains(&k) {
+                        keys.push(k);
+                    }
+                }
                 bail!(
-                    "--partition {key}={value}: no selected stage has the key `{key}` (keys: {})",
+                    "--partition {key}={value}: no selected stage has the key `{key}` (keys: {}){}",
                     if keys.is_empty() {
                         "none".into()
                     } else {
                         keys.join(", ")
-                    }
+                    },
+                    did_you_mean(key, &keys),
                 );
             }
             let matched = plan
@@ -432,9 +438,11 @@ impl<C: PipelineConfig> Session<'_, C> {
                     .collect();
                 values.sort();
                 values.dedup();
+                let names: Vec<&str> = values.iter().map(String::as_str).collect();
                 bail!(
-                    "--partition {key}={value}: no partition matches; `{key}` takes: {}",
-                    values.join(", ")
+                    "--partition {key}={value}: no partition matches (`{key}` takes: {}){}",
+                    values.join(", "),
+                    did_you_mean(value, &names),
                 );
             }
         }
@@ -581,5 +589,57 @@ impl<C: PipelineConfig> Session<'_, C> {
         }
         // Best effort: a failed refresh only costs a rehash next time.
         let _ = manifest::store(&self.data, &record);
+    }
+}
+
+/// "; did you mean `x`?" for the candidate nearest to `word` by edit
+/// distance, when it is near (at most a third of its letters differ, or
+/// two, and not all of them); otherwise nothing.
+fn did_you_mean(word: &str, candidates: &[&str]) -> String {
+    let n = word.chars().count();
+    let near = candidates
+        .iter()
+        .map(|c| (edit_distance(&word.to_lowercase(), &c.to_lowercase()), *c))
+        .min();
+    match near {
+        Some((d, c)) if d <= (n / 3).max(2) && d < n => format!("; did you mean `{c}`?"),
+        _ => String::new(),
+    }
+}
+
+/// Levenshtein distance over characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diagonal = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let above = row[j + 1];
+            row[j + 1] = (diagonal + usize::from(ca != cb)).min(row[j] + 1).min(above + 1);
+            diagonal = above;
+        }
+    }
+    row[b.len()]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn near_misses_are_suggested_and_far_ones_not() {
+        assert_eq!(edit_distance("domian", "domain"), 2);
+        assert_eq!(edit_distance("", "abc"), 3);
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        let keys = ["domain", "oracle", "type", "method"];
+        assert_eq!(did_you_mean("domian", &keys), "; did you mean `domain`?");
+        assert_eq!(did_you_mean("Type", &keys), "; did you mean `type`?");
+        assert_eq!(did_you_mean("budget", &keys), "");
+        assert_eq!(did_you_mean("c", &["a", "b"]), "");
+        assert_eq!(
+            did_you_mean("RAM", &["R-A", "R-AM", "C"]),
+            "; did you mean `R-AM`?"
+        );
     }
 }

@@ -1,4 +1,4 @@
-//! The command line: global options, `run`, `status`, `dag`, `gc`, and one
+//! The command line: global options, `run`, `status`, `dag`, `tables`, `gc`, and one
 //! subcommand per stage, generated from the pipeline's stage list.
 //!
 //! This module (with `main.rs`) is the only one that knows clap. It turns
@@ -12,6 +12,25 @@ use clap::{ArgMatches, Args, Command, FromArgMatches};
 
 use crate::pipeline::{DagFormat, Pipeline, PipelineConfig, Selection, Session};
 use crate::ui::{Ui, Verbosity};
+
+/// `print!`/`println!` to stdout that end the process quietly (exit 0)
+/// when stdout is closed, as when piped into `head`, instead of panicking.
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if write!(std::io::stdout(), $($t)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout(), $($t)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
 
 /// How a command ended; its discriminant is the process's exit code.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -98,6 +117,13 @@ struct RunArgs {
 #[derive(Args, Debug)]
 struct StatusArgs {
     /// Print a JSON array of {stage, partition, fresh, reasons}
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Debug)]
+struct TablesArgs {
+    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, glob}
     #[arg(long)]
     json: bool,
 }
@@ -262,6 +288,9 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
         .subcommand(DagArgs::augment_args(
             Command::new("dag").about("Print the stage graph (Mermaid or Graphviz DOT)"),
         ))
+        .subcommand(TablesArgs::augment_args(Command::new("tables").about(
+            "List every table: the stage that writes it, its partitions (written of all), rows, size, and the glob to read it (-v: what it holds)",
+        )))
         .subcommand(GcArgs::augment_args(
             Command::new("gc")
                 .about("Remove what the config would not write: stray files in table folders, partitions it no longer has")
@@ -364,6 +393,50 @@ pub fn main_with<C: PipelineConfig>(
     }
 }
 
+/// `tables` for people: one aligned line per table (with -v, its
+/// description under it).
+fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, verbose: bool) {
+    let name_w = rows.iter().map(|r| r.table.len()).max().unwrap_or(5).max(5);
+    let stage_w = rows.iter().map(|r| r.stage.len()).max().unwrap_or(5).max(5);
+    outln!(
+        "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  read with",
+        "table",
+        "stage",
+        "partitions",
+        "rows",
+        "size"
+    );
+    for r in rows {
+        let mut size = crate::pipeline::human_bytes(r.bytes);
+        if r.unreadable > 0 {
+            size = format!("{size} ({} unreadable)", r.unreadable);
+        }
+        outln!(
+            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}",
+            r.table,
+            r.stage,
+            format!("{}/{}", r.written, r.partitions),
+            r.rows,
+            size,
+            data.join(&r.glob).display()
+        );
+        if verbose {
+            outln!("{:name_w$}  {}", "", r.doc);
+        }
+    }
+    let total: u64 = rows.iter().map(|r| r.bytes).sum();
+    outln!(
+        "{} tables, {} on disk{}",
+        rows.len(),
+        crate::pipeline::human_bytes(total),
+        if verbose {
+            ""
+        } else {
+            " (`tables -v` says what each holds)"
+        }
+    );
+}
+
 /// `gc`: lists (at most 10 paths without -v) and, unless `dry_run`,
 /// removes what the config would not write.
 fn gc<C: PipelineConfig>(
@@ -381,10 +454,10 @@ fn gc<C: PipelineConfig>(
     let verb = if dry_run { "would remove" } else { "remove" };
     let shown = if verbose { n } else { n.min(10) };
     for f in &garbage.files[..shown] {
-        println!("{verb}  {}", f.display());
+        outln!("{verb}  {}", f.display());
     }
     if shown < n {
-        println!(
+        outln!(
             "{:width$}  … and {} more (-v lists them)",
             "",
             n - shown,
@@ -393,7 +466,7 @@ fn gc<C: PipelineConfig>(
     }
     let mb = garbage.bytes as f64 / 1e6;
     if dry_run {
-        println!("{n} files ({mb:.1} MB) would be removed; run `gc` without --dry-run to remove them");
+        outln!("{n} files ({mb:.1} MB) would be removed; run `gc` without --dry-run to remove them");
     } else {
         let folders = garbage.remove(&session.data)?;
         ui.info(&format!(
@@ -412,7 +485,7 @@ fn dispatch<C: PipelineConfig>(
     let (name, sub) = m.subcommand().expect("subcommand_required");
     if name == "dag" {
         let args = DagArgs::from_arg_matches(sub)?;
-        print!("{}", pipeline.dag(args.format.into()));
+        out!("{}", pipeline.dag(args.format.into()));
         return Ok(Exit::Success);
     }
     let ui = Ui::new(if global.quiet {
@@ -437,6 +510,19 @@ fn dispatch<C: PipelineConfig>(
         lock_timeout: std::time::Duration::from_secs(global.lock_timeout),
     };
     let (selection, dry_run) = match name {
+        "tables" => {
+            let args = TablesArgs::from_arg_matches(sub)?;
+            let rows = session.tables();
+            if args.json {
+                outln!(
+                    "{}",
+                    serde_json::to_string_pretty(&rows).context("tables as JSON")?
+                );
+            } else {
+                print_tables(&rows, &global.data, global.verbose);
+            }
+            return Ok(Exit::Success);
+        }
         "gc" => {
             let args = GcArgs::from_arg_matches(sub)?;
             return gc(&session, &ui, args.dry_run, global.verbose);
@@ -445,23 +531,23 @@ fn dispatch<C: PipelineConfig>(
             let args = StatusArgs::from_arg_matches(sub)?;
             let rows = session.status();
             if args.json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string_pretty(&rows).context("status as JSON")?
                 );
             } else if global.verbose {
                 for r in &rows {
                     if r.fresh {
-                        println!("fresh  {:<10} {}", r.stage, r.partition);
+                        outln!("fresh  {:<10} {}", r.stage, r.partition);
                     } else {
-                        println!("stale  {:<10} {}  ({})", r.stage, r.partition, r.why());
+                        outln!("stale  {:<10} {}  ({})", r.stage, r.partition, r.why());
                     }
                 }
                 let stale = rows.iter().filter(|r| !r.fresh).count();
                 eprintln!("{} partitions, {stale} stale", rows.len());
             } else if !global.quiet {
                 for line in crate::pipeline::status_lines(&rows) {
-                    println!("{line}");
+                    outln!("{line}");
                 }
             }
             let all_fresh = rows.iter().all(|r| r.fresh);
@@ -499,14 +585,14 @@ fn dispatch<C: PipelineConfig>(
         let plan = session.dry_run(&selection)?;
         let total: usize = plan.iter().map(|(_, would, _)| would.len()).sum();
         for (stage, would, of) in plan.iter().filter(|(_, would, _)| !would.is_empty()) {
-            println!("would run  {stage:<10} {} of {of} partitions", would.len());
+            outln!("would run  {stage:<10} {} of {of} partitions", would.len());
             let shown = if global.verbose {
                 would.len()
             } else {
                 would.len().min(3)
             };
             for p in &would[..shown] {
-                println!(
+                outln!(
                     "             {}",
                     if p.path().is_empty() {
                         "(all)".into()
@@ -516,11 +602,11 @@ fn dispatch<C: PipelineConfig>(
                 );
             }
             if shown < would.len() {
-                println!("             … and {} more (-v lists them)", would.len() - shown);
+                outln!("             … and {} more (-v lists them)", would.len() - shown);
             }
         }
         let peak = session.peak_memory(&selection)?;
-        println!(
+        outln!(
             "{}",
             match peak {
                 None => "nothing to run: all selected partitions are fresh".to_string(),

@@ -540,6 +540,19 @@ pub fn read_columns(
     decode_columns(path, &bytes, spec, columns)
 }
 
+/// The number of rows of a Parquet file, from its footer alone.
+pub fn row_count(path: &Path) -> Result<u64, TableError> {
+    let file = fs::File::open(path).map_err(|source| TableError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| TableError::Corrupt {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    Ok(builder.metadata().file_metadata().num_rows().max(0) as u64)
+}
+
 /// Decodes Parquet bytes (named `path` in errors) against `spec`.
 pub fn decode(path: &Path, bytes: &[u8], spec: &'static TableSpec) -> Result<Frame, TableError> {
     decode_columns(path, bytes, spec, None)

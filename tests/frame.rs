@@ -1241,6 +1241,53 @@ fn a_misspelt_partition_key_or_value_is_named_with_the_valid_ones_and_the_neares
     );
 }
 
+#[test]
+fn tables_lists_each_table_with_its_partitions_rows_and_size() {
+    let s = Study::new("tables");
+    let json = |s: &Study| -> serde_json::Value {
+        let out = s
+            .child(&["tables", "--json"], &[])
+            .stdout(Stdio::piped())
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(0));
+        // In child mode the test harness's own lines come first.
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        serde_json::from_str(&text[text.find('[').unwrap()..text.rfind(']').unwrap() + 1]).unwrap()
+    };
+    let before = json(&s);
+    assert_eq!(before[0]["table"], "values");
+    assert_eq!(before[0]["written"], 0);
+    assert_eq!(before[0]["partitions"], 2);
+    s.run();
+    let after = json(&s);
+    let names: Vec<&str> = after
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["table"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["values", "squares", "totals"]);
+    // n = 2000 values per group, two groups; one total per group.
+    for (t, rows) in [(0, 4000), (1, 4000), (2, 2)] {
+        assert_eq!(after[t]["written"], after[t]["partitions"]);
+        assert_eq!(after[t]["rows"], rows, "{}", after[t]);
+        assert_eq!(after[t]["unreadable"], 0);
+    }
+    let bytes: u64 = ["group=a", "group=b"]
+        .iter()
+        .map(|p| fs::metadata(s.file("values", p)).unwrap().len())
+        .sum();
+    assert_eq!(after[0]["bytes"], bytes);
+    assert_eq!(after[0]["glob"], "values/**/*.parquet");
+    assert_eq!(after[2]["glob"], "totals/part-0.parquet");
+    // A damaged file is counted as such, not as rows.
+    fs::write(s.file("values", "group=a"), b"not parquet").unwrap();
+    let damaged = json(&s);
+    assert_eq!(damaged[0]["rows"], 2000);
+    assert_eq!(damaged[0]["unreadable"], 1);
+}
+
 /// A stage that spreads each partition over the pool (as fit does) and
 /// counts how many of its partitions are in flight at once.
 struct Wide;
@@ -1376,7 +1423,7 @@ fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
         build(vec![gen_(), Named("gen", vec![], vec![&SQUARES])]).as_deref(),
         Some("stage name `gen` is taken")
     );
-    for command in ["run", "status", "dag", "gc"] {
+    for command in blindspots::pipeline::COMMANDS {
         assert_eq!(
             build(vec![Named(command, vec![], vec![&VALUES])]),
             Some(format!("stage name `{command}` is taken"))

@@ -869,3 +869,20 @@ fn data_readme_documents_every_table() {
         "data/README.md is out of date: regenerate it with `BLINDSPOTS_UPDATE_DOCS=1 cargo test --test study data_readme`"
     );
 }
+
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    // As `blindspots dag | head -1` once the reader is gone: exit 0, no
+    // panic message.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_blindspots"))
+        .args(["--config"])
+        .arg(fixture("small.toml"))
+        .arg("dag")
+        .stdout(writer)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(stderr(&out).is_empty(), "{}", stderr(&out));
+}

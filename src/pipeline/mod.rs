@@ -15,7 +15,8 @@
 //!   outputs atomically, then committing the record;
 //! - [`session`]: the plan (which stages and partitions, in data-flow
 //!   order), `status`, and the parallel run;
-//! - [`gc`]: the files the current configuration would not write.
+//! - [`gc`]: the files the current configuration would not write;
+//! - [`tables`]: every table and how much of it is on disk.
 //!
 //! It knows nothing about the study itself (its stage names, its program
 //! name beyond what [`Pipeline::new`] is given, its command line); the
@@ -40,6 +41,7 @@ mod gc;
 mod lock;
 mod session;
 mod summary;
+mod tables;
 
 pub use fresh::StaleReason;
 
@@ -50,6 +52,7 @@ pub const MAX_INPUT_FILE: u64 = 1 << 30;
 pub use gc::Garbage;
 pub use session::{LOCK_TIMEOUT, Session, Status};
 pub use summary::status_lines;
+pub use tables::TableInfo;
 
 /// What the frame needs from any configuration type.
 pub trait PipelineConfig: DeserializeOwned + Send + Sync {
@@ -400,7 +403,7 @@ pub fn table_path(data: &Path, table: &TableSpec, partition: &Partition) -> Path
 }
 
 /// The commands of the frame itself; no stage may take their names.
-pub const COMMANDS: [&str; 4] = ["run", "status", "dag", "gc"];
+pub const COMMANDS: [&str; 5] = ["run", "status", "dag", "gc", "tables"];
 
 /// The stages of a study in data-flow order, checked for consistency.
 pub struct Pipeline<C> {

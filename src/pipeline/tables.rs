@@ -1,0 +1,71 @@
+//! `tables`: every table of the pipeline, where it is, and how much of it
+//! is on disk (partitions written, rows, bytes).
+
+use std::path::PathBuf;
+
+use crate::table;
+
+use super::{PipelineConfig, Session, table_path};
+
+/// One table as it is on disk now.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TableInfo {
+    pub table: String,
+    /// The stage that writes it.
+    pub stage: String,
+    pub doc: String,
+    /// Its partition keys (the stage's), in folder order.
+    pub keys: Vec<String>,
+    /// Partitions the config has, and how many of them have a file.
+    pub partitions: usize,
+    pub written: usize,
+    /// Rows and bytes over the written files; files that cannot be read as
+    /// Parquet count in `unreadable` instead.
+    pub rows: u64,
+    pub bytes: u64,
+    pub unreadable: usize,
+    /// A glob of its files, relative to the data folder.
+    pub glob: String,
+}
+
+impl<C: PipelineConfig> Session<'_, C> {
+    /// Every table, in data-flow order of the stages that write them.
+    pub fn tables(&self) -> Vec<TableInfo> {
+        let mut out = Vec::new();
+        for stage in self.pipeline.stages() {
+            let parts = stage.partitions(self.cfg);
+            for t in stage.writes() {
+                let files: Vec<PathBuf> = parts
+                    .iter()
+                    .map(|p| table_path(&self.data, t, p))
+                    .filter(|f| f.is_file())
+                    .collect();
+                let mut info = TableInfo {
+                    table: t.name.to_string(),
+                    stage: stage.name().to_string(),
+                    doc: t.doc.to_string(),
+                    keys: stage.partition_keys().iter().map(|k| k.to_string()).collect(),
+                    partitions: parts.len(),
+                    written: files.len(),
+                    rows: 0,
+                    bytes: 0,
+                    unreadable: 0,
+                    glob: if stage.partition_keys().is_empty() {
+                        format!("{}/part-0.parquet", t.name)
+                    } else {
+                        format!("{}/**/*.parquet", t.name)
+                    },
+                };
+                for f in &files {
+                    info.bytes += f.metadata().map_or(0, |m| m.len());
+                    match table::row_count(f) {
+                        Ok(n) => info.rows += n,
+                        Err(_) => info.unreadable += 1,
+                    }
+                }
+                out.push(info);
+            }
+        }
+        out
+    }
+}

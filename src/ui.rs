@@ -5,6 +5,7 @@
 //! and `dag`. Nothing here affects what the pipeline computes.
 
 use std::io::IsTerminal;
+use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -18,6 +19,9 @@ pub enum Verbosity {
 pub struct Ui {
     pub verbosity: Verbosity,
     bars: bool,
+    /// The run's progress line while it is drawn: messages are printed
+    /// above it rather than through it.
+    line: Mutex<Option<ProgressBar>>,
 }
 
 impl Ui {
@@ -25,6 +29,7 @@ impl Ui {
         Ui {
             verbosity,
             bars: verbosity > Verbosity::Quiet && std::io::stderr().is_terminal(),
+            line: Mutex::new(None),
         }
     }
 
@@ -33,41 +38,63 @@ impl Ui {
         Ui {
             verbosity: Verbosity::Quiet,
             bars: false,
+            line: Mutex::new(None),
+        }
+    }
+
+    /// Prints a line to stderr, above the progress line if one is drawn.
+    fn say(&self, text: &str) {
+        let line = self.line.lock().unwrap_or_else(|e| e.into_inner());
+        match line.as_ref() {
+            Some(bar) => bar.suspend(|| eprintln!("{text}")),
+            None => eprintln!("{text}"),
         }
     }
 
     /// A progress message (shown unless `-q`).
     pub fn info(&self, msg: &str) {
         if self.verbosity >= Verbosity::Normal {
-            eprintln!("{msg}");
+            self.say(msg);
         }
     }
 
     /// A detail (shown with `-v`).
     pub fn detail(&self, msg: &str) {
         if self.verbosity >= Verbosity::Verbose {
-            eprintln!("{msg}");
+            self.say(msg);
         }
     }
 
     /// A warning (always shown).
     pub fn warn(&self, msg: &str) {
-        eprintln!("warning: {msg}");
+        self.say(&format!("warning: {msg}"));
     }
 
-    /// A progress bar over `len` units of work; hidden when not on a terminal.
-    pub fn bar(&self, len: u64, msg: &str) -> ProgressBar {
+    /// The one progress line of a run over `work` units: done of total,
+    /// elapsed, and the time left at the rate of the work already done;
+    /// hidden when not on a terminal. Messages print above it until
+    /// [`Ui::end_line`].
+    pub fn run_line(&self, work: u64) -> ProgressBar {
         if !self.bars {
             return ProgressBar::hidden();
         }
-        let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
+        let bar = ProgressBar::with_draw_target(Some(work.max(1)), ProgressDrawTarget::stderr());
         bar.set_style(
-            ProgressStyle::with_template("{msg:>24} [{bar:30}] {pos}/{len} {elapsed} eta {eta}")
-                .expect("static template")
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "run [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta:>4}  {wide_msg}",
+            )
+            .expect("static template")
+            .progress_chars("=> "),
         );
-        bar.set_message(msg.to_string());
+        *self.line.lock().unwrap_or_else(|e| e.into_inner()) = Some(bar.clone());
         bar
+    }
+
+    /// Clears the run's progress line.
+    pub fn end_line(&self) {
+        if let Some(bar) = self.line.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            bar.finish_and_clear();
+        }
     }
 }
 

@@ -262,6 +262,13 @@ pub trait Stage<C>: Send + Sync {
     fn parallel_inside(&self) -> bool {
         false
     }
+    /// About how much work one partition is, in nanoseconds of one thread:
+    /// it apportions the run's progress line among partitions (the ETA
+    /// comes from the rate of the work done). [`DEFAULT_WORK`] unless the
+    /// stage knows better.
+    fn work(&self, _cfg: &C, _part: &Partition) -> u64 {
+        DEFAULT_WORK
+    }
     /// About how many bytes one partition holds at its peak while it runs,
     /// beyond [`BASE_MEMORY`]; 0 (the default) when that is small. The
     /// runner adds up the partitions in flight at once and refuses a run
@@ -314,9 +321,66 @@ pub struct Ctx<'a, C> {
     stage: &'static str,
     data: &'a Path,
     inputs: &'a [Input],
+    progress: &'a Progress,
+}
+
+/// A partition's share of the run's progress line: its work
+/// ([`Stage::work`]), advanced as its cells finish and in full when it
+/// ends.
+pub(crate) struct Progress {
+    line: indicatif::ProgressBar,
+    work: u64,
+    done: std::sync::atomic::AtomicU64,
+}
+
+impl Progress {
+    pub(crate) fn new(line: indicatif::ProgressBar, work: u64) -> Self {
+        Progress {
+            line,
+            work,
+            done: std::sync::atomic::AtomicU64::new(0),
+        }
+    }
+
+    fn advance(&self, by: u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let before = self.done.fetch_add(by, Relaxed);
+        self.line.inc(by.min(self.work.saturating_sub(before)));
+    }
+
+    /// Moves the line by whatever of the partition's work is left.
+    pub(crate) fn finish(&self) {
+        let left = self
+            .work
+            .saturating_sub(self.done.load(std::sync::atomic::Ordering::Relaxed));
+        self.advance(left);
+    }
+}
+
+/// `n` equal steps of a partition's work (its cells), for the progress
+/// line; from [`Ctx::cells`].
+pub struct Cells<'a> {
+    progress: &'a Progress,
+    step: u64,
+}
+
+impl Cells<'_> {
+    /// One cell done.
+    pub fn inc(&self) {
+        self.progress.advance(self.step);
+    }
 }
 
 impl<C: PipelineConfig> Ctx<'_, C> {
+    /// The partition's work split into `n` cells, each moving the run's
+    /// progress line as it finishes.
+    pub fn cells(&self, n: usize) -> Cells<'_> {
+        Cells {
+            progress: self.progress,
+            step: self.progress.work / (n.max(1) as u64),
+        }
+    }
+
     /// Reads one of the partition's declared input tables.
     pub fn read(&self, table: &'static TableSpec, partition: &Partition) -> anyhow::Result<Frame> {
         self.read_columns(table, partition, None)
@@ -595,6 +659,9 @@ pub struct Peak {
     pub largest: u64,
 }
 
+/// The work of a partition whose stage gives none (0.1 s).
+pub const DEFAULT_WORK: u64 = 100_000_000;
+
 /// What the process itself holds whatever runs: code, the configuration,
 /// the thread pool (measured at 9–12 MB on the study's small stages).
 pub const BASE_MEMORY: u64 = 16 << 20;
@@ -645,4 +712,33 @@ impl fmt::Display for UpstreamStale {
 pub struct Summary {
     pub ran: Vec<(String, String)>,
     pub fresh: usize,
+}
+
+#[cfg(test)]
+mod progress_tests {
+    use super::*;
+
+    #[test]
+    fn a_partition_moves_the_run_line_by_exactly_its_work() {
+        let line =
+            indicatif::ProgressBar::with_draw_target(Some(1000), indicatif::ProgressDrawTarget::hidden());
+        let p = Progress::new(line.clone(), 100);
+        let cells = Cells {
+            progress: &p,
+            step: p.work / 3,
+        };
+        for _ in 0..3 {
+            cells.inc();
+        }
+        assert_eq!(line.position(), 99);
+        p.finish();
+        assert_eq!(line.position(), 100);
+        // A stage that reports more cells than it said never overshoots.
+        cells.inc();
+        p.finish();
+        assert_eq!(line.position(), 100);
+        // A partition that did not run (fresh) counts nothing.
+        Progress::new(line.clone(), 0).finish();
+        assert_eq!(line.position(), 100);
+    }
 }

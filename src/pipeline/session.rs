@@ -2,7 +2,7 @@
 //! (which stages and partitions, in data-flow order), `status`, and the run
 //! of each stale partition (lock, freshness, execute, commit).
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -16,7 +16,7 @@ use crate::ui::Ui;
 use super::execute::{self, Destination};
 use super::fresh::{self, Check, Expected, StaleReason};
 use super::{
-    BASE_MEMORY, Ctx, Input, Partition, Peak, Pipeline, PipelineConfig, Selection, Stage, Summary,
+    BASE_MEMORY, Ctx, Input, Partition, Peak, Pipeline, PipelineConfig, Progress, Selection, Stage, Summary,
     UpstreamStale, files_dir, human_bytes, inputs_of, lock, table_path,
 };
 
@@ -187,8 +187,9 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// Runs the selected stale partitions in data-flow order, after
     /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
+        let would = self.dry_run(sel)?;
         if let Some(max) = sel.max_memory
-            && let Some(peak) = self.peak_memory(sel)?
+            && let Some(peak) = self.peak_of(&would)
             && peak.bytes > max
         {
             bail!(
@@ -201,7 +202,23 @@ impl<C: PipelineConfig> Session<'_, C> {
             );
         }
         let plan = self.plan(sel)?;
-        self.execute(sel, plan)
+        // The run's progress line: each partition that would run counts
+        // with its work.
+        let work: BTreeMap<(String, String), u64> = would
+            .iter()
+            .flat_map(|(name, parts, _)| {
+                let stage = &self.pipeline.stages[self.pipeline.index(name).expect("planned stages exist")];
+                parts
+                    .iter()
+                    .map(move |p| ((name.clone(), p.path()), stage.work(self.cfg, p)))
+            })
+            .collect();
+        let line = self
+            .ui
+            .run_line(work.values().fold(0u64, |a, &b| a.saturating_add(b)));
+        let result = self.execute(sel, plan, &work, &line);
+        self.ui.end_line();
+        result
     }
 
     /// The memory estimate of what [`Session::run`] would run: per stage,
@@ -209,13 +226,18 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// thread), and the stage where that is most. `None` when nothing
     /// would run.
     pub fn peak_memory(&self, sel: &Selection) -> anyhow::Result<Option<Peak>> {
+        Ok(self.peak_of(&self.dry_run(sel)?))
+    }
+
+    /// [`Session::peak_memory`] of a dry run's plan.
+    fn peak_of(&self, plan: &[(String, Vec<Partition>, usize)]) -> Option<Peak> {
         let threads = rayon::current_num_threads().max(1);
         let mut peak: Option<Peak> = None;
-        for (name, would, _) in self.dry_run(sel)? {
+        for (name, would, _) in plan {
             if would.is_empty() {
                 continue;
             }
-            let stage = &self.pipeline.stages[self.pipeline.index(&name).expect("planned stages exist")];
+            let stage = &self.pipeline.stages[self.pipeline.index(name).expect("planned stages exist")];
             let mut each: Vec<u64> = would.iter().map(|p| stage.memory(self.cfg, p)).collect();
             each.sort_unstable_by(|a, b| b.cmp(a));
             let at_once = threads.min(each.len());
@@ -224,13 +246,13 @@ impl<C: PipelineConfig> Session<'_, C> {
             if peak.as_ref().is_none_or(|p| bytes > p.bytes) {
                 peak = Some(Peak {
                     bytes,
-                    stage: name,
+                    stage: name.clone(),
                     at_once,
                     largest: each[0],
                 });
             }
         }
-        Ok(peak)
+        peak
     }
 
     /// What [`Session::run`] would run, per stage in data-flow order: the
@@ -312,8 +334,16 @@ impl<C: PipelineConfig> Session<'_, C> {
         Ok(plan)
     }
 
-    fn execute(&self, sel: &Selection, plan: Vec<(usize, Vec<Partition>, bool)>) -> anyhow::Result<Summary> {
+    fn execute(
+        &self,
+        sel: &Selection,
+        plan: Vec<(usize, Vec<Partition>, bool)>,
+        work: &BTreeMap<(String, String), u64>,
+        line: &indicatif::ProgressBar,
+    ) -> anyhow::Result<Summary> {
         let mut summary = Summary::default();
+        let total = work.len();
+        let done = std::sync::atomic::AtomicUsize::new(0);
         for (i, parts, selected) in plan {
             let stage = self.pipeline.stages[i].as_ref();
             let started = Instant::now();
@@ -321,7 +351,17 @@ impl<C: PipelineConfig> Session<'_, C> {
             // run at once; results are taken in partition order, and each
             // partition's tables depend on nothing but its own inputs.
             let force = sel.force && selected;
-            let run = |part: &Partition| self.run_partition(stage, part, force);
+            let run = |part: &Partition| {
+                let key = (stage.name().to_string(), part.path());
+                let progress = Progress::new(line.clone(), work.get(&key).copied().unwrap_or(0));
+                let result = self.run_partition(stage, part, force, &progress);
+                progress.finish();
+                if work.contains_key(&key) {
+                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    line.set_message(format!("{n}/{total} partitions ({} {part})", stage.name()));
+                }
+                result
+            };
             let results: Vec<anyhow::Result<bool>> = if stage.parallel_inside() {
                 // At most one partition per thread in flight (a stage's
                 // serial part, its frames and encoding, still overlaps).
@@ -450,7 +490,13 @@ impl<C: PipelineConfig> Session<'_, C> {
     }
 
     /// Runs one partition if it is stale (or `force`). Returns whether it ran.
-    fn run_partition(&self, stage: &dyn Stage<C>, part: &Partition, force: bool) -> anyhow::Result<bool> {
+    fn run_partition(
+        &self,
+        stage: &dyn Stage<C>,
+        part: &Partition,
+        force: bool,
+        progress: &Progress,
+    ) -> anyhow::Result<bool> {
         let label = format!("{} {part}", stage.name());
         let dir = manifest::record_dir(&self.data, stage.name(), &part.path());
         // Every folder this partition writes to stays inside the data
@@ -504,6 +550,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             stage: stage.name(),
             data: &self.data,
             inputs: &inputs,
+            progress,
         };
         let outputs = execute::run_stage(stage, &ctx, &label, self.pipeline.program())?;
         let to = Destination {

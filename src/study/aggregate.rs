@@ -34,7 +34,10 @@ impl Stage<StudyConfig> for Aggregate {
         true
     }
     fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::memory::AGGREGATE.of(cfg)
+        super::costs::AGGREGATE.memory(cfg)
+    }
+    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::costs::AGGREGATE.work(cfg)
     }
     fn version(&self) -> u32 {
         1

@@ -28,7 +28,10 @@ impl Stage<StudyConfig> for Collect {
         true
     }
     fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::memory::COLLECT.of(cfg)
+        super::costs::COLLECT.memory(cfg)
+    }
+    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::costs::COLLECT.work(cfg)
     }
     fn version(&self) -> u32 {
         1
@@ -97,9 +100,7 @@ fn collect<D: Domain>(
         .flat_map(|&b| (0..splits.len()).map(move |r| (b, r)))
         .collect();
     let seed = ctx.seed();
-    let bar = ctx
-        .ui
-        .bar(cells.len() as u64, &format!("collect {}", ctx.partition));
+    let bar = ctx.cells(cells.len());
     let draws: Vec<Vec<Observation>> = cells
         .par_iter()
         .map(|&(budget, run)| {
@@ -115,11 +116,10 @@ fn collect<D: Domain>(
                 &mut rng,
                 &mut out,
             );
-            bar.inc(1);
+            bar.inc();
             out
         })
         .collect();
-    bar.finish_and_clear();
     Ok(vec![observations_frame(source, &cells, &draws)?])
 }
 

@@ -37,7 +37,10 @@ impl Stage<StudyConfig> for Evaluate {
         true
     }
     fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::memory::EVALUATE.of(cfg)
+        super::costs::EVALUATE.memory(cfg)
+    }
+    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::costs::EVALUATE.work(cfg)
     }
     fn version(&self) -> u32 {
         1

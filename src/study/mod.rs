@@ -4,9 +4,9 @@
 
 pub mod aggregate;
 pub mod collect;
+pub mod costs;
 pub mod domains;
 pub mod evaluate;
-pub mod memory;
 pub mod model;
 pub mod oracle;
 pub mod predict;

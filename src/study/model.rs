@@ -110,7 +110,10 @@ impl Stage<StudyConfig> for Oversample {
         true
     }
     fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::memory::OVERSAMPLE.of(cfg)
+        super::costs::OVERSAMPLE.memory(cfg)
+    }
+    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::costs::OVERSAMPLE.work(cfg)
     }
     fn version(&self) -> u32 {
         1
@@ -300,7 +303,10 @@ impl Stage<StudyConfig> for Fit {
         true
     }
     fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::memory::FIT.of(cfg)
+        super::costs::FIT.memory(cfg)
+    }
+    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::costs::FIT.work(cfg)
     }
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
@@ -364,7 +370,7 @@ fn fit<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<
         learner: ctx.cfg.model.learner,
         max_features: ctx.cfg.model.max_features,
     };
-    let bar = ctx.ui.bar(cells.len() as u64, &format!("fit {}", ctx.partition));
+    let bar = ctx.cells(cells.len());
     let fitted: Vec<(Fitted, Option<model::SearchResult>)> = cells
         .par_iter()
         .zip(&preps)
@@ -379,11 +385,10 @@ fn fit<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<
                 &mut cell_seed(ctx, c.key),
             )
             .with_context(|| format!("budget {} run {}", c.key.budget, c.key.run));
-            bar.inc(1);
+            bar.inc();
             out
         })
         .collect::<anyhow::Result<_>>()?;
-    bar.finish_and_clear();
     // The frames need only each cell's key and row count: the rows (al
     // copies expanded) and their roles go before the largest frames are
     // built.
@@ -449,7 +454,10 @@ impl Stage<StudyConfig> for Calibrate {
         true
     }
     fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::memory::CALIBRATE.of(cfg)
+        super::costs::CALIBRATE.memory(cfg)
+    }
+    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
+        super::costs::CALIBRATE.work(cfg)
     }
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.

@@ -1,5 +1,6 @@
-//! The study's memory estimates, one per stage that holds a whole
-//! partition's observations (collect and every stage after it).
+//! The study's cost estimates (peak memory, and work for the progress
+//! line's ETA), one per stage that holds a whole partition's observations
+//! (collect and every stage after it).
 //!
 //! A partition of those stages holds every (budget, run) cell of one
 //! domain × oracle × type (× method): `runs × Σ budgets` observation rows,
@@ -19,23 +20,57 @@
 //!
 //! The stages before collect (train, visits, oracle, split) hold Q tables
 //! and visit counts of a few megabytes, within the runner's base.
+//!
+//! Work is in estimated nanoseconds of one thread, from the same runs
+//! (Catcher: CPU time over the partitions' rows): collect 490, aggregate
+//! 210, oversample 450, fit 6,800, calibrate 770, evaluate 1,030 per row.
+//! It only apportions the progress line among partitions; the ETA itself
+//! comes from the rate of the work already done.
 
 use super::StudyConfig;
 
-/// Peak bytes per observation row of one partition.
-pub struct PerRow(u64);
+/// A stage's cost per observation row of one partition.
+pub struct PerRow {
+    /// Peak bytes.
+    bytes: u64,
+    /// Nanoseconds of one thread.
+    nanos: u64,
+}
 
-pub const COLLECT: PerRow = PerRow(150);
-pub const AGGREGATE: PerRow = PerRow(160);
-pub const OVERSAMPLE: PerRow = PerRow(270);
-pub const FIT: PerRow = PerRow(440);
-pub const CALIBRATE: PerRow = PerRow(370);
-pub const EVALUATE: PerRow = PerRow(260);
+pub const COLLECT: PerRow = PerRow {
+    bytes: 150,
+    nanos: 490,
+};
+pub const AGGREGATE: PerRow = PerRow {
+    bytes: 160,
+    nanos: 210,
+};
+pub const OVERSAMPLE: PerRow = PerRow {
+    bytes: 270,
+    nanos: 450,
+};
+pub const FIT: PerRow = PerRow {
+    bytes: 440,
+    nanos: 6800,
+};
+pub const CALIBRATE: PerRow = PerRow {
+    bytes: 370,
+    nanos: 770,
+};
+pub const EVALUATE: PerRow = PerRow {
+    bytes: 260,
+    nanos: 1030,
+};
 
 impl PerRow {
-    /// The estimate for one partition of the study `cfg`.
-    pub fn of(&self, cfg: &StudyConfig) -> u64 {
-        self.0.saturating_mul(observation_rows(cfg))
+    /// The peak memory of one partition of the study `cfg`.
+    pub fn memory(&self, cfg: &StudyConfig) -> u64 {
+        self.bytes.saturating_mul(observation_rows(cfg))
+    }
+
+    /// The work of one partition of the study `cfg`.
+    pub fn work(&self, cfg: &StudyConfig) -> u64 {
+        self.nanos.saturating_mul(observation_rows(cfg))
     }
 }
 
@@ -60,6 +95,7 @@ mod tests {
         let cfg: StudyConfig = crate::config::parse(std::path::Path::new("pipeline.toml"), &text).unwrap();
         // 50 runs × (250 + 500 + … + 7500) labels.
         assert_eq!(observation_rows(&cfg), 50 * 250 * (30 * 31 / 2));
-        assert_eq!(OVERSAMPLE.of(&cfg), 270 * 5_812_500);
+        assert_eq!(OVERSAMPLE.memory(&cfg), 270 * 5_812_500);
+        assert_eq!(FIT.work(&cfg), 6800 * 5_812_500);
     }
 }

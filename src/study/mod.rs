@@ -552,9 +552,31 @@ pub fn data_readme() -> String {
         let keys = crate::pipeline::keys_label(stage.partition_keys());
         s.push_str(&t.markdown());
         s.push_str(&format!(
-            "\nWritten by `{}`; partitions: {keys}.\n\n",
-            stage.name()
+            "\nWritten by `{}`; partitions: {keys}.\n\n```python\n{}\n```\n\n",
+            stage.name(),
+            polars_snippet(t, stage.partition_keys())
         ));
     }
     s
+}
+
+/// How to read table `t` with Polars. A table with state components has a
+/// schema per domain (and per world), so its snippet scans one of them.
+fn polars_snippet(t: &crate::table::TableSpec, keys: &[&str]) -> String {
+    let mut path = format!("data/{}", t.name);
+    if t.columns.iter().any(|c| c.name == crate::table::COMPONENTS) {
+        for k in keys.iter().take_while(|k| ["domain", "world"].contains(k)) {
+            path.push_str(if *k == "domain" {
+                "/domain=catcher"
+            } else {
+                "/world=source"
+            });
+        }
+    }
+    if keys.is_empty() {
+        path.push_str("/part-0.parquet");
+    } else {
+        path.push_str("/**/*.parquet");
+    }
+    format!("pl.scan_parquet(\"{path}\", hive_partitioning=True).collect()")
 }

@@ -202,8 +202,18 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                 }
             )
         };
+        let (runs, budgets) = ix.size();
+        let size = if md::smaller_than_paper(runs, budgets).is_some() {
+            format!(
+                " (at {runs} runs and {budgets} budgets; the paper: {} and {})",
+                super::paper::RUNS,
+                super::paper::BUDGETS
+            )
+        } else {
+            String::new()
+        };
         text.push_str(&format!(
-            "### Claim {c}: {title}\n\n{}\n\n**Verdict: {overall}.**\n\n",
+            "### Claim {c}: {title}\n\n{}\n\n**Verdict: {overall}{size}.**\n\n",
             what(c, st)
         ));
         if mine.is_empty() {

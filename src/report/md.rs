@@ -47,12 +47,34 @@ pub(crate) fn est(s: Option<Stat>, decimals: usize) -> String {
     }
 }
 
-/// "n = 50 runs" or "n = 3–50 runs" over the cells that have data.
+/// "n = 50 runs" or "n = 3–50 runs" over the cells that have data, with
+/// "(the paper: 50)" when fewer than the paper's.
 pub(crate) fn runs(ns: impl IntoIterator<Item = usize>) -> String {
     let ns: Vec<usize> = ns.into_iter().collect();
+    let paper = |hi: usize| {
+        if hi < super::paper::RUNS {
+            format!(" (the paper: {})", super::paper::RUNS)
+        } else {
+            String::new()
+        }
+    };
     match (ns.iter().min(), ns.iter().max()) {
-        (Some(lo), Some(hi)) if lo == hi => format!("n = {lo} runs"),
-        (Some(lo), Some(hi)) => format!("n = {lo}–{hi} runs"),
+        (Some(lo), Some(hi)) if lo == hi => format!("n = {lo} runs{}", paper(*hi)),
+        (Some(lo), Some(hi)) => format!("n = {lo}–{hi} runs{}", paper(*hi)),
         _ => "no runs".to_string(),
     }
+}
+
+/// When the study is smaller than the paper's protocol, a sentence saying
+/// so and what it means for the verdicts; otherwise nothing.
+pub(crate) fn smaller_than_paper(runs: usize, budgets: usize) -> Option<String> {
+    use super::paper::{BUDGETS, RUNS};
+    if runs >= RUNS && budgets >= BUDGETS {
+        return None;
+    }
+    Some(format!(
+        "This study is smaller than the paper's protocol: {runs} runs per cell (the paper: {RUNS}) and \
+         {budgets} budgets (the paper: {BUDGETS}). Its standard errors are wider, so a difference must be \
+         larger to count and a claim can fail here that holds at the paper's size."
+    ))
 }

@@ -179,8 +179,10 @@ fn overview(ix: &summary::Index, n_metrics: usize, n_oil: usize, s: &ReportSetti
         Some(b) => format!("budget {b}"),
         None => "the largest budget present in each domain's rows".to_string(),
     };
+    let (runs, budgets) = ix.size();
+    let smaller = md::smaller_than_paper(runs, budgets).map_or(String::new(), |s| format!("{s}\n\n"));
     format!(
-        "Generated from {n_metrics} classifier rows and {n_oil} oracle-in-the-loop rows \
+        "{smaller}Generated from {n_metrics} classifier rows and {n_oil} oracle-in-the-loop rows \
          (domains: {}). Every number is a mean ± standard error over runs (sample standard \
          deviation over √n; values within one run are averaged first, so n counts runs). \
          Tables and claim checks use {budget}. A claim holds when each difference exceeds \

@@ -4,6 +4,11 @@
 //! other cell is `None` and prints as "—". These are the only numbers in the
 //! report not computed from the rows.
 
+/// The paper's protocol: independent runs per cell, and budgets
+/// (250, 500, …, 7500 labels).
+pub(crate) const RUNS: usize = 50;
+pub(crate) const BUDGETS: usize = 30;
+
 /// Paper Table 2: F1 of DS in Catcher, per feedback type, oracle, subset.
 pub(crate) fn table2(domain: &str, feedback: &str, oracle: &str, subset: &str) -> Option<f64> {
     if domain != "catcher" {

@@ -105,6 +105,18 @@ impl<'a> Index<'a> {
         }
     }
 
+    /// The study's size as its classifier rows show it: the most runs of
+    /// any cell and the number of budgets.
+    pub fn size(&self) -> (usize, usize) {
+        let mut runs: BTreeMap<&MKey<'a>, BTreeSet<i32>> = BTreeMap::new();
+        let mut budgets = BTreeSet::new();
+        for (k, rows) in &self.metrics {
+            runs.entry(k).or_default().extend(rows.iter().map(|r| r.run));
+            budgets.insert(k.5);
+        }
+        (runs.values().map(BTreeSet::len).max().unwrap_or(0), budgets.len())
+    }
+
     /// Domains with any row, the paper's two first.
     pub fn domains(&self) -> &[&'a str] {
         &self.domains

@@ -552,3 +552,42 @@ fn output_is_deterministic() {
     let (m, o) = (metric_rows(&doms, GOOD), oil_rows(&doms, GOOD));
     assert_eq!(build(&m, &o, &settings()), build(&m, &o, &settings()));
 }
+
+#[test]
+fn a_study_smaller_than_the_papers_says_so_beside_every_paper_column_and_verdict() {
+    let doms = ["catcher", "flappy"];
+    let r = build(&metric_rows(&doms, GOOD), &oil_rows(&doms, GOOD), &settings());
+    // 4 runs and 3 budgets here.
+    assert!(r.markdown.contains(
+        "This study is smaller than the paper's protocol: 4 runs per cell (the paper: 50) and 3 budgets (the paper: 30)."
+    ));
+    // Every table heading (Tables 2 and 3, each domain) names the paper's runs.
+    let headings: Vec<&str> = r
+        .markdown
+        .lines()
+        .filter(|l| l.starts_with("### ") && l.contains(" at budget "))
+        .collect();
+    assert_eq!(headings.len(), 4, "{headings:?}");
+    assert!(
+        headings.iter().all(|h| h.ends_with("runs (the paper: 50)")),
+        "{headings:?}"
+    );
+    // Every claim verdict gives the size it was checked at.
+    let verdicts: Vec<&str> = r
+        .markdown
+        .lines()
+        .filter(|l| l.starts_with("**Verdict:"))
+        .collect();
+    assert_eq!(verdicts.len(), 4);
+    assert!(
+        verdicts
+            .iter()
+            .all(|v| v.ends_with("(at 4 runs and 3 budgets; the paper: 50 and 30).**")),
+        "{verdicts:?}"
+    );
+    // At the paper's size there is nothing to say.
+    assert_eq!(md::smaller_than_paper(50, 30), None);
+    assert_eq!(md::runs([50, 50]), "n = 50 runs");
+    assert_eq!(md::runs([3, 50]), "n = 3–50 runs");
+    assert_eq!(md::runs([3, 49]), "n = 3–49 runs (the paper: 50)");
+}

@@ -307,14 +307,23 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
         let reads: Vec<&str> = pipeline.read_tables(i).iter().map(|t| t.name).collect();
         let writes: Vec<&str> = stage.writes().iter().map(|t| t.name).collect();
         let keys = crate::pipeline::keys_label(stage.partition_keys());
-        let written = if writes.is_empty() {
-            format!("files under DIR/{}/", stage.name())
+        let mut written = if writes.is_empty() {
+            String::new()
         } else {
             format!(
                 "{} (under DIR/<table>/<partition>/part-0.parquet)",
                 writes.join(", ")
             )
         };
+        if !stage.files_about().is_empty() {
+            if !written.is_empty() {
+                written.push_str("; ");
+            }
+            written.push_str(&format!("under DIR/{}/: {}", stage.name(), stage.files_about()));
+        }
+        if written.is_empty() {
+            written.push('-');
+        }
         let long = format!(
             "{}\n\nPartitions: {keys}\nReads: {}\nWrites: {written}\n\n\
              Runs the stage's stale partitions, after the stale partitions of earlier stages they read \

@@ -244,6 +244,7 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
     );
     check_observation_counts(&one.0);
     check_predict(&one.0);
+    check_report_help(&one.0);
 }
 
 /// Every (budget, run) cell is present; random types give exactly B
@@ -542,6 +543,29 @@ fn check_predict(data: &Path) {
         "{}",
         stderr(&res)
     );
+}
+
+/// `report --help` says what the stage writes: every file of a real
+/// report folder is named, or matches a pattern it names.
+fn check_report_help(data: &Path) {
+    let out = blindspots(&fixture("small.toml"), data, &["report", "--help"], None);
+    let help = String::from_utf8_lossy(&out.stdout).into_owned();
+    let writes = help.lines().find(|l| l.starts_with("Writes: ")).unwrap();
+    let mut names: Vec<String> = fs::read_dir(data.join("report"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 16, "{names:?}");
+    for name in names {
+        let covered = writes.contains(&name)
+            || (name.starts_with("figure4_") || name.starts_with("figure6_"))
+                && (name.ends_with("_data.parquet") && writes.contains("figure*_data.parquet")
+                    || [".png", ".svg"]
+                        .iter()
+                        .any(|x| name.ends_with(x) && writes.contains(x)));
+        assert!(covered, "{name} is not in `report --help`: {writes}");
+    }
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {

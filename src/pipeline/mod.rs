@@ -276,6 +276,11 @@ pub trait Stage<C>: Send + Sync {
     fn memory(&self, _cfg: &C, _part: &Partition) -> u64 {
         0
     }
+    /// What the stage writes besides its tables, for `--help` (e.g.
+    /// "REPORT.md, figures as PNG and SVG"); empty when nothing.
+    fn files_about(&self) -> &'static str {
+        ""
+    }
     /// The file of the partition's folder a user opens first (a report),
     /// if any: its path is printed after the partition ran.
     fn headline(&self) -> Option<&'static str> {

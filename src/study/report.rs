@@ -23,6 +23,10 @@ impl Stage<StudyConfig> for Report {
     fn headline(&self) -> Option<&'static str> {
         Some("REPORT.md")
     }
+    fn files_about(&self) -> &'static str {
+        "REPORT.md; figure4_<domain> and figure6_<domain> as .png and .svg, with the data behind each \
+         (figure*_data.parquet); table2.parquet, table3.parquet and claims.parquet (each claim part's verdict)"
+    }
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
     }

@@ -174,18 +174,7 @@ impl MaxMemory {
         match self {
             MaxMemory::Off => None,
             MaxMemory::Bytes(b) => Some(b),
-            MaxMemory::Auto => {
-                let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-                let kib: u64 = info
-                    .lines()
-                    .find_map(|l| l.strip_prefix("MemTotal:"))?
-                    .trim()
-                    .trim_end_matches("kB")
-                    .trim()
-                    .parse()
-                    .ok()?;
-                Some(kib * 1024 / 10 * 8)
-            }
+            MaxMemory::Auto => crate::ui::total_memory().map(|b| b / 10 * 8),
         }
     }
 }
@@ -636,8 +625,11 @@ fn dispatch<C: PipelineConfig>(
     }
     let started = std::time::Instant::now();
     let summary = session.run(&selection)?;
+    let peak = crate::ui::peak_memory().map_or(String::new(), |b| {
+        format!(", peak memory {}", crate::pipeline::human_bytes(b))
+    });
     ui.info(&format!(
-        "{} partitions ran, {} fresh ({:.2} s)",
+        "{} partitions ran, {} fresh ({:.2} s{peak})",
         summary.ran.len(),
         summary.fresh,
         started.elapsed().as_secs_f64()

@@ -108,3 +108,28 @@ pub fn clip(text: &str, width: usize) -> String {
     out.push('…');
     out
 }
+
+/// The process's peak resident memory so far (VmHWM), where the system
+/// says it.
+pub fn peak_memory() -> Option<u64> {
+    proc_bytes("/proc/self/status", "VmHWM:")
+}
+
+/// The machine's memory (MemTotal), where the system says it.
+pub fn total_memory() -> Option<u64> {
+    proc_bytes("/proc/meminfo", "MemTotal:")
+}
+
+/// A `key  N kB` line of a /proc file, in bytes.
+fn proc_bytes(path: &str, key: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let kib: u64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix(key))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kib * 1024)
+}

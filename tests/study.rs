@@ -99,23 +99,28 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
     // to 81,009 (`awk -F, '{s += $NF} END {print s}'` on
     // reference/authors/catcher/visits/state_counts.csv; our simulated
     // counts never equal it), over all 900 states.
-    let v = read(&dir.0, &tables::VISITS, Some(CATCHER_SOURCE), "domain=catcher");
-    assert_eq!(v.i64("count").iter().sum::<i64>(), 81_009);
-    assert_eq!(v.len(), 900);
-    assert!((v.f64("weight").iter().sum::<f64>() - 1.0).abs() < 1e-9);
-    for world in ["source", "target"] {
-        let s = read(
-            &dir.0,
-            &tables::TRAIN_SUMMARY,
-            None,
-            &format!("domain=catcher/world={world}"),
-        );
-        assert_eq!(s.str("method")[0], "import", "catcher {world}");
+    // FlappyBird's file sums to 585,065 over its 420 lines, likewise.
+    for (domain, comps, sum, states) in [
+        ("catcher", CATCHER_SOURCE, 81_009, 900),
+        ("flappy", FLAPPY_SOURCE, 585_065, 420),
+    ] {
+        let v = read(&dir.0, &tables::VISITS, Some(comps), &format!("domain={domain}"));
+        assert_eq!(v.i64("count").iter().sum::<i64>(), sum, "{domain}");
+        assert_eq!(v.len(), states, "{domain}");
+        assert!((v.f64("weight").iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        for world in ["source", "target"] {
+            let s = read(
+                &dir.0,
+                &tables::TRAIN_SUMMARY,
+                None,
+                &format!("domain={domain}/world={world}"),
+            );
+            assert_eq!(s.str("method")[0], "import", "{domain} {world}");
+        }
     }
     // The imported FlappyBird policies behave as docs/METHOD.md §9 says: pi_real
     // passes the pipe (+10, and some altitude reward).
     let s = read(&dir.0, &tables::TRAIN_SUMMARY, None, "domain=flappy/world=target");
-    assert_eq!(s.str("method")[0], "import");
     assert!(s.f64("eval_reward")[0] > 10.0, "{}", s.f64("eval_reward")[0]);
 }
 
@@ -245,6 +250,21 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
     check_observation_counts(&one.0);
     check_predict(&one.0);
     check_report_help(&one.0);
+    // README: changing `[model] calibration` reruns calibrate, evaluate and
+    // report, and nothing else.
+    let out = blindspots(
+        &fixture("small.toml"),
+        &one.0,
+        &["--set", "model.calibration=nearest", "run"],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let ran: Vec<String> = stderr(&out)
+        .lines()
+        .filter_map(|l| l.strip_prefix("stage  ").and_then(|l| l.split(':').next()).map(str::to_string))
+        .collect();
+    assert_eq!(ran, ["calibrate", "evaluate", "report"], "{}", stderr(&out));
+    assert!(stderr(&out).contains("stage  calibrate: 60 of 60 partitions ran"), "{}", stderr(&out));
 }
 
 /// Every (budget, run) cell is present; random types give exactly B
@@ -317,6 +337,36 @@ fn check_predict(data: &Path) {
     let res = blindspots(&fixture("small.toml"), data, &full, None);
     assert!(res.status.success(), "{}", stderr(&res));
     assert!(!stderr(&res).contains("stale"), "{}", stderr(&res));
+    // The same states in a zstd-compressed file give the same predictions.
+    {
+        use parquet::basic::{Compression, ZstdLevel};
+        let zstd = data.join("states-zstd.parquet");
+        let columns: Vec<(&str, arrow_array::ArrayRef)> = (0..3)
+            .map(|c| {
+                let a: arrow_array::ArrayRef =
+                    Arc::new(arrow_array::Int64Array::from_iter_values(states.iter().map(|s| s[c])));
+                (spec.columns[c].name, a)
+            })
+            .collect();
+        let props = parquet::file::properties::WriterProperties::builder()
+            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).unwrap()))
+            .build();
+        common::write_arrow_with(&zstd, &columns, Some(props));
+        let meta = parquet::file::reader::FileReader::metadata(
+            &parquet::file::reader::SerializedFileReader::new(fs::File::open(&zstd).unwrap()).unwrap(),
+        )
+        .row_group(0)
+        .column(0)
+        .compression();
+        assert!(matches!(meta, Compression::ZSTD(_)), "{meta:?}");
+        let zout = data.parent().unwrap().join("predictions-zstd.parquet");
+        let mut z: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+        z.extend(["--states".into(), zstd.display().to_string(), "--out".into(), zout.display().to_string()]);
+        let zargs: Vec<&str> = z.iter().map(String::as_str).collect();
+        let res = blindspots(&fixture("small.toml"), data, &zargs, None);
+        assert!(res.status.success(), "{}", stderr(&res));
+        assert_eq!(fs::read(&zout).unwrap(), fs::read(&out).unwrap());
+    }
     // --out never replaces the input, a pipeline table, or a device.
     let table = data.join("q/domain=catcher/world=source/part-0.parquet");
     let before = fs::read(&table).unwrap();

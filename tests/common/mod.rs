@@ -8,6 +8,15 @@ use std::sync::Arc;
 /// A Parquet file of these columns, written with Arrow directly (any type,
 /// and names the project's own tables never repeat).
 pub fn write_arrow(path: &Path, columns: &[(&str, arrow_array::ArrayRef)]) {
+    write_arrow_with(path, columns, None);
+}
+
+/// [`write_arrow`] with the writer's properties (compression, say).
+pub fn write_arrow_with(
+    path: &Path,
+    columns: &[(&str, arrow_array::ArrayRef)],
+    props: Option<parquet::file::properties::WriterProperties>,
+) {
     use arrow_schema::{Field, Schema};
     let fields: Vec<Field> = columns
         .iter()
@@ -19,7 +28,7 @@ pub fn write_arrow(path: &Path, columns: &[(&str, arrow_array::ArrayRef)]) {
     )
     .unwrap();
     let mut buf = Vec::new();
-    let mut w = parquet::arrow::ArrowWriter::try_new(&mut buf, batch.schema(), None).unwrap();
+    let mut w = parquet::arrow::ArrowWriter::try_new(&mut buf, batch.schema(), props).unwrap();
     w.write(&batch).unwrap();
     w.close().unwrap();
     fs::write(path, buf).unwrap();

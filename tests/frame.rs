@@ -36,6 +36,9 @@ struct TestConfig {
     /// Test knob: where stages append "stage partition" when they run.
     #[serde(default)]
     log: Option<PathBuf>,
+    /// Test knob: `square` panics on this group.
+    #[serde(default)]
+    panic_group: Option<String>,
     generate: GenConfig,
     sum: SumConfig,
 }
@@ -190,6 +193,9 @@ impl Stage<TestConfig> for Square {
     }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "square", ctx.partition);
+        if ctx.cfg.panic_group.as_deref() == Some(ctx.partition.get("group")) {
+            panic!("planted panic in square");
+        }
         let f = ctx.read(&VALUES, ctx.partition)?;
         let v2 = f.f64("v").par_iter().map(|v| v * v).collect();
         Ok(vec![Frame::new(
@@ -236,11 +242,20 @@ impl Stage<TestConfig> for Sum {
             groups.push(p.get("group").to_string());
             totals.push(f.f64("v2").iter().sum::<f64>() * ctx.cfg.sum.factor);
         }
-        Ok(vec![Frame::new(
-            &TOTALS,
-            vec![("group", Column::Str(groups)), ("total", Column::F64(totals))],
-        )?]
-        .into())
+        // Beside the table, one text file per group (as `report` writes
+        // files): a group dropped from the config drops its file.
+        let files = groups
+            .iter()
+            .zip(&totals)
+            .map(|(g, t)| (format!("total-{g}.txt"), format!("{t}\n").into_bytes()))
+            .collect();
+        Ok(Outputs {
+            frames: vec![Frame::new(
+                &TOTALS,
+                vec![("group", Column::Str(groups)), ("total", Column::F64(totals))],
+            )?],
+            files,
+        })
     }
 }
 
@@ -1286,6 +1301,64 @@ fn tables_lists_each_table_with_its_partitions_rows_and_size() {
     let damaged = json(&s);
     assert_eq!(damaged[0]["rows"], 2000);
     assert_eq!(damaged[0]["unreadable"], 1);
+}
+
+#[test]
+fn dag_draws_every_stage_and_table_edge_in_mermaid_and_dot() {
+    let p = test_pipeline();
+    assert_eq!(
+        p.dag(blindspots::pipeline::DagFormat::Mermaid),
+        "flowchart LR\n  gen[\"gen<br/><small>group</small>\"]\n  square[\"square<br/><small>group</small>\"]\n  \
+         sum[\"sum<br/><small>one partition</small>\"]\n  gen -->|values| square\n  square -->|squares| sum\n"
+    );
+    assert_eq!(
+        p.dag(blindspots::pipeline::DagFormat::Dot),
+        "digraph blindspots {\n  rankdir=LR;\n  \"gen\" [shape=box, label=\"gen\\ngroup\"];\n  \
+         \"square\" [shape=box, label=\"square\\ngroup\"];\n  \"sum\" [shape=box, label=\"sum\\none partition\"];\n  \
+         \"gen\" -> \"square\" [label=\"values\"];\n  \"square\" -> \"sum\" [label=\"squares\"];\n}\n"
+    );
+    // The command prints the same text.
+    let s = Study::new("dag");
+    let out = s
+        .child(&["dag", "--format", "dot"], &[])
+        .stdout(Stdio::piped())
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&p.dag(blindspots::pipeline::DagFormat::Dot)));
+}
+
+#[test]
+fn a_panicking_stage_is_that_partitions_error_and_writes_nothing() {
+    let s = Study::new("panic");
+    s.write_config(&CONFIG.replace("seed = 42", "seed = 42\npanic_group = \"b\""));
+    let out = s.child(&["run"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("square group=b") && err.contains("planted panic in square"),
+        "{err}"
+    );
+    // Nothing of that partition is written, not even its record; the other
+    // group's ran; the stage after it did not.
+    assert!(!s.file("squares", "group=b").exists());
+    assert!(!manifest::record_path(&s.data(), "square", "group=b").exists());
+    assert!(s.file("squares", "group=a").exists());
+    assert!(!s.file("totals", "").exists());
+    s.write_config(CONFIG);
+    assert_eq!(s.run(), vec!["square group=b", "sum (all)"]);
+}
+
+#[test]
+fn a_file_a_rerun_no_longer_writes_is_removed() {
+    let s = Study::new("dropped");
+    s.run();
+    let file = |g: &str| s.data().join(format!("sum/total-{g}.txt"));
+    assert!(file("a").exists() && file("b").exists());
+    s.write_config(&CONFIG.replace(r#"groups = ["a", "b"]"#, r#"groups = ["a"]"#));
+    assert_eq!(s.run(), vec!["sum (all)"]);
+    assert!(file("a").exists());
+    assert!(!file("b").exists(), "sum's run no longer writes total-b.txt");
+    assert!(s.stale().is_empty(), "{:?}", s.stale());
 }
 
 /// A stage that spreads each partition over the pool (as fit does) and

@@ -122,6 +122,28 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
     // passes the pipe (+10, and some altitude reward).
     let s = read(&dir.0, &tables::TRAIN_SUMMARY, None, "domain=flappy/world=target");
     assert!(s.f64("eval_reward")[0] > 10.0, "{}", s.f64("eval_reward")[0]);
+    // A new seed reruns the stages that draw random numbers; `oracle`
+    // draws none (nor does an import change with the seed), so it stays
+    // fresh: its settings do not hold the seed, and its inputs, the
+    // imported tables, come out byte-identical.
+    let out = blindspots(
+        &fixture("authors.toml"),
+        &dir.0,
+        &["--set", "seed=8", "run"],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let err = stderr(&out);
+    let ran: Vec<&str> = err
+        .lines()
+        .filter_map(|l| l.strip_prefix("stage  ").and_then(|l| l.split(':').next()))
+        .collect();
+    assert!(
+        ran.contains(&"split") && ran.contains(&"collect"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!ran.contains(&"oracle"), "{}", stderr(&out));
 }
 
 #[test]
@@ -261,10 +283,18 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
     assert!(out.status.success(), "{}", stderr(&out));
     let ran: Vec<String> = stderr(&out)
         .lines()
-        .filter_map(|l| l.strip_prefix("stage  ").and_then(|l| l.split(':').next()).map(str::to_string))
+        .filter_map(|l| {
+            l.strip_prefix("stage  ")
+                .and_then(|l| l.split(':').next())
+                .map(str::to_string)
+        })
         .collect();
     assert_eq!(ran, ["calibrate", "evaluate", "report"], "{}", stderr(&out));
-    assert!(stderr(&out).contains("stage  calibrate: 60 of 60 partitions ran"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("stage  calibrate: 60 of 60 partitions ran"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 /// Every (budget, run) cell is present; random types give exactly B
@@ -343,8 +373,9 @@ fn check_predict(data: &Path) {
         let zstd = data.join("states-zstd.parquet");
         let columns: Vec<(&str, arrow_array::ArrayRef)> = (0..3)
             .map(|c| {
-                let a: arrow_array::ArrayRef =
-                    Arc::new(arrow_array::Int64Array::from_iter_values(states.iter().map(|s| s[c])));
+                let a: arrow_array::ArrayRef = Arc::new(arrow_array::Int64Array::from_iter_values(
+                    states.iter().map(|s| s[c]),
+                ));
                 (spec.columns[c].name, a)
             })
             .collect();
@@ -361,7 +392,12 @@ fn check_predict(data: &Path) {
         assert!(matches!(meta, Compression::ZSTD(_)), "{meta:?}");
         let zout = data.parent().unwrap().join("predictions-zstd.parquet");
         let mut z: Vec<String> = args.iter().map(|a| a.to_string()).collect();
-        z.extend(["--states".into(), zstd.display().to_string(), "--out".into(), zout.display().to_string()]);
+        z.extend([
+            "--states".into(),
+            zstd.display().to_string(),
+            "--out".into(),
+            zout.display().to_string(),
+        ]);
         let zargs: Vec<&str> = z.iter().map(String::as_str).collect();
         let res = blindspots(&fixture("small.toml"), data, &zargs, None);
         assert!(res.status.success(), "{}", stderr(&res));

@@ -493,7 +493,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
     let result = (|| {
         let mut f = fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        let (first, rest) = bytes.split_at(bytes.len() / 2);
+        f.write_all(first)?;
+        if let Some(pause) = write_pause() {
+            std::thread::sleep(pause);
+        }
+        f.write_all(rest)?;
         f.sync_all()?;
         fs::rename(&tmp, path)
     })();
@@ -501,6 +506,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         let _ = fs::remove_file(&tmp);
     }
     result
+}
+
+/// A test seam: with `BLINDSPOTS_TEST_WRITE_PAUSE_MS` set, every atomic
+/// write pauses that long halfway, so that a test's kills can land while a
+/// temporary file is half written. Unset (always, outside tests), nothing
+/// pauses.
+fn write_pause() -> Option<std::time::Duration> {
+    static PAUSE: std::sync::OnceLock<Option<std::time::Duration>> = std::sync::OnceLock::new();
+    *PAUSE.get_or_init(|| {
+        std::env::var("BLINDSPOTS_TEST_WRITE_PAUSE_MS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .map(std::time::Duration::from_millis)
+    })
 }
 
 /// Whether a file name is one of [`write_atomic`]'s temporary files.

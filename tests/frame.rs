@@ -887,21 +887,31 @@ fn sigkill_at_random_moments_never_leaves_a_partial_file_taken_as_fresh() {
     reference.run();
     let expected = reference.snapshot();
 
+    // Every write pauses halfway (the engine's test seam), so that writes
+    // take a good share of a run and many kills land while a temporary
+    // file is half written; kills are spread over a whole run.
+    let pause = [("BLINDSPOTS_TEST_WRITE_PAUSE_MS", "20")];
+    let config = |offset: &str| CONFIG.replace("a = 1.0", offset);
     let s = Study::new("kill");
-    s.write_config(&CONFIG.replace("seed = 42", "seed = 42\ndelay_ms = 40"));
+    s.write_config(&config("a = 1.0"));
+    let started = std::time::Instant::now();
+    let out = s.child(&["-q", "run"], &pause).output().unwrap();
+    assert!(out.status.success());
+    let whole = started.elapsed().as_millis() as u64;
     let mut rng = blindspots::seed::SeedPath::new(7).rng();
-    for round in 0..12 {
+    let rounds = 30;
+    let mut mid_write = 0;
+    for round in 0..rounds {
         // Vary a setting so that every round has work to redo.
-        let offset = if round % 2 == 0 { "a = 1.0" } else { "a = 1.25" };
-        s.write_config(
-            &CONFIG
-                .replace("seed = 42", "seed = 42\ndelay_ms = 40")
-                .replace("a = 1.0", offset),
-        );
-        let mut child = s.child(&["-q", "run"], &[]).spawn().unwrap();
-        std::thread::sleep(Duration::from_millis(rng.random_range(0..260)));
+        s.write_config(&config(if round % 2 == 0 { "a = 1.25" } else { "a = 1.0" }));
+        let mut child = s.child(&["-q", "run"], &pause).spawn().unwrap();
+        std::thread::sleep(Duration::from_millis(rng.random_range(0..whole.max(1))));
         let _ = child.kill();
         let _ = child.wait();
+        // A temporary file left behind: the kill landed mid-write.
+        if walk(&s.data()).iter().any(|p| p.contains(".tmp.")) {
+            mid_write += 1;
+        }
         // Every Parquet file in place is whole, and every partition the
         // manifest calls fresh has exactly its recorded outputs.
         for (path, bytes) in s.snapshot() {
@@ -924,6 +934,12 @@ fn sigkill_at_random_moments_never_leaves_a_partial_file_taken_as_fresh() {
             }
         }
     }
+    eprintln!("{mid_write} of {rounds} kills landed mid-write (a run takes {whole} ms)");
+    // Writes take about 10 × 20 ms of a run: most kills land in one.
+    assert!(
+        mid_write >= rounds / 4,
+        "only {mid_write} of {rounds} kills landed while a file was being written"
+    );
     s.write_config(CONFIG);
     s.run();
     assert!(s.stale().is_empty());

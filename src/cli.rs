@@ -123,7 +123,8 @@ struct StatusArgs {
 
 #[derive(Args, Debug)]
 struct TablesArgs {
-    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, glob}
+    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, glob,
+    /// columns: [{name, type, nullable}]}
     #[arg(long)]
     json: bool,
 }

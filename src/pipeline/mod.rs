@@ -52,7 +52,7 @@ pub const MAX_INPUT_FILE: u64 = 1 << 30;
 pub use gc::Garbage;
 pub use session::{LOCK_TIMEOUT, Session, Status};
 pub use summary::status_lines;
-pub use tables::TableInfo;
+pub use tables::{ColumnInfo, TableInfo};
 
 /// What the frame needs from any configuration type.
 pub trait PipelineConfig: DeserializeOwned + Send + Sync {

@@ -26,6 +26,19 @@ pub struct TableInfo {
     pub unreadable: usize,
     /// A glob of its files, relative to the data folder.
     pub glob: String,
+    /// Its columns as its spec declares them (the same source as
+    /// data/README.md).
+    pub columns: Vec<ColumnInfo>,
+}
+
+/// One declared column: name, type as data/README.md prints it (Int32,
+/// Int64, Float64, Boolean, String), whether it may hold nulls.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ColumnInfo {
+    pub name: String,
+    #[serde(rename = "type")]
+    pub dtype: String,
+    pub nullable: bool,
 }
 
 impl<C: PipelineConfig> Session<'_, C> {
@@ -55,6 +68,15 @@ impl<C: PipelineConfig> Session<'_, C> {
                     } else {
                         format!("{}/**/*.parquet", t.name)
                     },
+                    columns: t
+                        .columns
+                        .iter()
+                        .map(|c| ColumnInfo {
+                            name: c.name.to_string(),
+                            dtype: c.dtype.name().to_string(),
+                            nullable: c.nullable,
+                        })
+                        .collect(),
                 };
                 for f in &files {
                     info.bytes += f.metadata().map_or(0, |m| m.len());

@@ -1,10 +1,13 @@
 """Stage outputs as a user sees them: read with Python Polars.
 
 Runs the `blindspots` binary on the small test study into a temporary data
-folder, then scans every table with hive partitioning and checks its schema
-(the column names and types data/README.md documents) and row counts.
+folder, then checks every file of every table against its declared schema
+(the column list, types and nullability that `blindspots tables --json`
+prints from the specs data/README.md is generated from), and scans tables
+with hive partitioning to check their row counts and contents.
 """
 
+import json
 import os
 import subprocess
 from pathlib import Path
@@ -130,3 +133,49 @@ def test_metrics_and_oil(data):
     assert (oil.filter(pl.col("agent") == "never")["query_rate"] == 0.0).all()
     report = (data / "report" / "REPORT.md").read_text()
     assert "Table 2" in report and "Table 3" in report and "Claims" in report
+
+
+def declared_tables(data):
+    """Every table's declared columns, from the binary (`tables --json`),
+    which prints the same specs data/README.md is generated from."""
+    out = subprocess.run(
+        [str(BIN), "--config", str(REPO / "tests/fixtures/small.toml"), "--data", str(data), "tables", "--json"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return json.loads(out.stdout)
+
+
+POLARS = {"Int32": pl.Int32, "Int64": pl.Int64, "Float64": pl.Float64, "Boolean": pl.Boolean, "String": pl.String}
+# Tables of target-world states: their components end with `type`.
+TARGET = {"acceptable", "truth_real"}
+
+
+def test_every_file_of_every_table_has_exactly_its_declared_schema(data):
+    tables = declared_tables(data)
+    assert len(tables) == 20
+    for t in tables:
+        files = sorted((data / t["table"]).rglob("part-0.parquet"))
+        assert len(files) == t["partitions"] == t["written"], t["table"]
+        for f in files:
+            where = str(f.relative_to(data))
+            comps = FLAPPY if "domain=flappy" in where else CATCHER
+            if t["table"] in TARGET or "world=target" in where:
+                comps = comps + ["type"]
+            expected = []
+            for c in t["columns"]:
+                if c["name"] == "<state components>":
+                    expected += [(n, "Int32", False) for n in comps]
+                else:
+                    expected.append((c["name"], c["type"], c["nullable"]))
+            frame = pl.read_parquet(f)
+            assert frame.columns == [n for n, _, _ in expected], where
+            for name, dtype, nullable in expected:
+                assert frame.schema[name] == POLARS[dtype], (where, name)
+                if not nullable:
+                    assert frame[name].null_count() == 0, (where, name)
+            # Empty only where data/README.md says so: Dawid-Skene
+            # parameters and oracle-in-the-loop rows exist for ds models only.
+            may_be_empty = t["table"] in ("ds_params", "oil") and "method=ds" not in where
+            assert frame.height > 0 or may_be_empty, where

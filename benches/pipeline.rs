@@ -2,12 +2,14 @@
 //!
 //! Prints throughput figures for the hot parts of the stages: tabular
 //! Q-learning (updates per second, per domain and world), the visit count,
-//! the stages of the shipped pipeline.toml from `train` to `aggregate` on
-//! its full protocol (into a scratch folder, or `BENCH_DATA`), a no-op
-//! `aggregate` on that study (the manifest's fast path), and model learning
-//! per tree and per cell (Catcher R-AM, DS and all-labels, at the largest
-//! budget), ours next to linfa-trees. The later stages are timed by
-//! `make all` itself (its per-stage lines), not here.
+//! Dawid-Skene on one cell; then every stage of the shipped pipeline.toml,
+//! measured, on a sample of its protocol: all domains, oracles, types,
+//! methods and budgets, `BENCH_RUNS` runs (default 5 of 50), one process
+//! per stage, into a scratch folder (or `BENCH_DATA`), with `predict` and a
+//! no-op run of the whole study; one table of stage × time × cells/s ×
+//! peak memory, also written to target/bench/pipeline.json; and model
+//! learning per tree and per cell (Catcher R-AM, DS and all-labels, at the
+//! largest budget), ours next to linfa-trees.
 
 use std::time::Instant;
 
@@ -58,6 +60,8 @@ fn main() {
         steps as f64 / secs / 1e6
     );
 
+    dawid_skene_timing();
+
     // BENCH_DATA=DIR keeps the study in DIR between runs (the stages are
     // then timed only where they are stale); by default a scratch folder.
     let keep = std::env::var_os("BENCH_DATA").map(std::path::PathBuf::from);
@@ -67,49 +71,19 @@ fn main() {
     if keep.is_none() {
         let _ = std::fs::remove_dir_all(&data);
     }
-    let pipeline = study::pipeline().unwrap();
-    let ui = Ui::silent();
-    let session = Session {
-        pipeline: &pipeline,
-        cfg: &cfg,
-        data: data.clone(),
-        ui: &ui,
-        lock_timeout: blindspots::pipeline::LOCK_TIMEOUT,
-    };
-    // The full protocol of pipeline.toml, stage by stage up to aggregation
-    // (model learning on the full protocol takes hours: one cell is timed
-    // below instead).
-    for stage in ["train", "visits", "oracle", "split", "collect", "aggregate"] {
-        let started = Instant::now();
-        let summary = session
-            .run(&Selection {
-                stage: Some(stage.into()),
-                ..Default::default()
-            })
-            .unwrap();
-        println!(
-            "stage {stage:<10} full protocol: {:>3} partitions in {:>7.3} s",
-            summary.ran.len(),
-            started.elapsed().as_secs_f64()
-        );
+    let runs: u64 = std::env::var("BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5);
+    if !only_model {
+        let mut rows = stages(&cfg_path, &data, runs, &cfg);
+        noop(&cfg, &data, runs);
+        if let Some(row) = predict(&cfg_path, &data, runs, &cfg) {
+            rows.push(row);
+        }
+        print_table(&rows, runs, &cfg);
+        write_json(&rows, runs);
     }
-    let reps = 20;
-    let hashed_before = blindspots::manifest::files_hashed();
-    let started = Instant::now();
-    for _ in 0..reps {
-        let s = session
-            .run(&Selection {
-                stage: Some("aggregate".into()),
-                ..Default::default()
-            })
-            .unwrap();
-        assert!(s.ran.is_empty());
-    }
-    println!(
-        "no-op run of aggregate (60 partitions): {:.3} ms per run, {} files hashed in {reps} runs",
-        started.elapsed().as_secs_f64() * 1e3 / reps as f64,
-        blindspots::manifest::files_hashed() - hashed_before
-    );
     model_cells(
         &data,
         cfg.collect.budgets.values().into_iter().max().unwrap() as i32,
@@ -117,6 +91,283 @@ fn main() {
     if keep.is_none() {
         let _ = std::fs::remove_dir_all(&data);
     }
+}
+
+/// One stage's (or command's) figures, measured on the sampled study.
+struct Row {
+    stage: String,
+    partitions: usize,
+    /// (budget, run) cells over those partitions (0 for stages before
+    /// collect, which have none).
+    cells: u64,
+    seconds: f64,
+    /// Peak resident memory of the process, as it printed it.
+    peak: String,
+    peak_mib: f64,
+}
+
+/// The study `pipeline.toml` with `split.runs = runs` (every domain,
+/// oracle, type, budget and method; fewer runs), run stage by stage, one
+/// process each, into `data`.
+fn stages(cfg_path: &std::path::Path, data: &std::path::Path, runs: u64, cfg: &StudyConfig) -> Vec<Row> {
+    let pipeline = study::pipeline().unwrap();
+    let budgets = cfg.collect.budgets.values().len() as u64;
+    let runs_set = format!("split.runs={runs}");
+    let mut rows = Vec::new();
+    for stage in pipeline.stages() {
+        let started = Instant::now();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_blindspots"))
+            .arg("--config")
+            .arg(cfg_path)
+            .arg("--data")
+            .arg(data)
+            .args(["--set", &runs_set, stage.name(), "--single"])
+            .output()
+            .unwrap();
+        let seconds = started.elapsed().as_secs_f64();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{} failed: {err}", stage.name());
+        // "N partitions ran, M fresh (T s, peak memory X)"
+        let last = err.lines().last().unwrap_or("");
+        let ran: usize = last.split(' ').next().and_then(|n| n.parse().ok()).unwrap_or(0);
+        let peak = last
+            .split("peak memory ")
+            .nth(1)
+            .map(|p| p.trim_end_matches(')').to_string())
+            .unwrap_or_default();
+        let cells = if pipeline.index(stage.name()) >= pipeline.index("collect") && stage.name() != "report" {
+            ran as u64 * budgets * runs
+        } else {
+            0
+        };
+        rows.push(Row {
+            stage: stage.name().to_string(),
+            partitions: ran,
+            cells,
+            seconds,
+            peak_mib: mib(&peak),
+            peak,
+        });
+    }
+    rows
+}
+
+/// "1.5 GiB" → 1536 (MiB).
+fn mib(text: &str) -> f64 {
+    let mut it = text.split(' ');
+    let v: f64 = it.next().and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    match it.next() {
+        Some("KiB") => v / 1024.0,
+        Some("MiB") => v,
+        Some("GiB") => v * 1024.0,
+        Some("TiB") => v * 1024.0 * 1024.0,
+        _ => v / 1024.0 / 1024.0,
+    }
+}
+
+/// A no-op run of the whole study (everything fresh): the manifest's fast
+/// path, in process.
+fn noop(cfg: &StudyConfig, data: &std::path::Path, runs: u64) {
+    let mut cfg = cfg.clone();
+    cfg.split.runs = blindspots::config::Positive(runs);
+    let pipeline = study::pipeline().unwrap();
+    let ui = Ui::silent();
+    let session = Session {
+        pipeline: &pipeline,
+        cfg: &cfg,
+        data: data.to_path_buf(),
+        ui: &ui,
+        lock_timeout: blindspots::pipeline::LOCK_TIMEOUT,
+    };
+    let reps = 20;
+    let hashed_before = blindspots::manifest::files_hashed();
+    let started = Instant::now();
+    let mut fresh = 0;
+    for _ in 0..reps {
+        let s = session.run(&Selection::default()).unwrap();
+        assert!(s.ran.is_empty());
+        fresh = s.fresh;
+    }
+    println!(
+        "no-op run ({fresh} partitions, all fresh): {:.1} ms per run, {} files hashed in {reps} runs",
+        started.elapsed().as_secs_f64() * 1e3 / reps as f64,
+        blindspots::manifest::files_hashed() - hashed_before
+    );
+}
+
+/// `predict` on every Catcher simulator state with the strict R-AM DS model
+/// of run 0 at the largest budget.
+fn predict(cfg_path: &std::path::Path, data: &std::path::Path, runs: u64, cfg: &StudyConfig) -> Option<Row> {
+    use blindspots::table::{Column, DType, Frame, dynamic_spec, encode};
+    let s = Catcher::new(World::Source);
+    let names = s.component_names();
+    let spec = dynamic_spec(
+        "states",
+        &names
+            .iter()
+            .map(|n| (n.to_string(), DType::I64, false))
+            .collect::<Vec<_>>(),
+    );
+    let states: Vec<Vec<i64>> = (0..s.n_states())
+        .map(|i| s.state(i).iter().map(|&v| i64::from(v)).collect())
+        .collect();
+    let frame = Frame::new(
+        spec,
+        (0..names.len())
+            .map(|c| {
+                (
+                    spec.columns[c].name,
+                    Column::I64(states.iter().map(|st| st[c]).collect()),
+                )
+            })
+            .collect(),
+    )
+    .ok()?;
+    let input = data.join("bench-states.parquet");
+    std::fs::write(&input, encode(&frame)).ok()?;
+    let out = std::env::temp_dir().join(format!("blindspots-bench-predict-{}.parquet", std::process::id()));
+    let budget = cfg.collect.budgets.values().into_iter().max()?.to_string();
+    let started = Instant::now();
+    let res = std::process::Command::new(env!("CARGO_BIN_EXE_blindspots"))
+        .arg("--config")
+        .arg(cfg_path)
+        .arg("--data")
+        .arg(data)
+        .args(["--set", &format!("split.runs={runs}")])
+        .args([
+            "predict",
+            "--model",
+            "domain=catcher/oracle=strict/type=R-AM/method=ds",
+            "--run",
+            "0",
+        ])
+        .args(["--budget", &budget, "--states"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .ok()?;
+    let seconds = started.elapsed().as_secs_f64();
+    let _ = std::fs::remove_file(&out);
+    let _ = std::fs::remove_file(&input);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    Some(Row {
+        stage: format!("predict ({} states)", states.len()),
+        partitions: 1,
+        cells: 1,
+        seconds,
+        peak: String::new(),
+        peak_mib: 0.0,
+    })
+}
+
+fn print_table(rows: &[Row], runs: u64, cfg: &StudyConfig) {
+    let budgets = cfg.collect.budgets.values().len();
+    println!(
+        "\nstages of pipeline.toml with split.runs = {runs} (the protocol has {}): every domain, oracle, type, \
+         method and all {budgets} budgets, one process per stage, {} threads",
+        cfg.split.runs.0,
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    println!("| stage | partitions | cells | seconds | cells/s | peak memory |");
+    println!("|---|---:|---:|---:|---:|---:|");
+    for r in rows {
+        let rate = if r.cells > 0 && r.seconds > 0.0 {
+            format!("{:.0}", r.cells as f64 / r.seconds)
+        } else {
+            "—".into()
+        };
+        println!(
+            "| {} | {} | {} | {:.2} | {rate} | {} |",
+            r.stage,
+            r.partitions,
+            r.cells,
+            r.seconds,
+            if r.peak.is_empty() { "—" } else { &r.peak }
+        );
+    }
+    let total: f64 = rows.iter().map(|r| r.seconds).sum();
+    println!("| total | | | {total:.2} | | |\n");
+}
+
+/// The table as JSON in target/bench/pipeline.json, for comparing runs.
+fn write_json(rows: &[Row], runs: u64) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench");
+    let _ = std::fs::create_dir_all(&dir);
+    let stages: Vec<serde_json::Value> = rows
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "stage": r.stage, "partitions": r.partitions, "cells": r.cells,
+                "seconds": r.seconds, "peak_mib": r.peak_mib,
+            })
+        })
+        .collect();
+    let doc = serde_json::json!({
+        "runs": runs,
+        "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
+        "stages": stages,
+    });
+    let path = dir.join("pipeline.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
+    println!("written: {}", path.display());
+}
+
+/// Dawid-Skene on one cell's worth of labels (900 states, 7500 labels):
+/// classic, classic for all 100 iterations, constrained, and the count
+/// table it starts from.
+fn dawid_skene_timing() {
+    use blindspots::aggregate::{Counts, DsOptions, Obs, dawid_skene};
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0x5eed_0007);
+    let n_items = 900;
+    let blind: Vec<bool> = (0..n_items).map(|_| rng.random_bool(0.5)).collect();
+    let obs: Vec<Obs> = (0..7500)
+        .map(|_| {
+            let item = rng.random_range(0..n_items as u32);
+            let p1 = if blind[item as usize] { 0.8 } else { 0.1 };
+            Obs {
+                item,
+                observer: 0,
+                label: u16::from(rng.random_bool(p1)),
+                reviewed: false,
+            }
+        })
+        .collect();
+    let (c, rev) = Counts::from_observations(n_items, 2, 1, obs.iter().copied());
+    for (name, opts) in [
+        ("classic", DsOptions::default()),
+        (
+            "classic, 100 iterations",
+            DsOptions {
+                tol: 0.0,
+                ..DsOptions::default()
+            },
+        ),
+        (
+            "constrained",
+            DsOptions {
+                constrained: true,
+                ..DsOptions::default()
+            },
+        ),
+    ] {
+        let mut iters = 0;
+        let t = time_median(200, |_| {
+            iters = std::hint::black_box(dawid_skene(&c, &rev, &opts)).iterations;
+        });
+        println!(
+            "dawid_skene {name} (900 items, 7500 labels): {:.1} µs median, {iters} iterations",
+            t * 1e6
+        );
+    }
+    let t = time_median(200, |_| {
+        std::hint::black_box(Counts::from_observations(n_items, 2, 1, obs.iter().copied()));
+    });
+    println!(
+        "Counts::from_observations (7500 labels): {:.1} µs median",
+        t * 1e6
+    );
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -144,6 +144,36 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
         stderr(&out)
     );
     assert!(!ran.contains(&"oracle"), "{}", stderr(&out));
+    // Our own `q` tables import as well as the authors' CSV: Catcher's,
+    // imported back from the Parquet files just written, give the same Q
+    // table bytes and the same blind spots.
+    let q = |d: &Path, world: &str| {
+        fs::read(d.join(format!("q/domain=catcher/world={world}/part-0.parquet"))).unwrap()
+    };
+    let copies = Dir::new("authors-parquet");
+    for world in ["source", "target"] {
+        fs::write(copies.0.join(format!("{world}.parquet")), q(&dir.0, world)).unwrap();
+    }
+    let text = fs::read_to_string(fixture("authors.toml"))
+        .unwrap()
+        .replace("../../reference", repo().join("reference").to_str().unwrap())
+        .replacen(
+            &format!(
+                "import = {{ source = \"{0}/authors/catcher/source/Q.csv\", target = \"{0}/authors/catcher/target/Q.csv\" }}",
+                repo().join("reference").display()
+            ),
+            "import = { source = \"source.parquet\", target = \"target.parquet\" }",
+            1,
+        );
+    assert!(text.contains("source.parquet"));
+    let cfg = write(&copies.0, "parquet.toml", &text);
+    let data = copies.0.join("data");
+    run_ok(&cfg, &data);
+    for world in ["source", "target"] {
+        assert_eq!(q(&data, world), q(&dir.0, world), "{world}");
+    }
+    let again = blind_counts(&data);
+    assert_eq!((again["catcher strict"], again["catcher lenient"]), (450, 121));
 }
 
 #[test]

@@ -2,8 +2,8 @@
 //! authors' Q tables (docs/METHOD.md §9) and both oracles: labels against the ground
 //! truth, the states each type may visit (computed independently of
 //! `collect`), the random sampler's distribution and cap, budgets, start
-//! columns and determinism. The `#[ignore]`d tests at the end are the speed
-//! measurement and the confusion report, run by hand in release mode.
+//! columns and determinism. (Collection speed is measured by `make bench`,
+//! whose `collect` row covers every type on both domains.)
 
 use super::*;
 use crate::domain::catcher::CatcherEpisode;
@@ -803,83 +803,4 @@ fn same_seed_same_observations() {
         }
     }
     both_domains!(check);
-}
-
-// ---------------------------------------------------------------- by hand
-
-fn protocol<D: Domain>(f: &Fix<D>) -> [(u64, std::time::Duration); 2] {
-    let mut out = Vec::with_capacity(8000);
-    let mut tally = [(0u64, std::time::Duration::ZERO); 2];
-    for o in &f.oracles {
-        let view = f.view(o);
-        for run in 0..50u64 {
-            let sp = f.split(run);
-            for (ti, kind) in FeedbackType::ALL.iter().copied().enumerate() {
-                for b in 1..=30u64 {
-                    let seed = (ti as u64) << 40 | b << 20 | run;
-                    let t0 = std::time::Instant::now();
-                    out.clear();
-                    collect(
-                        &f.target,
-                        &view,
-                        kind,
-                        (b * 250) as usize,
-                        &sp,
-                        MAX_STEPS,
-                        &mut rng(seed),
-                        &mut out,
-                    );
-                    let slot = usize::from(kind.is_trajectory());
-                    tally[slot].1 += t0.elapsed();
-                    tally[slot].0 += out.len() as u64;
-                    std::hint::black_box(&out);
-                }
-            }
-        }
-    }
-    tally
-}
-
-/// `cargo test --release -- --ignored --nocapture protocol_speed`
-#[test]
-#[ignore = "by hand, in release mode"]
-fn protocol_speed() {
-    let t0 = std::time::Instant::now();
-    for (name, tally) in [("catcher", protocol(catcher())), ("flappy", protocol(flappy()))] {
-        for (slot, (n, d)) in ["random", "trajectory"].iter().zip(tally) {
-            println!(
-                "{name} {slot}: {n} observations in {:.2} s, {:.1} ns each",
-                d.as_secs_f64(),
-                d.as_nanos() as f64 / n as f64
-            );
-        }
-    }
-    println!("whole protocol: {:.2} s", t0.elapsed().as_secs_f64());
-}
-
-/// `cargo test --release -- --ignored --nocapture confusion_report`
-#[test]
-#[ignore = "by hand, in release mode"]
-fn confusion_report() {
-    let f = catcher();
-    let sp = f.split(1);
-    for o in &f.oracles {
-        for kind in FeedbackType::ALL.iter().copied() {
-            let obs = f.run(o, kind, 7500, &sp, 1);
-            let c = confusion(&obs, &o.gt.sim_blind);
-            println!(
-                "catcher {} {kind}: n={} truth0: l0 [unrev {} rev {}] l1 [unrev {} rev {}] | truth1: l0 [unrev {} rev {}] l1 [unrev {} rev {}]",
-                o.name,
-                obs.len(),
-                c[0][0][0],
-                c[0][0][1],
-                c[0][1][0],
-                c[0][1][1],
-                c[1][0][0],
-                c[1][0][1],
-                c[1][1][0],
-                c[1][1][1]
-            );
-        }
-    }
 }

@@ -179,3 +179,34 @@ def test_every_file_of_every_table_has_exactly_its_declared_schema(data):
             # parameters and oracle-in-the-loop rows exist for ds models only.
             may_be_empty = t["table"] in ("ds_params", "oil") and "method=ds" not in where
             assert frame.height > 0 or may_be_empty, where
+
+
+def test_claim_verdicts_follow_from_the_numbers_the_report_prints(data):
+    """On the real report of the test study: each claim part's verdict is
+    what its printed numbers give (every difference above what it needs,
+    the query rate's upper bound under its cap), and each claim's verdict
+    line counts those parts."""
+    import re
+
+    claims = pl.read_parquet(data / "report" / "claims.parquet")
+    report = (data / "report" / "REPORT.md").read_text()
+    assert claims.height > 0
+    checked = 0
+    for row in claims.iter_rows(named=True):
+        detail = row["detail"]
+        pairs = [(float(a), float(b)) for a, b in re.findall(r"(?:diff|drop|gain) ([+-][0-9.]+), needs > ([0-9.]+)", detail)]
+        caps = [(float(u), float(c)) for u, c in re.findall(r"\(upper ([0-9.]+)\) vs cap .*?= ([0-9.]+)", detail)]
+        if not pairs or any(abs(a - b) < 2e-4 for a, b in pairs) or any(abs(u - c) < 2e-4 for u, c in caps):
+            continue  # no numbers, or too close to call at 4 decimals
+        holds = all(a > b for a, b in pairs) and all(u < c for u, c in caps)
+        assert detail.endswith("holds" if holds else "does not hold"), detail
+        if row["counted"]:
+            assert row["verdict"] == ("reproduced" if holds else "not reproduced"), row
+        checked += 1
+    assert checked >= claims.height // 2
+    for c in sorted(claims["claim"].unique()):
+        parts = claims.filter((pl.col("claim") == c) & (pl.col("counted") == 1) & (pl.col("verdict") != "no data"))
+        held = parts.filter(pl.col("verdict") == "reproduced").height
+        word = "reproduced" if held == parts.height else "not reproduced"
+        line = re.search(rf"### Claim {c}:.*?\*\*Verdict: (.*?)\*\*", report, re.S).group(1)
+        assert line.startswith(f"{word} ({held} of {parts.height} parts hold"), (c, line)

@@ -252,9 +252,9 @@ fn predict(cfg_path: &std::path::Path, data: &std::path::Path, runs: u64, cfg: &
     let _ = std::fs::remove_file(&input);
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     Some(Row {
-        stage: format!("predict ({} states)", states.len()),
+        stage: "predict (cells = states)".to_string(),
         partitions: 1,
-        cells: 1,
+        cells: states.len() as u64,
         seconds,
         peak: String::new(),
         peak_mib: 0.0,

@@ -863,6 +863,8 @@ fn bad_configuration_is_rejected_with_its_position() {
     );
     let out = blindspots(&cfg, &data, &["status", "-q"], None);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    // `status -q` says it by its exit code alone.
+    assert!(out.stdout.is_empty() && out.stderr.is_empty(), "{}", stderr(&out));
     assert!(!data.exists(), "a rejected configuration writes nothing");
 }
 

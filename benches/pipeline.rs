@@ -112,16 +112,11 @@ struct Row {
 fn stages(cfg_path: &std::path::Path, data: &std::path::Path, runs: u64, cfg: &StudyConfig) -> Vec<Row> {
     let pipeline = study::pipeline().unwrap();
     let budgets = cfg.collect.budgets.values().len() as u64;
-    let runs_set = format!("split.runs={runs}");
     let mut rows = Vec::new();
     for stage in pipeline.stages() {
         let started = Instant::now();
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_blindspots"))
-            .arg("--config")
-            .arg(cfg_path)
-            .arg("--data")
-            .arg(data)
-            .args(["--set", &runs_set, stage.name(), "--single"])
+        let out = tool(cfg_path, data, runs)
+            .args([stage.name(), "--single"])
             .output()
             .unwrap();
         let seconds = started.elapsed().as_secs_f64();
@@ -150,6 +145,17 @@ fn stages(cfg_path: &std::path::Path, data: &std::path::Path, runs: u64, cfg: &S
         });
     }
     rows
+}
+
+/// The blindspots binary on the sampled study.
+fn tool(cfg_path: &std::path::Path, data: &std::path::Path, runs: u64) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_blindspots"));
+    c.arg("--config")
+        .arg(cfg_path)
+        .arg("--data")
+        .arg(data)
+        .args(["--set", &format!("split.runs={runs}")]);
+    c
 }
 
 /// "1.5 GiB" → 1536 (MiB).

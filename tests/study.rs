@@ -133,17 +133,10 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
         None,
     );
     assert!(out.status.success(), "{}", stderr(&out));
-    let err = stderr(&out);
-    let ran: Vec<&str> = err
-        .lines()
-        .filter_map(|l| l.strip_prefix("stage  ").and_then(|l| l.split(':').next()))
-        .collect();
-    assert!(
-        ran.contains(&"split") && ran.contains(&"collect"),
-        "{}",
-        stderr(&out)
-    );
-    assert!(!ran.contains(&"oracle"), "{}", stderr(&out));
+    let ran = stages_that_ran(&out);
+    let ran_stage = |name: &str| ran.iter().any(|s| s == name);
+    assert!(ran_stage("split") && ran_stage("collect"), "{}", stderr(&out));
+    assert!(!ran_stage("oracle"), "{}", stderr(&out));
     // Our own `q` tables import as well as the authors' CSV: Catcher's,
     // imported back from the Parquet files just written, give the same Q
     // table bytes and the same blind spots.
@@ -311,14 +304,7 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
         None,
     );
     assert!(out.status.success(), "{}", stderr(&out));
-    let ran: Vec<String> = stderr(&out)
-        .lines()
-        .filter_map(|l| {
-            l.strip_prefix("stage  ")
-                .and_then(|l| l.split(':').next())
-                .map(str::to_string)
-        })
-        .collect();
+    let ran = stages_that_ran(&out);
     assert_eq!(ran, ["calibrate", "evaluate", "report"], "{}", stderr(&out));
     assert!(
         stderr(&out).contains("stage  calibrate: 60 of 60 partitions ran"),
@@ -688,6 +674,18 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     fs::write(&p, text).unwrap();
     p
+}
+
+/// The stages a run's output says ran ("stage  NAME: …" lines), in order.
+fn stages_that_ran(out: &Output) -> Vec<String> {
+    stderr(out)
+        .lines()
+        .filter_map(|l| {
+            l.strip_prefix("stage  ")
+                .and_then(|l| l.split(':').next())
+                .map(str::to_string)
+        })
+        .collect()
 }
 
 fn stderr(out: &Output) -> String {

@@ -24,6 +24,12 @@ fn kind(r: &StaleReason) -> String {
         StaleReason::OutputMissing(n) => format!("output {} missing", table(n)),
         StaleReason::OutputUnrecorded(n) => format!("output {} not recorded", table(n)),
         StaleReason::OutputAltered(n) => format!("output {} altered since it was written", table(n)),
+        StaleReason::UnexpectedFile(n) => {
+            format!(
+                "unexpected file in {} (a rerun or gc removes it; -v names it)",
+                table(n)
+            )
+        }
         StaleReason::UpstreamStale { stage, .. } => format!("upstream {stage} is stale"),
         other => other.to_string(),
     }
@@ -145,6 +151,16 @@ mod tests {
                 "",
                 vec![StaleReason::OutputMissing("report/REPORT.md".into())],
             ),
+            row(
+                "gen",
+                "k=1",
+                vec![StaleReason::UnexpectedFile("values/k=1/part-1.parquet".into())],
+            ),
+            row(
+                "gen",
+                "k=2",
+                vec![StaleReason::UnexpectedFile("values/k=2/notes.txt".into())],
+            ),
         ];
         assert_eq!(
             status_lines(&rows),
@@ -156,8 +172,10 @@ mod tests {
                 "         input models changed  (k=1)",
                 "stale  report     1 of 1 partitions",
                 "         output report missing  (all)",
+                "stale  gen        2 of 2 partitions",
+                "         2 × unexpected file in values (a rerun or gc removes it; -v names it)  (e.g. k=1)",
                 "fresh  train",
-                "5 of 7 partitions stale (`status -v` lists each, `status --json` gives everything)",
+                "7 of 9 partitions stale (`status -v` lists each, `status --json` gives everything)",
             ]
         );
     }

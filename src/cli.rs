@@ -24,12 +24,9 @@ macro_rules! out {
     }};
 }
 macro_rules! outln {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        if writeln!(std::io::stdout(), $($t)*).is_err() {
-            std::process::exit(0);
-        }
-    }};
+    ($($t:tt)*) => {
+        out!("{}\n", format_args!($($t)*))
+    };
 }
 
 /// How a command ended; its discriminant is the process's exit code.
@@ -604,7 +601,8 @@ fn dispatch<C: PipelineConfig>(
                 outln!("             … and {} more (-v lists them)", would.len() - shown);
             }
         }
-        let peak = session.peak_memory(&selection)?;
+        // The same plan: its stale set is computed once.
+        let peak = session.peak_of(&plan);
         outln!(
             "{}",
             match peak {

@@ -221,16 +221,11 @@ impl<C: PipelineConfig> Session<'_, C> {
         result
     }
 
-    /// The memory estimate of what [`Session::run`] would run: per stage,
+    /// The memory estimate of a [`Session::dry_run`]'s plan: per stage,
     /// the largest partitions that can be in flight at once (one per
     /// thread), and the stage where that is most. `None` when nothing
     /// would run.
-    pub fn peak_memory(&self, sel: &Selection) -> anyhow::Result<Option<Peak>> {
-        Ok(self.peak_of(&self.dry_run(sel)?))
-    }
-
-    /// [`Session::peak_memory`] of a dry run's plan.
-    fn peak_of(&self, plan: &[(String, Vec<Partition>, usize)]) -> Option<Peak> {
+    pub fn peak_of(&self, plan: &[(String, Vec<Partition>, usize)]) -> Option<Peak> {
         let threads = rayon::current_num_threads().max(1);
         let mut peak: Option<Peak> = None;
         for (name, would, _) in plan {

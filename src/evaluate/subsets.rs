@@ -36,13 +36,16 @@ impl Subset {
     }
 }
 
-/// One subset's scores: the metrics, the number of states and their total
-/// visit weight.
+/// One subset's scores: the metrics, the number of states, how many of them
+/// the model flags as blind spots, and their total visit weight.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SubsetScore {
     pub subset: Subset,
     pub metrics: Metrics,
     pub n_states: usize,
+    /// States of the subset predicted to be blind spots: 0 is a model that
+    /// flags nothing there, `n_states` one that flags everything.
+    pub n_flagged: usize,
     pub weight: f64,
 }
 
@@ -65,6 +68,7 @@ pub fn subset_scores(
                 subset,
                 metrics: metrics(p, pred, truth, visits, &members),
                 n_states: members.iter().filter(|&&b| b).count(),
+                n_flagged: (0..members.len()).filter(|&s| members[s] && pred[s]).count(),
                 weight: (0..members.len())
                     .filter(|&s| members[s])
                     .map(|s| visits[s])

@@ -17,12 +17,28 @@ use super::{Cell, Figure, SummaryTable};
 pub(crate) struct Pending {
     pub name: String,
     pub caption: String,
-    chart: Chart,
+    chart: Drawn,
+}
+
+enum Drawn {
+    Lines(Chart),
+    Heat(plot::HeatChart),
 }
 
 impl Pending {
+    pub fn heat(name: String, caption: String, chart: plot::HeatChart) -> Self {
+        Pending {
+            name,
+            caption,
+            chart: Drawn::Heat(chart),
+        }
+    }
+
     pub fn render(&self) -> Result<Figure, String> {
-        let (svg, png) = plot::render(&self.chart)?;
+        let (svg, png) = match &self.chart {
+            Drawn::Lines(c) => plot::render(c)?,
+            Drawn::Heat(c) => plot::render(c)?,
+        };
         Ok(Figure {
             name: self.name.clone(),
             svg,
@@ -52,7 +68,7 @@ fn stat_cells(x: Stat) -> [Cell; 2] {
 }
 
 /// A file stem part from a domain name: lower case, alphanumerics and `_`.
-fn stem(d: &str) -> String {
+pub(crate) fn stem(d: &str) -> String {
     d.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() {
@@ -149,7 +165,116 @@ pub(crate) fn figure4(ix: &Index) -> Vec<(Pending, SummaryTable)> {
             .to_vec(),
             rows,
         };
-        out.push((Pending { name, caption, chart }, data));
+        out.push((
+            Pending {
+                name,
+                caption,
+                chart: Drawn::Lines(chart),
+            },
+            data,
+        ));
+    }
+    out
+}
+
+/// The five feedback types' colours, in the paper's order.
+const TYPE_COLORS: [(&str, plot::RGBColor); 5] = [
+    ("R-A", plot::BLUE),
+    ("R-AM", plot::GREEN),
+    ("D-A", plot::ORANGE),
+    ("D-AM", plot::VERMILLION),
+    ("C", plot::PURPLE),
+];
+
+/// F1 against budget for every feedback type (DS), one panel per oracle
+/// and subset: how much each kind of feedback teaches, and how fast.
+pub(crate) fn figure_f1_by_type(ix: &Index) -> Vec<(Pending, SummaryTable)> {
+    let mut out = Vec::new();
+    for &d in ix.domains() {
+        if !ix.has_metrics(d) {
+            continue;
+        }
+        let budgets = ix.metric_budgets(d);
+        let mut panels = Vec::new();
+        let mut rows = Vec::new();
+        for o in ORACLES {
+            for sub in ["seen", "unseen"] {
+                let mut series = Vec::new();
+                for (t, color) in TYPE_COLORS {
+                    let mut points = Vec::new();
+                    for &b in &budgets {
+                        if let Some(x) = ix.f1(d, o, t, "ds", sub, b) {
+                            points.push((f64::from(b), x.est.mean, x.est.sem));
+                            let [mean, sem] = stat_cells(x);
+                            rows.push(vec![
+                                str_cell(d),
+                                str_cell(o),
+                                str_cell(t),
+                                str_cell("ds"),
+                                str_cell(sub),
+                                Cell::Int(b.into()),
+                                mean,
+                                sem,
+                                Cell::Int(x.n as i64),
+                            ]);
+                        }
+                    }
+                    series.push(Series {
+                        color,
+                        dashed: false,
+                        band: true,
+                        secondary: false,
+                        points,
+                    });
+                }
+                panels.push(Panel {
+                    title: format!("{}, {sub} states", oracle_title(o)),
+                    x_label: "Budget (oracle labels)".into(),
+                    y_label: format!("F1 on {sub} states"),
+                    y_range: Some((-0.03, 1.05)),
+                    y2: None,
+                    series,
+                });
+            }
+        }
+        let title = domain_title(d);
+        let name = format!("figure_f1_{}", stem(d));
+        let caption = format!(
+            "F1 by feedback type, {title}: visit-weighted F1 of the DS model against budget for \
+             each of the five feedback types, on states seen in the feedback and on unseen states, \
+             with a strict (top) and a lenient (bottom) oracle. Lines are means over runs; shaded \
+             bands are ± 1 standard error. Table 2 is this figure at the table budget."
+        );
+        let chart = Chart {
+            title: format!("{title}: F1 by feedback type (DS)"),
+            cols: 2,
+            panels,
+            legend: TYPE_COLORS
+                .iter()
+                .map(|(t, color)| LegendEntry {
+                    label: t.to_string(),
+                    color: *color,
+                    dashed: false,
+                })
+                .collect(),
+        };
+        let data = SummaryTable {
+            name: format!("{name}_data"),
+            columns: [
+                "domain", "oracle", "type", "method", "subset", "budget", "mean", "sem", "n",
+            ]
+            .map(String::from)
+            .to_vec(),
+            rows,
+        };
+        out.push((
+            Pending {
+                name,
+                caption,
+                chart: Drawn::Lines(chart),
+            },
+            data,
+        ));
     }
     out
 }
@@ -272,7 +397,14 @@ pub(crate) fn figure6(ix: &Index) -> Vec<(Pending, SummaryTable)> {
             .to_vec(),
             rows,
         };
-        out.push((Pending { name, caption, chart }, data));
+        out.push((
+            Pending {
+                name,
+                caption,
+                chart: Drawn::Lines(chart),
+            },
+            data,
+        ));
     }
     out
 }

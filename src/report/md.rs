@@ -2,7 +2,7 @@
 //! the table (pipes escaped, line breaks flattened), and the number formats
 //! used throughout, with "—" wherever there is no value.
 
-use super::summary::Stat;
+use super::summary::{Degenerate, Stat};
 
 pub(crate) const DASH: &str = "—";
 
@@ -78,3 +78,28 @@ pub(crate) fn smaller_than_paper(runs: usize, budgets: usize) -> Option<String> 
          larger to count and a claim can fail here that holds at the paper's size."
     ))
 }
+
+/// A cell's degenerate runs after its mean, as " [3 none, 1 all, 2 undef]",
+/// or nothing when there are none (the legend is [`DEGENERATE_LEGEND`]).
+pub(crate) fn degenerate(d: Degenerate) -> String {
+    let parts: Vec<String> = [
+        (d.flags_none, "none"),
+        (d.flags_all, "all"),
+        (d.f1_undefined, "undef"),
+    ]
+    .iter()
+    .filter(|(n, _)| *n > 0)
+    .map(|(n, what)| format!("{n} {what}"))
+    .collect();
+    if parts.is_empty() {
+        String::new()
+    } else {
+        format!(" [{}]", parts.join(", "))
+    }
+}
+
+/// What the brackets of [`degenerate`] say.
+pub(crate) const DEGENERATE_LEGEND: &str = "In brackets, the runs of a cell that are degenerate: \
+    *none*, the model flags no state at all (its threshold is above every probability); *all*, it \
+    flags every state; *undef*, F1 is undefined on the cell's states (no blind spot there and none \
+    flagged), and the run is left out of the mean.";

@@ -13,6 +13,7 @@
 //! them; `checks` states and checks each claim; `md` formats Markdown.
 
 mod checks;
+mod coverage;
 mod figures;
 mod md;
 mod paper;
@@ -47,6 +48,11 @@ pub struct MetricRow {
     pub accuracy: Option<f64>,
     pub average_precision: Option<f64>,
     pub mse: Option<f64>,
+    /// States of the subset the model flags as blind spots, and the
+    /// subset's size: on the `all` subset, 0 is a model that flags nothing
+    /// and `n_states` one that flags everything.
+    pub n_flagged: i32,
+    pub n_states: i32,
 }
 
 /// One oracle-in-the-loop result of one run (docs/METHOD.md §7).
@@ -64,6 +70,28 @@ pub struct OilRow {
     pub reward: f64,
     /// Fraction of steps with a query, 0..1.
     pub query_rate: f64,
+}
+
+/// Where one feedback type's observations fell at one budget (the
+/// `coverage` table of one domain × oracle × type): every real state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CoverageSet {
+    pub domain: String,
+    pub oracle: String,
+    pub feedback: String,
+    pub budget: i32,
+    /// The target state's component names, the hidden feature last.
+    pub components: Vec<String>,
+    pub states: Vec<CoverageState>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CoverageState {
+    /// Component values, in `components` order.
+    pub state: Vec<i32>,
+    /// Observations summed over runs.
+    pub observations: i64,
+    pub blind: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -129,7 +157,7 @@ pub enum Cell {
 /// Builds the whole report. Missing data (a domain, oracle, feedback type or
 /// budget absent from the rows) never panics: it is left out or shown as
 /// "—".
-pub fn build(metrics: &[MetricRow], oil: &[OilRow], s: &ReportSettings) -> Report {
+pub fn build(metrics: &[MetricRow], oil: &[OilRow], coverage: &[CoverageSet], s: &ReportSettings) -> Report {
     let ix = summary::Index::new(metrics, oil);
     let mut md = String::new();
     let mut tables = Vec::new();
@@ -146,7 +174,12 @@ pub fn build(metrics: &[MetricRow], oil: &[OilRow], s: &ReportSettings) -> Repor
     tables.push(t3);
 
     let mut fig_md = String::new();
-    for (fig, data) in figures::figure4(&ix).into_iter().chain(figures::figure6(&ix)) {
+    let all = figures::figure4(&ix)
+        .into_iter()
+        .chain(figures::figure_f1_by_type(&ix))
+        .chain(coverage::figure5(coverage))
+        .chain(figures::figure6(&ix));
+    for (fig, data) in all {
         fig_md.push_str(&figures::place(&fig));
         match fig.render() {
             Ok(f) => figures.push(f),

@@ -79,12 +79,141 @@ pub(crate) struct Chart {
     pub legend: Vec<LegendEntry>,
 }
 
-impl Chart {
+/// One heatmap over two lattice components: cells shaded by a value in
+/// [0, 1] (0 is white: nothing there), some outlined.
+#[derive(Clone, Debug)]
+pub(crate) struct HeatPanel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    /// The lattice values along each axis, in order.
+    pub x_ticks: Vec<String>,
+    pub y_ticks: Vec<String>,
+    /// Row-major, `y_ticks.len()` rows of `x_ticks.len()` cells: the shade
+    /// and whether the cell is outlined.
+    pub cells: Vec<(f64, bool)>,
+}
+
+/// A grid of heatmaps with one line of explanation under them.
+#[derive(Clone, Debug)]
+pub(crate) struct HeatChart {
+    pub title: String,
+    pub cols: usize,
+    pub panels: Vec<HeatPanel>,
+    pub note: String,
+}
+
+/// What `render` draws: line charts or heatmaps.
+pub(crate) trait Drawing {
+    fn size(&self) -> (u32, u32);
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB>;
+}
+
+fn grid_size(cols: usize, panels: usize, panel: (u32, u32)) -> (u32, u32) {
+    let cols = cols.max(1);
+    let rows = panels.div_ceil(cols).max(1);
+    (panel.0 * cols as u32, TITLE_H + panel.1 * rows as u32 + LEGEND_H)
+}
+
+impl Drawing for Chart {
     fn size(&self) -> (u32, u32) {
+        grid_size(self.cols, self.panels.len(), (PANEL_W, PANEL_H))
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        draw(root, self)
+    }
+}
+
+const HEAT_W: u32 = 340;
+const HEAT_H: u32 = 330;
+
+impl Drawing for HeatChart {
+    fn size(&self) -> (u32, u32) {
+        grid_size(self.cols, self.panels.len(), (HEAT_W, HEAT_H))
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        root.fill(&WHITE)?;
+        let (w, h) = root.dim_in_pixel();
+        let (title, rest) = root.split_vertically(TITLE_H);
+        let (grid, note) = rest.split_vertically(h - TITLE_H - LEGEND_H);
+        draw_title(&title, &self.title, w)?;
         let cols = self.cols.max(1);
         let rows = self.panels.len().div_ceil(cols).max(1);
-        (PANEL_W * cols as u32, TITLE_H + PANEL_H * rows as u32 + LEGEND_H)
+        for (panel, area) in self.panels.iter().zip(grid.split_evenly((rows, cols))) {
+            draw_heat(&area, panel)?;
+        }
+        let (nw, nh) = note.dim_in_pixel();
+        note.draw(&Text::new(
+            self.note.clone(),
+            (nw as i32 / 2, nh as i32 / 2),
+            TextStyle::from((FAMILY, 16).into_font()).pos(Pos::new(HPos::Center, VPos::Center)),
+        ))?;
+        root.present()?;
+        Ok(())
     }
+}
+
+/// White for 0, then light to dark blue as the shade rises to 1.
+fn shade_color(v: f64) -> RGBColor {
+    if v <= 0.0 || !v.is_finite() {
+        return WHITE;
+    }
+    let t = v.min(1.0);
+    let mix = |a: u8, b: u8| (f64::from(a) + (f64::from(b) - f64::from(a)) * t).round() as u8;
+    RGBColor(mix(214, 8), mix(230, 48), mix(244, 107))
+}
+
+fn draw_heat<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &HeatPanel) -> DrawResult<DB> {
+    let (nx, ny) = (p.x_ticks.len(), p.y_ticks.len());
+    let mut ch = ChartBuilder::on(area)
+        .caption(&p.title, (FAMILY, 18))
+        .margin(6)
+        .x_label_area_size(42)
+        .y_label_area_size(56)
+        .build_cartesian_2d(-0.5..nx as f64 - 0.5, -0.5..ny as f64 - 0.5)?;
+    let label = |ticks: &[String], v: f64| {
+        let i = v.round();
+        if (v - i).abs() < 1e-6 && i >= 0.0 {
+            ticks.get(i as usize).cloned().unwrap_or_default()
+        } else {
+            String::new()
+        }
+    };
+    let xfmt = |v: &f64| label(&p.x_ticks, *v);
+    let yfmt = |v: &f64| label(&p.y_ticks, *v);
+    ch.configure_mesh()
+        .disable_mesh()
+        .x_desc(p.x_label.as_str())
+        .y_desc(p.y_label.as_str())
+        .x_labels(nx.max(1) * 2 + 1)
+        .y_labels(ny.max(1) * 2 + 1)
+        .x_label_formatter(&xfmt)
+        .y_label_formatter(&yfmt)
+        .label_style((FAMILY, 12))
+        .axis_desc_style((FAMILY, 14))
+        .draw()?;
+    let at = |i: usize| ((i % nx.max(1)) as f64, (i / nx.max(1)) as f64);
+    ch.draw_series(p.cells.iter().enumerate().map(|(i, &(v, _))| {
+        let (x, y) = at(i);
+        Rectangle::new([(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)], shade_color(v).filled())
+    }))?;
+    ch.draw_series(p.cells.iter().enumerate().filter(|(_, c)| c.1).map(|(i, _)| {
+        let (x, y) = at(i);
+        Rectangle::new(
+            [(x - 0.42, y - 0.42), (x + 0.42, y + 0.42)],
+            BLACK.stroke_width(2),
+        )
+    }))?;
+    Ok(())
+}
+
+fn draw_title<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, w: u32) -> DrawResult<DB> {
+    area.draw(&Text::new(
+        title.to_string(),
+        (w as i32 / 2, TITLE_H as i32 / 2 + 4),
+        TextStyle::from((FAMILY, 26).into_font().style(FontStyle::Bold))
+            .pos(Pos::new(HPos::Center, VPos::Center)),
+    ))
 }
 
 fn register_fonts() {
@@ -99,18 +228,18 @@ fn register_fonts() {
 }
 
 /// The figure as SVG text and PNG bytes (8-bit RGB), or the drawing error.
-pub(crate) fn render(chart: &Chart) -> Result<(String, Vec<u8>), String> {
+pub(crate) fn render(chart: &impl Drawing) -> Result<(String, Vec<u8>), String> {
     register_fonts();
     let (w, h) = chart.size();
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
-        draw(&root, chart).map_err(|e| format!("SVG: {e}"))?;
+        chart.draw(&root).map_err(|e| format!("SVG: {e}"))?;
     }
     let mut rgb = vec![0u8; w as usize * h as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
-        draw(&root, chart).map_err(|e| format!("bitmap: {e}"))?;
+        chart.draw(&root).map_err(|e| format!("bitmap: {e}"))?;
     }
     Ok((svg, encode_png(&rgb, w, h)?))
 }
@@ -133,12 +262,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, chart: &Chart) -> Dra
     let (w, h) = root.dim_in_pixel();
     let (title, rest) = root.split_vertically(TITLE_H);
     let (grid, legend) = rest.split_vertically(h - TITLE_H - LEGEND_H);
-    title.draw(&Text::new(
-        chart.title.clone(),
-        (w as i32 / 2, TITLE_H as i32 / 2 + 4),
-        TextStyle::from((FAMILY, 26).into_font().style(FontStyle::Bold))
-            .pos(Pos::new(HPos::Center, VPos::Center)),
-    ))?;
+    draw_title(&title, &chart.title, w)?;
     let cols = chart.cols.max(1);
     let rows = chart.panels.len().div_ceil(cols).max(1);
     for (panel, area) in chart.panels.iter().zip(grid.split_evenly((rows, cols))) {

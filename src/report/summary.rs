@@ -71,6 +71,22 @@ pub(crate) struct Index<'a> {
     domains: Vec<&'a str>,
 }
 
+/// How many runs of a cell are degenerate: their model flags no state, or
+/// every state (counted on the `all` subset, whichever subset the cell
+/// scores), or the cell's F1 is undefined (left out of its mean).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct Degenerate {
+    pub flags_none: usize,
+    pub flags_all: usize,
+    pub f1_undefined: usize,
+}
+
+impl Degenerate {
+    pub fn any(&self) -> bool {
+        self.flags_none + self.flags_all + self.f1_undefined > 0
+    }
+}
+
 /// Reward and query rate (in percent) of one agent in one cell.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct OilStat {
@@ -189,6 +205,36 @@ impl<'a> Index<'a> {
     ) -> Option<Stat> {
         let rows = self.metrics.get(&(d, o, fb, method, subset, budget))?;
         over_runs(rows.iter().map(|r| (r.run, pick(r))))
+    }
+
+    /// The degenerate runs of one classifier cell (see [`Degenerate`]).
+    pub fn degenerate(
+        &self,
+        d: &str,
+        o: &str,
+        fb: &str,
+        method: &str,
+        subset: &str,
+        budget: i32,
+    ) -> Degenerate {
+        let mut out = Degenerate::default();
+        if let Some(rows) = self.metrics.get(&(d, o, fb, method, "all", budget)) {
+            let runs = |pred: fn(&MetricRow) -> bool| {
+                rows.iter()
+                    .filter(|r| pred(r))
+                    .map(|r| r.run)
+                    .collect::<BTreeSet<i32>>()
+                    .len()
+            };
+            out.flags_none = runs(|r| r.n_flagged == 0);
+            out.flags_all = runs(|r| r.n_states > 0 && r.n_flagged == r.n_states);
+        }
+        if let Some(rows) = self.metrics.get(&(d, o, fb, method, subset, budget)) {
+            let defined: BTreeSet<i32> = rows.iter().filter(|r| r.f1.is_some()).map(|r| r.run).collect();
+            let all: BTreeSet<i32> = rows.iter().map(|r| r.run).collect();
+            out.f1_undefined = all.difference(&defined).count();
+        }
+        out
     }
 
     /// Visit-weighted F1 of one cell.

@@ -18,6 +18,7 @@ pub(crate) fn table2(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
     let mut text = String::from("## Table 2: classifier F1 by feedback type (DS)\n\n");
     let mut rows = Vec::new();
     let mut any = false;
+    let mut any_degenerate = false;
     for &d in ix.domains() {
         if !ix.has_metrics(d) {
             continue;
@@ -36,10 +37,14 @@ pub(crate) fn table2(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                 for sub in SUBSETS {
                     let ours = budget.and_then(|b| ix.f1(d, o, t, "ds", sub, b));
                     let pv = paper::table2(d, t, o, sub);
+                    let deg = budget
+                        .map(|b| ix.degenerate(d, o, t, "ds", sub, b))
+                        .unwrap_or_default();
+                    any_degenerate |= deg.any();
                     if let Some(x) = ours {
                         ns.push(x.n);
                     }
-                    line.push(md::est(ours, 3));
+                    line.push(format!("{}{}", md::est(ours, 3), md::degenerate(deg)));
                     line.push(md::num(pv, 3));
                     rows.push(vec![
                         s(d),
@@ -51,6 +56,9 @@ pub(crate) fn table2(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                         Cell::Float(ours.map(|x| x.est.sem)),
                         Cell::Int(ours.map_or(0, |x| x.n as i64)),
                         Cell::Float(pv),
+                        Cell::Int(deg.flags_none as i64),
+                        Cell::Int(deg.flags_all as i64),
+                        Cell::Int(deg.f1_undefined as i64),
                     ]);
                 }
             }
@@ -79,11 +87,25 @@ pub(crate) fn table2(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
     }
     if !any {
         text.push_str("No classifier rows.\n\n");
+    } else if any_degenerate {
+        text.push_str(md::DEGENERATE_LEGEND);
+        text.push_str("\n\n");
     }
     let table = SummaryTable {
         name: "table2".into(),
         columns: [
-            "domain", "feedback", "oracle", "subset", "budget", "mean", "sem", "n", "paper",
+            "domain",
+            "feedback",
+            "oracle",
+            "subset",
+            "budget",
+            "mean",
+            "sem",
+            "n",
+            "paper",
+            "runs_flagging_none",
+            "runs_flagging_all",
+            "runs_f1_undefined",
         ]
         .map(String::from)
         .to_vec(),
@@ -99,6 +121,7 @@ pub(crate) fn table3(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
     let mut rows = Vec::new();
     let mut pooled_note = false;
     let mut any = false;
+    let mut any_degenerate = false;
     for &d in ix.domains() {
         if !ix.has_oil(d) {
             continue;
@@ -136,7 +159,21 @@ pub(crate) fn table3(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                 }
                 line.push(md::est(ours.map(|x| x.reward), 2));
                 line.push(md::num(pv.map(|p| p.0), 2));
-                line.push(md::est(ours.map(|x| x.query_pct), 1));
+                // A model that flags nothing plays as NQ, one that flags
+                // everything as AQ: the query column says how many runs did.
+                let deg = match (a, budget) {
+                    ("AQ" | "NQ", _) | (_, None) => Default::default(),
+                    (t, Some(b)) => super::summary::Degenerate {
+                        f1_undefined: 0,
+                        ..ix.degenerate(d, o, t, "ds", "all", b)
+                    },
+                };
+                any_degenerate |= deg.any();
+                line.push(format!(
+                    "{}{}",
+                    md::est(ours.map(|x| x.query_pct), 1),
+                    md::degenerate(deg)
+                ));
                 line.push(pv.map_or(DASH.to_string(), |p| format!("{:.0}", p.1)));
                 rows.push(vec![
                     s(d),
@@ -150,6 +187,8 @@ pub(crate) fn table3(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                     Cell::Int(ours.map_or(0, |x| x.reward.n as i64)),
                     Cell::Float(pv.map(|p| p.0)),
                     Cell::Float(pv.map(|p| p.1)),
+                    Cell::Int(deg.flags_none as i64),
+                    Cell::Int(deg.flags_all as i64),
                 ]);
             }
             md_rows.push(line);
@@ -183,6 +222,11 @@ pub(crate) fn table3(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
             "AQ always queries, NQ never does; the other rows query where the DS model \
              learned from that feedback type predicts a blind spot.",
         );
+        if any_degenerate {
+            text.push_str(
+                " In brackets, the runs whose DS model flags no state (*none*) or every state (*all*).",
+            );
+        }
         if pooled_note {
             text.push_str(
                 " Where the rows have no AQ or NQ result at the table budget, all budgets \
@@ -205,6 +249,8 @@ pub(crate) fn table3(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
             "n",
             "paper_reward",
             "paper_query_pct",
+            "runs_flagging_none",
+            "runs_flagging_all",
         ]
         .map(String::from)
         .to_vec(),

@@ -67,6 +67,8 @@ fn metric_rows(domains: &[&str], k: Knobs) -> Vec<MetricRow> {
                                     accuracy: Some(0.9),
                                     average_precision: None,
                                     mse: Some(0.1),
+                                    n_flagged: 3,
+                                    n_states: 10,
                                 });
                             }
                         }
@@ -183,6 +185,8 @@ fn table2_cells_by_hand() {
         accuracy: None,
         average_precision: None,
         mse: None,
+        n_flagged: 1,
+        n_states: 2,
     };
     let rows = vec![
         row(0, 1000, Some(0.8)),
@@ -190,7 +194,7 @@ fn table2_cells_by_hand() {
         row(2, 1000, None), // undefined: left out, not counted as 0
         row(0, 500, Some(0.1)),
     ];
-    let r = build(&rows, &[], &settings());
+    let r = build(&rows, &[], &[], &settings());
     let t2 = table(&r, "table2");
     let hit = find(
         t2,
@@ -216,13 +220,14 @@ fn table2_cells_by_hand() {
     assert_eq!(float(&empty[0][col(t2, "paper")]), Some(0.084));
     assert!(
         r.markdown
-            .contains("| R-AM | — | 0.997 | 0.850 ± 0.050 | 0.993 |"),
+            .contains("| R-AM | — | 0.997 | 0.850 ± 0.050 [1 undef] | 0.993 |"),
         "{}",
         r.markdown
     );
     // A fixed table budget picks that budget instead.
     let r = build(
         &rows,
+        &[],
         &[],
         &ReportSettings {
             table_budget: Some(500),
@@ -241,7 +246,7 @@ fn table2_cells_by_hand() {
 #[test]
 fn table3_cells_by_hand() {
     let rows = oil_rows(&["flappy"], GOOD);
-    let r = build(&[], &rows, &settings());
+    let r = build(&[], &rows, &[], &settings());
     let t3 = table(&r, "table3");
     // Model rewards -150 + 100 * JITTER = [-149, -151, -148, -152]: mean
     // -150, sd sqrt(10/3), sem sqrt(10/3)/2. Query 20 + 100 * JITTER %.
@@ -282,16 +287,153 @@ fn png_size(png: &[u8]) -> (u32, u32) {
     (be(&png[16..20]), be(&png[20..24]))
 }
 
+/// Catcher coverage of one oracle and type on a 2 × 2 × 2 × 2 corner of
+/// the lattice: player_x {0, 50}, fruit_x {250, 300}, fruit_y {0, 50},
+/// type {0, 1}. A state's observations are 1 + player_x/50 + 2·(fruit_x
+/// = 300) + 4·fruit_y/50 + 100·type, so the type-1 states (not drawn)
+/// would show if they were counted. Blind: every bad-fruit state at
+/// (0, 250), and one of the two at (50, 250).
+fn coverage_set(oracle: &str, feedback: &str) -> CoverageSet {
+    let mut states = Vec::new();
+    for px in [0, 50] {
+        for fx in [250, 300] {
+            for fy in [0, 50] {
+                for ty in [0, 1] {
+                    let obs = 1 + px / 50 + 2 * i64::from(fx == 300) + 4 * fy / 50 + 100 * ty;
+                    let blind = ty == 0 && fx == 250 && (px == 0 || fy == 0);
+                    states.push(CoverageState {
+                        state: vec![px as i32, fx, fy as i32, ty as i32],
+                        observations: obs,
+                        blind,
+                    });
+                }
+            }
+        }
+    }
+    CoverageSet {
+        domain: "catcher".into(),
+        oracle: oracle.into(),
+        feedback: feedback.into(),
+        budget: 1000,
+        components: ["player_x", "fruit_x", "fruit_y", "type"]
+            .map(String::from)
+            .to_vec(),
+        states,
+    }
+}
+
+#[test]
+fn figure5_counts_the_bad_fruit_states_by_hand() {
+    let sets = [coverage_set("strict", "C"), coverage_set("strict", "D-A")];
+    let r = build(&[], &[], &sets, &settings());
+    let d = table(&r, "figure5_catcher_data");
+    assert_eq!(d.rows.len(), 8, "2 panels × 2 player_x × 2 fruit_x");
+    let cell = |px: i64, fx: i64| {
+        let hit: Vec<_> = d
+            .rows
+            .iter()
+            .filter(|r| {
+                r[col(d, "type")] == s("C")
+                    && r[col(d, "player_x")] == Cell::Int(px)
+                    && r[col(d, "fruit_x")] == Cell::Int(fx)
+            })
+            .collect();
+        assert_eq!(hit.len(), 1);
+        let int = |c: &str| match hit[0][col(d, c)] {
+            Cell::Int(v) => v,
+            ref other => panic!("{c}: {other:?}"),
+        };
+        (int("observations"), int("states"), int("blind_states"))
+    };
+    // Summed over fruit_y, type-0 states only: (1 + 0 + 0) + (1 + 0 + 4).
+    assert_eq!(cell(0, 250), (6, 2, 2));
+    assert_eq!(cell(50, 250), (8, 2, 1));
+    assert_eq!(cell(0, 300), (10, 2, 0));
+    assert_eq!(cell(50, 300), (12, 2, 0));
+    let f = r
+        .figures
+        .iter()
+        .find(|f| f.name == "figure5_catcher")
+        .expect("figure 5");
+    for l in ["player_x", "fruit_x", "Strict, C", "Strict, D-A", "darkest = 12"] {
+        assert!(f.svg.contains(l), "figure 5 lacks {l}");
+    }
+    assert!(r.markdown.contains("](figure5_catcher.png)"));
+}
+
+#[test]
+fn degenerate_runs_are_counted_beside_the_mean_they_affect() {
+    let doms = ["catcher"];
+    let mut rows = metric_rows(&doms, GOOD);
+    // Strict R-A, DS, budget 1000: run 0 flags nothing (its F1 undefined on
+    // seen states), run 1 flags every state.
+    for r in rows.iter_mut().filter(|r| {
+        (
+            r.oracle.as_str(),
+            r.feedback.as_str(),
+            r.method.as_str(),
+            r.budget,
+        ) == ("strict", "R-A", "ds", 1000)
+    }) {
+        match r.run {
+            0 => {
+                r.n_flagged = 0;
+                if r.subset == "seen" {
+                    r.f1 = None;
+                }
+            }
+            1 => r.n_flagged = r.n_states,
+            _ => {}
+        }
+    }
+    let r = build(&rows, &[], &[], &settings());
+    let line = r
+        .markdown
+        .lines()
+        .find(|l| l.starts_with("| R-A |") && l.contains('['))
+        .unwrap_or_else(|| panic!("no bracket in Table 2:\n{}", r.markdown));
+    let cells: Vec<&str> = line.split(" | ").collect();
+    // Strict seen: one run without F1, both degenerate runs; strict unseen:
+    // the two degenerate runs only.
+    assert!(cells[1].ends_with("[1 none, 1 all, 1 undef]"), "{line}");
+    assert!(cells[3].ends_with("[1 none, 1 all]"), "{line}");
+    assert!(!cells[5].contains('['), "lenient is not degenerate: {line}");
+    assert!(
+        r.markdown
+            .contains("In brackets, the runs of a cell that are degenerate")
+    );
+    let t2 = table(&r, "table2");
+    let hit = find(
+        t2,
+        &[("feedback", "R-A"), ("oracle", "strict"), ("subset", "seen")],
+    );
+    assert_eq!(hit[0][col(t2, "runs_flagging_none")], Cell::Int(1));
+    assert_eq!(hit[0][col(t2, "runs_f1_undefined")], Cell::Int(1));
+    assert_eq!(hit[0][col(t2, "n")], Cell::Int(JITTER.len() as i64 - 1));
+    // Without degenerate runs there are no brackets and no legend.
+    let clean = build(&metric_rows(&doms, GOOD), &[], &[], &settings());
+    assert!(!clean.markdown.contains("In brackets"));
+}
+
 #[test]
 fn every_figure_is_drawn() {
     let doms = ["catcher", "flappy"];
-    let r = build(&metric_rows(&doms, GOOD), &oil_rows(&doms, GOOD), &settings());
+    let cov = [coverage_set("strict", "C"), coverage_set("lenient", "C")];
+    let r = build(
+        &metric_rows(&doms, GOOD),
+        &oil_rows(&doms, GOOD),
+        &cov,
+        &settings(),
+    );
     let names: Vec<&str> = r.figures.iter().map(|f| f.name.as_str()).collect();
     assert_eq!(
         names,
         [
             "figure4_catcher",
             "figure4_flappy",
+            "figure_f1_catcher",
+            "figure_f1_flappy",
+            "figure5_catcher",
             "figure6_catcher",
             "figure6_flappy"
         ]
@@ -302,16 +444,32 @@ fn every_figure_is_drawn() {
             "{}",
             f.name
         );
-        assert!(f.svg.contains("Budget (oracle labels)"), "{}", f.name);
         let labels: &[&str] = if f.name.starts_with("figure4") {
             &[
+                "Budget (oracle labels)",
                 "F1 on seen states",
                 "DS (Dawid–Skene)",
                 "R-AM, Strict",
                 "D-AM, Lenient",
             ]
+        } else if f.name.starts_with("figure_f1") {
+            &[
+                "Budget (oracle labels)",
+                "F1 on unseen states",
+                "Lenient, seen states",
+                "D-AM",
+            ]
+        } else if f.name.starts_with("figure5") {
+            &[
+                "player_x",
+                "fruit_x",
+                "Strict, C",
+                "Lenient, C",
+                "outline: blind spot",
+            ]
         } else {
             &[
+                "Budget (oracle labels)",
                 "Reward per episode",
                 "% steps queried",
                 "NQ reward",
@@ -329,12 +487,20 @@ fn every_figure_is_drawn() {
         let mut buf = vec![0; reader.output_buffer_size().expect("PNG size")];
         let info = reader.next_frame(&mut buf).unwrap();
         assert_eq!((info.width, info.height), (w, h));
-        assert!(w >= 800 && h >= 500, "{}: {w}x{h}", f.name);
+        // Figure 5 has a narrower panel per feedback type (one here).
+        let min_w = if f.name.starts_with("figure5") { 300 } else { 800 };
+        assert!(w >= min_w && h >= 500, "{}: {w}x{h}", f.name);
         let px = &buf[..info.buffer_size()];
         let dark = px.chunks(3).filter(|p| p.iter().all(|&c| c < 100)).count();
         let white = px.chunks(3).filter(|p| p.iter().all(|&c| c == 255)).count();
         assert!(dark > 2000, "{}: {dark} dark pixels", f.name);
-        assert!(white > px.len() / 3 / 2, "{}: mostly white page", f.name);
+        // A heatmap is mostly shaded; a line chart mostly white.
+        let min_white = if f.name.starts_with("figure5") {
+            px.len() / 3 / 10
+        } else {
+            px.len() / 3 / 2
+        };
+        assert!(white > min_white, "{}: a white page", f.name);
         assert!(r.markdown.contains(&format!("]({}.png)", f.name)));
         // Each figure has its data table.
         let data = table(&r, &format!("{}_data", f.name));
@@ -359,7 +525,12 @@ fn every_figure_is_drawn() {
 #[test]
 fn claims_reproduced_on_good_rows() {
     let doms = ["catcher", "flappy"];
-    let r = build(&metric_rows(&doms, GOOD), &oil_rows(&doms, GOOD), &settings());
+    let r = build(
+        &metric_rows(&doms, GOOD),
+        &oil_rows(&doms, GOOD),
+        &[],
+        &settings(),
+    );
     for c in 1..=4 {
         assert!(
             verdict(&r.markdown, c).starts_with("reproduced"),
@@ -388,7 +559,7 @@ fn claims_reproduced_on_good_rows() {
 #[test]
 fn each_claim_can_fail() {
     let doms = ["catcher", "flappy"];
-    let run = |k: Knobs| build(&metric_rows(&doms, k), &oil_rows(&doms, k), &settings()).markdown;
+    let run = |k: Knobs| build(&metric_rows(&doms, k), &oil_rows(&doms, k), &[], &settings()).markdown;
     // 1. DS loses to MV.
     let md = run(Knobs {
         ds: 0.6,
@@ -474,7 +645,7 @@ fn missing_data_does_not_panic() {
         .into_iter()
         .filter(|r| r.agent == "model" && r.oracle == "strict")
         .collect();
-    let r = build(&metrics, &oil, &settings());
+    let r = build(&metrics, &oil, &[], &settings());
     assert!(r.figures.iter().all(|f| f.name.ends_with("catcher")));
     assert!(r.figures.iter().any(|f| f.name == "figure6_catcher"));
     assert!(!r.markdown.contains("FlappyBird:"));
@@ -487,7 +658,7 @@ fn missing_data_does_not_panic() {
         verdict(&r.markdown, 4)
     );
 
-    let r = build(&[], &[], &settings());
+    let r = build(&[], &[], &[], &settings());
     assert!(r.figures.is_empty());
     assert!(r.markdown.contains("No classifier rows"));
     assert!(verdict(&r.markdown, 1).starts_with("not checked"));
@@ -498,18 +669,20 @@ fn missing_data_does_not_panic() {
         .filter(|m| m.oracle == "strict" && m.method == "ds" && m.budget == 250)
         .cloned()
         .collect();
-    let r = build(&strict, &[], &settings());
+    let r = build(&strict, &[], &[], &settings());
     assert!(verdict(&r.markdown, 1).starts_with("not checked"));
     assert!(
         verdict(&r.markdown, 2).contains("without data"),
         "{}",
         verdict(&r.markdown, 2)
     );
-    assert_eq!(r.figures.len(), 1);
+    // Figure 4 and F1 by feedback type; no OIL rows, no coverage.
+    assert_eq!(r.figures.len(), 2);
     // A budget that no row has: every cell "—", no panic.
     let r = build(
         &metrics,
         &oil,
+        &[],
         &ReportSettings {
             table_budget: Some(12345),
             ..settings()
@@ -523,7 +696,12 @@ fn missing_data_does_not_panic() {
 #[test]
 fn markdown_tables_are_well_formed() {
     let doms = ["catcher", "flappy"];
-    let r = build(&metric_rows(&doms, GOOD), &oil_rows(&doms, GOOD), &settings());
+    let r = build(
+        &metric_rows(&doms, GOOD),
+        &oil_rows(&doms, GOOD),
+        &[],
+        &settings(),
+    );
     let cells = |l: &str| l.replace("\\|", "").matches('|').count();
     let mut in_table = None;
     let mut tables = 0;
@@ -550,13 +728,18 @@ fn markdown_tables_are_well_formed() {
 fn output_is_deterministic() {
     let doms = ["catcher"];
     let (m, o) = (metric_rows(&doms, GOOD), oil_rows(&doms, GOOD));
-    assert_eq!(build(&m, &o, &settings()), build(&m, &o, &settings()));
+    assert_eq!(build(&m, &o, &[], &settings()), build(&m, &o, &[], &settings()));
 }
 
 #[test]
 fn a_study_smaller_than_the_papers_says_so_beside_every_paper_column_and_verdict() {
     let doms = ["catcher", "flappy"];
-    let r = build(&metric_rows(&doms, GOOD), &oil_rows(&doms, GOOD), &settings());
+    let r = build(
+        &metric_rows(&doms, GOOD),
+        &oil_rows(&doms, GOOD),
+        &[],
+        &settings(),
+    );
     // 4 runs and 3 budgets here.
     assert!(r.markdown.contains(
         "This study is smaller than the paper's protocol: 4 runs per cell (the paper: 50) and 3 budgets (the paper: 30)."

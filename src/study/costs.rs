@@ -41,6 +41,7 @@ pub const COLLECT: PerRow = PerRow {
     bytes: 150,
     nanos: 490,
 };
+pub const COVERAGE: PerRow = PerRow { bytes: 40, nanos: 60 };
 pub const AGGREGATE: PerRow = PerRow {
     bytes: 160,
     nanos: 210,

@@ -43,7 +43,8 @@ impl Stage<StudyConfig> for Evaluate {
         super::costs::EVALUATE.work(cfg)
     }
     fn version(&self) -> u32 {
-        1
+        // 2: metrics gained n_flagged.
+        2
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "oracle", "type", "method"]
@@ -185,6 +186,10 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
             (
                 "n_states",
                 Column::I32(rows().map(|(_, s)| s.n_states as i32).collect()),
+            ),
+            (
+                "n_flagged",
+                Column::I32(rows().map(|(_, s)| s.n_flagged as i32).collect()),
             ),
             ("weight", Column::F64(rows().map(|(_, s)| s.weight).collect())),
         ],

@@ -5,6 +5,7 @@
 pub mod aggregate;
 pub mod collect;
 pub mod costs;
+pub mod coverage;
 pub mod domains;
 pub mod evaluate;
 pub mod model;
@@ -507,6 +508,7 @@ pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
             Box::new(oracle::Oracle),
             Box::new(split::Split),
             Box::new(collect::Collect),
+            Box::new(coverage::Coverage),
             Box::new(aggregate::Aggregate),
             Box::new(model::Oversample),
             Box::new(model::Fit),

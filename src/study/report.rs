@@ -3,7 +3,9 @@
 //! each figure as PNG and SVG, and the data behind each table and figure as
 //! Parquet. The content is computed by `crate::report`.
 
+use super::domains::DomainName;
 use super::{StudyConfig, tables};
+use crate::domain::Domain;
 use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::report::{self as rep, Cell, MetricRow, OilRow, ReportSettings};
 use crate::table::{self, Column, DType, Frame, TableSpec};
@@ -15,16 +17,17 @@ impl Stage<StudyConfig> for Report {
         "report"
     }
     fn about(&self) -> &'static str {
-        "Write REPORT.md with the paper's Tables 2-3, Figures 4 and 6 and its claims, checked"
+        "Write REPORT.md with the paper's Tables 2-3, Figures 4-6, F1 by feedback type and its claims, checked"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: degenerate runs counted per cell; Figure 5; F1 by feedback type.
+        2
     }
     fn headline(&self) -> Option<&'static str> {
         Some("REPORT.md")
     }
     fn files_about(&self) -> &'static str {
-        "REPORT.md; figure4_<domain> and figure6_<domain> as .png and .svg, with the data behind each \
+        "REPORT.md; figure4_<domain>, figure5_<domain>, figure6_<domain> and figure_f1_<domain> as .png and .svg, with the data behind each \
          (figure*_data.parquet); table2.parquet, table3.parquet and claims.parquet (each claim part's verdict)"
     }
     fn partition_keys(&self) -> &'static [&'static str] {
@@ -32,9 +35,13 @@ impl Stage<StudyConfig> for Report {
     }
     fn reads(&self) -> Vec<Read<StudyConfig>> {
         // Every evaluate partition's tables.
-        [&tables::METRICS, &tables::OIL]
+        let mut v: Vec<Read<StudyConfig>> = [&tables::METRICS, &tables::OIL]
             .map(|t| Read::with(t, |cfg, _| super::evaluate::Evaluate.partitions(cfg)))
-            .into()
+            .into();
+        v.push(Read::with(&tables::COVERAGE, |cfg, _| {
+            super::coverage::Coverage.partitions(cfg)
+        }));
+        v
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![]
@@ -74,6 +81,8 @@ impl Stage<StudyConfig> for Report {
                     accuracy: f.opt_f64("accuracy")[i],
                     average_precision: f.opt_f64("average_precision")[i],
                     mse: f.opt_f64("mse")[i],
+                    n_flagged: f.i32("n_flagged")[i],
+                    n_states: f.i32("n_states")[i],
                 });
             }
             let f = ctx.read(&tables::OIL, &p)?;
@@ -90,6 +99,7 @@ impl Stage<StudyConfig> for Report {
                 });
             }
         }
+        let coverage = read_coverage(ctx)?;
         let r = &ctx.cfg.report;
         let settings = ReportSettings {
             table_budget: r.table_budget.map(|b| b.0 as i32),
@@ -97,7 +107,7 @@ impl Stage<StudyConfig> for Report {
             wide_margin: r.wide_margin,
             far_less_ratio: r.far_less_ratio.0,
         };
-        let report = rep::build(&metrics, &oil, &settings);
+        let report = rep::build(&metrics, &oil, &coverage, &settings);
         let mut files = vec![("REPORT.md".to_string(), report.markdown.into_bytes())];
         for fig in report.figures {
             files.push((format!("{}.png", fig.name), fig.png));
@@ -111,6 +121,45 @@ impl Stage<StudyConfig> for Report {
             files,
         })
     }
+}
+
+/// Every `coverage` partition at the table budget (the configured one, else
+/// the largest budget), for Figure 5.
+fn read_coverage(ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Vec<rep::CoverageSet>> {
+    let budgets = ctx.cfg.collect.budgets.values();
+    let Some(budget) = ctx
+        .cfg
+        .report
+        .table_budget
+        .map(|b| b.0)
+        .or_else(|| budgets.iter().copied().max())
+    else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for p in super::coverage::Coverage.partitions(ctx.cfg) {
+        let d = p.get("domain").parse::<DomainName>()?;
+        let comps: &[&str] = crate::with_domain!(d, |_source, target| target.component_names());
+        let f = ctx.read(tables::COVERAGE.with_components(comps), &p)?;
+        let cols: Vec<&[i32]> = comps.iter().map(|c| f.i32(c)).collect();
+        let states = (0..f.len())
+            .filter(|&i| i64::from(f.i32("budget")[i]) == budget as i64)
+            .map(|i| rep::CoverageState {
+                state: cols.iter().map(|c| c[i]).collect(),
+                observations: f.i64("observations")[i],
+                blind: f.bool("blind")[i],
+            })
+            .collect();
+        out.push(rep::CoverageSet {
+            domain: p.get("domain").into(),
+            oracle: p.get("oracle").into(),
+            feedback: p.get("type").into(),
+            budget: budget as i32,
+            components: comps.iter().map(|c| c.to_string()).collect(),
+            states,
+        });
+    }
+    Ok(out)
 }
 
 /// A report summary table as a frame, its column types read off its cells.

@@ -206,6 +206,7 @@ pub fn all() -> Vec<&'static TableSpec> {
         &ORACLE_SUMMARY,
         &SPLITS,
         &OBSERVATIONS,
+        &COVERAGE,
         &LABELS,
         &DS_PARAMS,
         &AGGREGATE_QUALITY,
@@ -238,6 +239,32 @@ pub static SPLITS: TableSpec = TableSpec {
             "max_sim_states",
             DType::I32,
             "random feedback touches at most this many distinct simulator states: floor(percent_data * |S_sim|)",
+        ),
+    ],
+};
+
+pub static COVERAGE: TableSpec = TableSpec {
+    name: "coverage",
+    doc: "Where the feedback falls (stage `coverage`, partition domain × oracle × type; the paper's Figure 5): one row per (budget, real state), every real state listed, with its observations summed over runs.",
+    columns: &[
+        col("budget", DType::I32, "budget"),
+        col("real_state_id", DType::I32, "the real (target) state"),
+        col(
+            COMPONENTS,
+            DType::I32,
+            "target state components (the last is the hidden feature)",
+        ),
+        col("sim_state_id", DType::I32, "the simulator state it projects to"),
+        col(
+            "observations",
+            DType::I64,
+            "observations of this state at this budget, summed over runs",
+        ),
+        col("runs", DType::I32, "runs with at least one observation of it"),
+        col(
+            "blind",
+            DType::Bool,
+            "the state is a blind spot (truth_real.blind)",
         ),
     ],
 };
@@ -581,6 +608,11 @@ pub static METRICS: TableSpec = TableSpec {
             "visit-weighted mean squared error of P(blind spot)",
         ),
         col("n_states", DType::I32, "simulator states in the subset"),
+        col(
+            "n_flagged",
+            DType::I32,
+            "states of the subset the model predicts to be blind spots (0: it flags nothing there; n_states: everything)",
+        ),
         col("weight", DType::F64, "their total visit weight"),
     ],
 };

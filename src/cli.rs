@@ -243,17 +243,40 @@ pub struct PredictArgs {
     pub allow_unknown: bool,
 }
 
+/// Arguments of `blindspots compare`.
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// The data folder of the other study (its report must have run)
+    #[arg(value_name = "OTHER_DATA")]
+    pub other: PathBuf,
+    /// The other study's column heading [default: its folder's name]
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
+    /// This study's column heading
+    #[arg(long, value_name = "NAME", default_value = "ours")]
+    pub ours: String,
+    /// Write the Markdown here instead of to stdout (never a file under --data)
+    #[arg(long, value_name = "PATH")]
+    pub out: Option<PathBuf>,
+}
+
 /// The `predict` command's implementation, supplied by the study.
 pub type PredictFn<C> = fn(&C, &std::path::Path, &Ui, &PredictArgs) -> anyhow::Result<Exit>;
+/// The `compare` command's implementation, supplied by the study.
+pub type CompareFn<C> = fn(&C, &std::path::Path, &Ui, &CompareArgs) -> anyhow::Result<Exit>;
 
 /// Study-specific commands beyond the stages; `None` leaves one out.
 pub struct Extras<C> {
     pub predict: Option<PredictFn<C>>,
+    pub compare: Option<CompareFn<C>>,
 }
 
 impl<C> Default for Extras<C> {
     fn default() -> Self {
-        Extras { predict: None }
+        Extras {
+            predict: None,
+            compare: None,
+        }
     }
 }
 
@@ -341,12 +364,29 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
             );
         cmd = cmd.subcommand(predict);
     }
+    if extras.compare.is_some() {
+        let compare = CompareArgs::augment_args(Command::new("compare"))
+            .about("Put another study's Tables 2 and 3 beside this one's and the paper's")
+            .long_about(
+                "Put another study's Tables 2 and 3 beside this one's and the paper's.\n\n\
+                 Reads the report tables (report/table2.parquet, report/table3.parquet) of this study\n\
+                 (its report must be fresh) and of OTHER_DATA, and prints Markdown: per domain, every\n\
+                 cell as ours, the other study's and the paper's value, then the cells where a study\n\
+                 differs from the paper by more than max(0.05, 2 standard errors) for F1 (5 and 2 SE\n\
+                 for reward, 5 points and 2 SE for % queries). For example, our policies beside the\n\
+                 authors' Q tables:\n\n  \
+                 blindspots --data data compare data-authors --label \"authors' tables\"",
+            );
+        cmd = cmd.subcommand(compare);
+    }
     cmd
 }
 
 /// The names of the extra commands `extras` adds.
 fn extra_names<C>(extras: &Extras<C>) -> Vec<&'static str> {
-    extras.predict.map(|_| "predict").into_iter().collect()
+    let mut v: Vec<&'static str> = extras.predict.map(|_| "predict").into_iter().collect();
+    v.extend(extras.compare.map(|_| "compare"));
+    v
 }
 
 /// Parses `args` and runs the command; errors are printed as their anyhow
@@ -494,6 +534,9 @@ fn dispatch<C: PipelineConfig>(
     let cfg: C = crate::config::load_with_sets(&global.config, &global.sets, C::finish)?;
     if let ("predict", Some(predict)) = (name, extras.predict) {
         return predict(&cfg, &global.data, &ui, &PredictArgs::from_arg_matches(sub)?);
+    }
+    if let ("compare", Some(compare)) = (name, extras.compare) {
+        return compare(&cfg, &global.data, &ui, &CompareArgs::from_arg_matches(sub)?);
     }
     if global.data.exists() && !global.data.is_dir() {
         bail!("--data {}: not a folder", global.data.display());

@@ -223,7 +223,8 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
     }
     // One file per table and partition: 2 domains × 2 worlds (train),
     // × 2 oracles (oracle), × 5 types (collect), × 3 methods (aggregate and
-    // after); the report: REPORT.md, 4 figures as PNG and SVG, 7 tables.
+    // after); the report: REPORT.md, 8 figures (4, 5, 6 and F1 by type,
+    // per domain) as PNG and SVG, their 8 data tables, tables 2, 3, claims.
     let expected: BTreeMap<String, usize> = [
         ("q", 4),
         ("learning_curve", 4),
@@ -235,6 +236,7 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
         ("oracle_summary", 4),
         ("splits", 2),
         ("observations", 20),
+        ("coverage", 20),
         ("labels", 60),
         ("ds_params", 60),
         ("aggregate_quality", 60),
@@ -245,7 +247,7 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
         ("thresholds", 60),
         ("metrics", 60),
         ("oil", 60),
-        ("report", 1 + 4 * 2 + 7),
+        ("report", 1 + 8 * 2 + 8 + 3),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
@@ -295,6 +297,7 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
     check_observation_counts(&one.0);
     check_predict(&one.0);
     check_report_help(&one.0);
+    check_compare(&one.0, &two.0);
     // README: changing `[model] calibration` reruns calibrate, evaluate and
     // report, and nothing else.
     let out = blindspots(
@@ -658,16 +661,89 @@ fn check_report_help(data: &Path) {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     names.sort();
-    assert_eq!(names.len(), 16, "{names:?}");
+    assert_eq!(names.len(), 28, "{names:?}");
     for name in names {
         let covered = writes.contains(&name)
-            || (name.starts_with("figure4_") || name.starts_with("figure6_"))
+            || ["figure4_", "figure5_", "figure6_", "figure_f1_"]
+                .iter()
+                .any(|f| name.starts_with(f))
                 && (name.ends_with("_data.parquet") && writes.contains("figure*_data.parquet")
                     || [".png", ".svg"]
                         .iter()
                         .any(|x| name.ends_with(x) && writes.contains(x)));
         assert!(covered, "{name} is not in `report --help`: {writes}");
     }
+}
+
+/// `compare` puts two studies' Tables 2 and 3 side by side: of identical
+/// studies, every cell twice; a stale report, a folder without a report,
+/// or `--out` under `--data` is refused.
+fn check_compare(one: &Path, two: &Path) {
+    let small = fixture("small.toml");
+    let other = two.to_str().unwrap();
+    let out = blindspots(&small, one, &["compare", other, "--label", "twin"], None);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let md = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(md.starts_with("# ours beside twin and the paper"), "{md}");
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| R-AM |"))
+        .unwrap_or_else(|| panic!("no R-AM row:\n{md}"));
+    // Strict seen: ours, twin, paper.
+    let cells: Vec<&str> = row.split(" | ").collect();
+    assert_eq!(cells[1], cells[2], "{row}");
+    assert_eq!(cells[3], "0.997", "{row}");
+    assert!(md.contains("## Cells that differ from the paper"), "{md}");
+    // Every deviation is listed for both studies, or for neither.
+    let ours = md
+        .lines()
+        .filter(|l| l.starts_with("- ") && l.contains(": ours "))
+        .count();
+    let twin = md
+        .lines()
+        .filter(|l| l.starts_with("- ") && l.contains(": twin "))
+        .count();
+    assert_eq!(ours, twin, "{md}");
+    // --out writes the same text; under --data it is refused.
+    let file = one.parent().unwrap().join("compare.md");
+    let f = file.to_str().unwrap();
+    let res = blindspots(
+        &small,
+        one,
+        &["compare", other, "--label", "twin", "--out", f],
+        None,
+    );
+    assert!(res.status.success(), "{}", stderr(&res));
+    assert_eq!(fs::read_to_string(&file).unwrap(), md);
+    let inside = one.join("compare.md");
+    let res = blindspots(
+        &small,
+        one,
+        &["compare", other, "--out", inside.to_str().unwrap()],
+        None,
+    );
+    assert_eq!(res.status.code(), Some(2));
+    assert!(
+        stderr(&res).contains("inside the data folder"),
+        "{}",
+        stderr(&res)
+    );
+    assert!(!inside.exists());
+    // A folder with no report names the file it lacks.
+    let empty = one.parent().unwrap().join("no-report");
+    fs::create_dir_all(&empty).unwrap();
+    let res = blindspots(&small, one, &["compare", empty.to_str().unwrap()], None);
+    assert_eq!(res.status.code(), Some(2));
+    assert!(stderr(&res).contains("table2.parquet"), "{}", stderr(&res));
+    // This study's report must be fresh under the config given.
+    let res = blindspots(
+        &small,
+        one,
+        &["--set", "model.calibration=nearest", "compare", other],
+        None,
+    );
+    assert_eq!(res.status.code(), Some(2));
+    assert!(stderr(&res).contains("is stale"), "{}", stderr(&res));
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {

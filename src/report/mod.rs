@@ -26,6 +26,8 @@ mod tests;
 
 use serde::{Deserialize, Serialize};
 
+pub use summary::TYPES;
+
 /// One classifier score of one run (docs/METHOD.md §7): a domain, oracle, feedback
 /// type, aggregation method, run, budget and subset of simulator states.
 /// Undefined scores (e.g. precision with nothing predicted) are `None`.

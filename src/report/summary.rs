@@ -11,7 +11,7 @@ use crate::evaluate::Estimate;
 use std::collections::{BTreeMap, BTreeSet};
 
 /// Feedback types in the paper's order.
-pub(crate) const TYPES: [&str; 5] = ["R-A", "R-AM", "D-A", "D-AM", "C"];
+pub const TYPES: [&str; 5] = ["R-A", "R-AM", "D-A", "D-AM", "C"];
 pub(crate) const ORACLES: [&str; 2] = ["strict", "lenient"];
 const DOMAINS: [&str; 2] = ["catcher", "flappy"];
 

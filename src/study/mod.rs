@@ -4,6 +4,7 @@
 
 pub mod aggregate;
 pub mod collect;
+pub mod compare;
 pub mod costs;
 pub mod coverage;
 pub mod domains;
@@ -523,6 +524,7 @@ pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
 pub fn extras() -> Extras<StudyConfig> {
     Extras {
         predict: Some(predict::predict),
+        compare: Some(compare::compare),
     }
 }
 

@@ -35,7 +35,7 @@ fn parse_partition(s: &str) -> anyhow::Result<Partition> {
 }
 
 pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
-    check_out(data, a)?;
+    check_out(data, &a.out, Some(&a.states))?;
     let part = parse_partition(&a.model)?;
     check_model_partition(cfg, data, ui, &part)?;
     let d = part.get("domain").parse::<DomainName>()?;
@@ -45,8 +45,9 @@ pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyh
 /// `--out` may only be a new file or a regular file of the user's: not the
 /// `--states` table itself, not a file inside the data folder (the
 /// pipeline's tables and records live there), not a device or FIFO.
-fn check_out(data: &Path, a: &PredictArgs) -> anyhow::Result<()> {
-    let out = &a.out;
+/// `--out` must be a new or regular file, outside `data` and never the
+/// `input` table.
+pub(crate) fn check_out(data: &Path, out: &Path, input: Option<&Path>) -> anyhow::Result<()> {
     if let Ok(meta) = std::fs::metadata(out)
         && !meta.is_file()
     {
@@ -64,7 +65,7 @@ fn check_out(data: &Path, a: &PredictArgs) -> anyhow::Result<()> {
         .canonicalize()
         .with_context(|| format!("--out {}: its folder does not exist", out.display()))?;
     let target = folder.join(out.file_name().context("--out: a file name")?);
-    if a.states.canonicalize().is_ok_and(|s| s == target) {
+    if input.is_some_and(|i| i.canonicalize().is_ok_and(|s| s == target)) {
         bail!(
             "--out {}: is the --states table; write the predictions elsewhere",
             out.display()

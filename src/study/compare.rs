@@ -1,0 +1,386 @@
+//! `blindspots compare OTHER_DATA`: this study's Tables 2 and 3 beside
+//! another study's (the same protocol on the authors' Q tables, say) and
+//! the paper's, from the report tables both studies wrote
+//! (`report/table2.parquet`, `report/table3.parquet`), then every cell
+//! where a study differs from the paper by more than the threshold.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+
+use super::StudyConfig;
+use crate::cli::{CompareArgs, Exit};
+use crate::table::{self, DType, Frame, TableSpec};
+use crate::ui::Ui;
+
+/// A value of one study in one cell: mean, standard error, runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Est {
+    mean: f64,
+    sem: f64,
+}
+
+/// One report's Table 2 (F1) and Table 3 (reward, % queries) cells.
+#[derive(Default)]
+struct Tables {
+    /// (domain, feedback, oracle, subset) -> ours, paper
+    t2: BTreeMap<(String, String, String, String), (Option<Est>, Option<f64>)>,
+    /// (domain, agent, oracle) -> reward, % queries, paper reward, paper %
+    t3: BTreeMap<(String, String, String), T3Cell>,
+    /// (domain) -> budget of each table
+    budget2: BTreeMap<String, i64>,
+    budget3: BTreeMap<String, i64>,
+}
+
+#[derive(Clone, Copy, Default)]
+struct T3Cell {
+    reward: Option<Est>,
+    query: Option<Est>,
+    paper_reward: Option<f64>,
+    paper_query: Option<f64>,
+}
+
+const T2_COLUMNS: [(&str, DType, bool); 12] = [
+    ("domain", DType::Str, false),
+    ("feedback", DType::Str, false),
+    ("oracle", DType::Str, false),
+    ("subset", DType::Str, false),
+    ("budget", DType::I64, false),
+    ("mean", DType::F64, true),
+    ("sem", DType::F64, true),
+    ("n", DType::I64, false),
+    ("paper", DType::F64, true),
+    ("runs_flagging_none", DType::I64, false),
+    ("runs_flagging_all", DType::I64, false),
+    ("runs_f1_undefined", DType::I64, false),
+];
+
+const T3_COLUMNS: [(&str, DType, bool); 13] = [
+    ("domain", DType::Str, false),
+    ("agent", DType::Str, false),
+    ("oracle", DType::Str, false),
+    ("budget", DType::I64, false),
+    ("reward_mean", DType::F64, true),
+    ("reward_sem", DType::F64, true),
+    ("query_pct_mean", DType::F64, true),
+    ("query_pct_sem", DType::F64, true),
+    ("n", DType::I64, false),
+    ("paper_reward", DType::F64, true),
+    ("paper_query_pct", DType::F64, true),
+    ("runs_flagging_none", DType::I64, false),
+    ("runs_flagging_all", DType::I64, false),
+];
+
+/// Reads a report table written by this version's `report` stage.
+fn read(path: &Path, name: &str, columns: &[(&str, DType, bool)]) -> anyhow::Result<Frame> {
+    let cols: Vec<(String, DType, bool)> = columns.iter().map(|(n, t, z)| (n.to_string(), *t, *z)).collect();
+    let spec: &'static TableSpec = table::dynamic_spec(name, &cols);
+    let names: Vec<&str> = columns.iter().map(|c| c.0).collect();
+    table::read_columns(path, spec, Some(&names)).with_context(|| {
+        format!(
+            "{}: not a report table of this tool (run `blindspots report` for that study first)",
+            path.display()
+        )
+    })
+}
+
+fn est(mean: Option<f64>, sem: Option<f64>) -> Option<Est> {
+    Some(Est {
+        mean: mean?,
+        sem: sem.unwrap_or(0.0),
+    })
+}
+
+fn load(report: &Path) -> anyhow::Result<Tables> {
+    let mut t = Tables::default();
+    let f = read(&report.join("table2.parquet"), "table2", &T2_COLUMNS)?;
+    for i in 0..f.len() {
+        let key = (
+            f.str("domain")[i].clone(),
+            f.str("feedback")[i].clone(),
+            f.str("oracle")[i].clone(),
+            f.str("subset")[i].clone(),
+        );
+        t.budget2.insert(key.0.clone(), f.i64("budget")[i]);
+        t.t2.insert(
+            key,
+            (
+                est(f.opt_f64("mean")[i], f.opt_f64("sem")[i]),
+                f.opt_f64("paper")[i],
+            ),
+        );
+    }
+    let f = read(&report.join("table3.parquet"), "table3", &T3_COLUMNS)?;
+    for i in 0..f.len() {
+        let key = (
+            f.str("domain")[i].clone(),
+            f.str("agent")[i].clone(),
+            f.str("oracle")[i].clone(),
+        );
+        t.budget3.insert(key.0.clone(), f.i64("budget")[i]);
+        t.t3.insert(
+            key,
+            T3Cell {
+                reward: est(f.opt_f64("reward_mean")[i], f.opt_f64("reward_sem")[i]),
+                query: est(f.opt_f64("query_pct_mean")[i], f.opt_f64("query_pct_sem")[i]),
+                paper_reward: f.opt_f64("paper_reward")[i],
+                paper_query: f.opt_f64("paper_query_pct")[i],
+            },
+        );
+    }
+    Ok(t)
+}
+
+/// This study's report must be fresh: numbers from a stale one would
+/// belong to another config.
+fn check_fresh(cfg: &StudyConfig, data: &Path, ui: &Ui) -> anyhow::Result<()> {
+    let pipeline = super::pipeline()?;
+    let session = crate::pipeline::Session {
+        pipeline: &pipeline,
+        cfg,
+        data: data.to_path_buf(),
+        ui,
+        lock_timeout: crate::pipeline::LOCK_TIMEOUT,
+    };
+    let stale: Vec<String> = session
+        .status()
+        .into_iter()
+        .filter(|r| r.stage == "report")
+        .flat_map(|r| r.reasons.iter().map(ToString::to_string).collect::<Vec<_>>())
+        .collect();
+    if !stale.is_empty() {
+        bail!(
+            "the report under {} is stale ({}); run `blindspots run` (or `blindspots report`) first",
+            data.display(),
+            stale.join("; ")
+        );
+    }
+    Ok(())
+}
+
+/// The paper's value differs from a study's by more than the threshold:
+/// `max(floor, k · se)`.
+fn deviates(x: Option<Est>, paper: Option<f64>, floor: f64, k: f64) -> Option<f64> {
+    let (x, p) = (x?, paper?);
+    let d = x.mean - p;
+    (d.abs() > floor.max(k * x.sem)).then_some(d)
+}
+
+fn show(x: Option<Est>, decimals: usize) -> String {
+    match x {
+        Some(e) => format!("{:.d$} ± {:.d$}", e.mean, e.sem, d = decimals),
+        None => "—".to_string(),
+    }
+}
+
+fn show_paper(x: Option<f64>, decimals: usize) -> String {
+    x.map_or("—".to_string(), |v| format!("{v:.decimals$}"))
+}
+
+const ORACLES: [&str; 2] = ["strict", "lenient"];
+
+fn title(s: &str) -> String {
+    let mut c = s.chars();
+    c.next()
+        .map_or(String::new(), |f| f.to_uppercase().chain(c).collect())
+}
+
+fn domain_title(d: &str) -> String {
+    match d {
+        "catcher" => "Catcher".into(),
+        "flappy" => "FlappyBird".into(),
+        o => o.into(),
+    }
+}
+
+/// The Markdown of the comparison.
+fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# {a} beside {b} and the paper\n");
+    let _ = writeln!(
+        md,
+        "Each cell: {a}, {b}, the paper (mean ± standard error over runs, at each report's table budget).\n"
+    );
+    let mut domains: Vec<&String> = ours.budget2.keys().chain(other.budget2.keys()).collect();
+    domains.sort_by_key(|d| (["catcher", "flappy"].iter().position(|x| x == d), d.to_string()));
+    domains.dedup();
+    let mut flagged = Vec::new();
+    md.push_str("## Table 2: F1 by feedback type (DS)\n\n");
+    for d in &domains {
+        let budget = |t: &Tables| t.budget2.get(*d).map_or("—".into(), |b| b.to_string());
+        let _ = writeln!(
+            md,
+            "### {} (budget {a}: {}, {b}: {})\n",
+            domain_title(d),
+            budget(ours),
+            budget(other)
+        );
+        let mut header = vec!["Feedback".to_string()];
+        for o in ORACLES {
+            for sub in ["seen", "unseen"] {
+                header.push(format!("{} {sub}: {a}", title(o)));
+                header.push(b.to_string());
+                header.push("paper".into());
+            }
+        }
+        let mut types: Vec<&String> = ours
+            .t2
+            .keys()
+            .chain(other.t2.keys())
+            .filter(|k| &k.0 == *d)
+            .map(|k| &k.1)
+            .collect();
+        types.sort_by_key(|t| (crate::report::TYPES.iter().position(|x| x == t), t.to_string()));
+        types.dedup();
+        let mut rows = Vec::new();
+        for t in types {
+            let mut line = vec![t.clone()];
+            for o in ORACLES {
+                for sub in ["seen", "unseen"] {
+                    let key = (d.to_string(), t.clone(), o.to_string(), sub.to_string());
+                    let x = ours.t2.get(&key).copied().unwrap_or((None, None));
+                    let y = other.t2.get(&key).copied().unwrap_or((None, None));
+                    let paper = x.1.or(y.1);
+                    line.push(show(x.0, 3));
+                    line.push(show(y.0, 3));
+                    line.push(show_paper(paper, 3));
+                    for (who, v) in [(a, x.0), (b, y.0)] {
+                        if let Some(diff) = deviates(v, paper, 0.05, 2.0) {
+                            flagged.push(format!(
+                                "- Table 2, {}, {t}, {o} {sub}: {who} {} vs the paper {} ({diff:+.3})",
+                                domain_title(d),
+                                show(v, 3),
+                                show_paper(paper, 3)
+                            ));
+                        }
+                    }
+                }
+            }
+            rows.push(line);
+        }
+        md.push_str(&table(&header, &rows));
+    }
+    md.push_str("## Table 3: oracle-in-the-loop reward and % queries\n\n");
+    let mut domains3: Vec<&String> = ours.budget3.keys().chain(other.budget3.keys()).collect();
+    domains3.sort_by_key(|d| (["catcher", "flappy"].iter().position(|x| x == d), d.to_string()));
+    domains3.dedup();
+    for d in &domains3 {
+        let budget = |t: &Tables| t.budget3.get(*d).map_or("—".into(), |b| b.to_string());
+        let _ = writeln!(
+            md,
+            "### {} (budget {a}: {}, {b}: {})\n",
+            domain_title(d),
+            budget(ours),
+            budget(other)
+        );
+        let mut header = vec!["Agent".to_string()];
+        for o in ORACLES {
+            for what in ["reward", "% queries"] {
+                header.push(format!("{} {what}: {a}", title(o)));
+                header.push(b.to_string());
+                header.push("paper".into());
+            }
+        }
+        let mut agents: Vec<&String> = ours
+            .t3
+            .keys()
+            .chain(other.t3.keys())
+            .filter(|k| &k.0 == *d)
+            .map(|k| &k.1)
+            .collect();
+        let order = ["AQ", "NQ", "R-A", "R-AM", "D-A", "D-AM", "C"];
+        agents.sort_by_key(|t| (order.iter().position(|x| x == t), t.to_string()));
+        agents.dedup();
+        let mut rows = Vec::new();
+        for ag in agents {
+            let mut line = vec![ag.clone()];
+            for o in ORACLES {
+                let key = (d.to_string(), ag.clone(), o.to_string());
+                let x = ours.t3.get(&key).copied().unwrap_or_default();
+                let y = other.t3.get(&key).copied().unwrap_or_default();
+                let pr = x.paper_reward.or(y.paper_reward);
+                let pq = x.paper_query.or(y.paper_query);
+                line.extend([show(x.reward, 2), show(y.reward, 2), show_paper(pr, 2)]);
+                line.extend([show(x.query, 1), show(y.query, 1), show_paper(pq, 0)]);
+                for (who, r, q) in [(a, x.reward, x.query), (b, y.reward, y.query)] {
+                    if let Some(diff) = deviates(r, pr, 5.0, 2.0) {
+                        flagged.push(format!(
+                            "- Table 3, {}, {ag}, {o} reward: {who} {} vs the paper {} ({diff:+.2})",
+                            domain_title(d),
+                            show(r, 2),
+                            show_paper(pr, 2)
+                        ));
+                    }
+                    if let Some(diff) = deviates(q, pq, 5.0, 2.0) {
+                        flagged.push(format!(
+                            "- Table 3, {}, {ag}, {o} % queries: {who} {} vs the paper {} ({diff:+.1})",
+                            domain_title(d),
+                            show(q, 1),
+                            show_paper(pq, 0)
+                        ));
+                    }
+                }
+            }
+            rows.push(line);
+        }
+        md.push_str(&table(&header, &rows));
+    }
+    md.push_str(
+        "## Cells that differ from the paper\n\nBy more than max(0.05, 2 standard errors) for F1, \
+         max(5, 2 SE) for reward and max(5 points, 2 SE) for % queries:\n\n",
+    );
+    if flagged.is_empty() {
+        md.push_str("None.\n");
+    } else {
+        md.push_str(&flagged.join("\n"));
+        md.push('\n');
+    }
+    md
+}
+
+fn table(header: &[String], rows: &[Vec<String>]) -> String {
+    let mut out = format!("| {} |\n", header.join(" | "));
+    out.push_str(&format!("|{}\n", " --- |".repeat(header.len())));
+    for r in rows {
+        out.push_str(&format!("| {} |\n", r.join(" | ")));
+    }
+    out.push('\n');
+    out
+}
+
+pub fn compare(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &CompareArgs) -> anyhow::Result<Exit> {
+    if let Some(out) = &a.out {
+        super::predict::check_out(data, out, None)?;
+    }
+    if !a.other.is_dir() {
+        bail!(
+            "{}: not a folder (expected another study's --data folder)",
+            a.other.display()
+        );
+    }
+    check_fresh(cfg, data, ui)?;
+    let ours = load(&data.join("report"))?;
+    let other = load(&a.other.join("report"))?;
+    let label = a.label.clone().unwrap_or_else(|| {
+        a.other
+            .canonicalize()
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| a.other.display().to_string())
+    });
+    let md = render(&ours, &other, &a.ours, &label);
+    match &a.out {
+        Some(out) => {
+            table::write_atomic(out, md.as_bytes()).with_context(|| format!("--out {}", out.display()))?;
+            ui.info(&format!("comparison: {}", out.display()));
+        }
+        None => {
+            use std::io::Write as _;
+            // A closed pipe (`| head`) ends the command quietly.
+            let _ = std::io::stdout().write_all(md.as_bytes());
+        }
+    }
+    Ok(Exit::Success)
+}

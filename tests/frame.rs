@@ -1547,6 +1547,7 @@ fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
     }
     let with_predict = cli::Extras {
         predict: Some(predict as cli::PredictFn<TestConfig>),
+        compare: None,
     };
     assert_eq!(
         cli::main_with(&p, "t", &with_predict, ["test", "dag"].map(Into::into)),

@@ -18,6 +18,11 @@
 //! | calibrate | 260, 320 | 370 |
 //! | evaluate | 190, 228 | 260 |
 //!
+//! `coverage` reads three Int32 columns of `observations` and counts them
+//! into a (budget × real state) grid: 40 B/row is those columns with their
+//! Arrow buffers; its work, 60 ns/row, is what the full protocol measured
+//! (3.9 s over 116 M rows on 2 threads: 67 ns/row).
+//!
 //! The stages before collect (train, visits, oracle, split) hold Q tables
 //! and visit counts of a few megabytes, within the runner's base.
 //!

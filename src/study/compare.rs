@@ -15,18 +15,21 @@ use crate::cli::{CompareArgs, Exit};
 use crate::table::{self, DType, Frame, TableSpec};
 use crate::ui::Ui;
 
-/// A value of one study in one cell: mean, standard error, runs.
+/// A value of one study in one cell: mean and standard error.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Est {
     mean: f64,
     sem: f64,
 }
 
+/// A Table 2 cell: (domain, feedback, oracle, subset).
+type T2Key = (String, String, String, String);
+
 /// One report's Table 2 (F1) and Table 3 (reward, % queries) cells.
 #[derive(Default)]
 struct Tables {
-    /// (domain, feedback, oracle, subset) -> ours, paper
-    t2: BTreeMap<(String, String, String, String), (Option<Est>, Option<f64>)>,
+    /// The study's F1 and the paper's.
+    t2: BTreeMap<T2Key, (Option<Est>, Option<f64>)>,
     /// (domain, agent, oracle) -> reward, % queries, paper reward, paper %
     t3: BTreeMap<(String, String, String), T3Cell>,
     /// (domain) -> budget of each table

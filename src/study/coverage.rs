@@ -102,10 +102,20 @@ fn coverage<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
         "real_state_id",
         Column::I32(cells().map(|(_, s)| s as i32).collect()),
     ));
-    cols.extend(component_columns(target, cells().map(|(_, s)| s)));
     cols.push((
         "sim_state_id",
         Column::I32(cells().map(|(_, s)| o.projection[s] as i32).collect()),
+    ));
+    // The simulator's components, and the hidden one as `hidden`: the
+    // target's own name for it (`type`) is also the partition key.
+    cols.extend(component_columns(source, cells().map(|(_, s)| o.projection[s])));
+    cols.push((
+        "hidden",
+        Column::I32(
+            cells()
+                .map(|(_, s)| target.state(s).last().copied().unwrap_or_default())
+                .collect(),
+        ),
     ));
     cols.push(("observations", Column::I64(count)));
     cols.push(("runs", Column::I32(runs.iter().map(|r| r.len() as i32).collect())));
@@ -113,5 +123,5 @@ fn coverage<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
         "blind",
         Column::Bool(cells().map(|(_, s)| o.real_blind[s]).collect()),
     ));
-    Ok(vec![Frame::new(spec_for(&tables::COVERAGE, target), cols)?])
+    Ok(vec![Frame::new(spec_for(&tables::COVERAGE, source), cols)?])
 }

@@ -139,8 +139,11 @@ fn read_coverage(ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Vec<rep::Coverage
     let mut out = Vec::new();
     for p in super::coverage::Coverage.partitions(ctx.cfg) {
         let d = p.get("domain").parse::<DomainName>()?;
-        let comps: &[&str] = crate::with_domain!(d, |_source, target| target.component_names());
-        let f = ctx.read(tables::COVERAGE.with_components(comps), &p)?;
+        let sim: &[&str] = crate::with_domain!(d, |source, _target| source.component_names());
+        let f = ctx.read(tables::COVERAGE.with_components(sim), &p)?;
+        // The simulator's components, then the hidden feature.
+        let mut comps = sim.to_vec();
+        comps.push("hidden");
         let cols: Vec<&[i32]> = comps.iter().map(|c| f.i32(c)).collect();
         let states = (0..f.len())
             .filter(|&i| i64::from(f.i32("budget")[i]) == budget as i64)

@@ -249,12 +249,17 @@ pub static COVERAGE: TableSpec = TableSpec {
     columns: &[
         col("budget", DType::I32, "budget"),
         col("real_state_id", DType::I32, "the real (target) state"),
+        col("sim_state_id", DType::I32, "the simulator state it projects to"),
         col(
             COMPONENTS,
             DType::I32,
-            "target state components (the last is the hidden feature)",
+            "simulator state components (of sim_state_id)",
         ),
-        col("sim_state_id", DType::I32, "the simulator state it projects to"),
+        col(
+            "hidden",
+            DType::I32,
+            "the hidden feature the simulator lacks (Catcher: fruit type, FlappyBird: pipe type; 0 = bad fruit, copper pipe)",
+        ),
         col(
             "observations",
             DType::I64,

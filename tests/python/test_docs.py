@@ -38,7 +38,7 @@ def documented_columns(table):
 def test_every_table_has_a_snippet():
     tables = re.findall(r"^### `([a-z_]+)`$", (REPO / "data" / "README.md").read_text(), re.M)
     shown = {t for _, t in (p.values for p in snippets())}
-    assert len(tables) == 20 and set(tables) <= shown
+    assert len(tables) == 21 and set(tables) <= shown
 
 
 @pytest.mark.parametrize("code,table", snippets())

@@ -154,7 +154,7 @@ TARGET = {"acceptable", "truth_real"}
 
 def test_every_file_of_every_table_has_exactly_its_declared_schema(data):
     tables = declared_tables(data)
-    assert len(tables) == 20
+    assert len(tables) == 21
     for t in tables:
         files = sorted((data / t["table"]).rglob("part-0.parquet"))
         assert len(files) == t["partitions"] == t["written"], t["table"]

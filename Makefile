@@ -20,7 +20,8 @@ test: test-rust test-python
 test-rust:
 	$(CARGO) test --locked
 
-# The Python checks read the tables the way users do, with Polars; the
+# The Python checks read the tables the way users do, with Polars, compare
+# the forest with scikit-learn's and run the Snakefile through Snakemake; the
 # virtual environment is created (and the pinned packages installed) once.
 $(VENV)/.installed: tests/python/requirements.txt
 	$(PYTHON) -m venv $(VENV)

@@ -127,6 +127,16 @@ struct TablesArgs {
 }
 
 #[derive(Args, Debug)]
+struct SnakefileArgs {
+    /// Write the Snakefile here instead of to stdout (never a file under --data)
+    #[arg(long, value_name = "PATH")]
+    out: Option<PathBuf>,
+    /// The program the jobs call [default: this one, by its absolute path]
+    #[arg(long, value_name = "PATH")]
+    program: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
 struct GcArgs {
     /// List what would be removed (with -v, every file), and remove nothing
     #[arg(long, short = 'n')]
@@ -301,6 +311,21 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
         .subcommand(TablesArgs::augment_args(Command::new("tables").about(
             "List every table: the stage that writes it, its partitions (written of all), rows, size, and the glob to read it (-v: what it holds)",
         )))
+        .subcommand(SnakefileArgs::augment_args(
+            Command::new("snakefile")
+                .about("Write the pipeline as a Snakemake workflow: one rule per stage, one job per partition")
+                .long_about(
+                    "Write the pipeline as a Snakemake workflow, for a cluster scheduler: one rule per stage, \
+                     one job per partition (its keys are the wildcards), the same graph as `dag`. A job's \
+                     inputs are the manifest records of the partitions it reads (and the files it imports), \
+                     its output its own record; it runs `STAGE --single -p key=value`, so the manifest \
+                     decides whether there is work (a fresh partition returns at once), and then touches \
+                     its record for Snakemake's mtime rule. Each rule declares threads (all cores for \
+                     stages that spread a partition over threads, else 1) and mem_mb from the stage's \
+                     own estimate. The --config, --data and --set given here are passed to every job: \
+                     run Snakemake from this folder.",
+                ),
+        ))
         .subcommand(GcArgs::augment_args(
             Command::new("gc")
                 .about("Remove what the config would not write: stray files in table folders, partitions it no longer has")
@@ -559,6 +584,44 @@ fn dispatch<C: PipelineConfig>(
                 );
             } else {
                 print_tables(&rows, &global.data, global.verbose);
+            }
+            return Ok(Exit::Success);
+        }
+        "snakefile" => {
+            let args = SnakefileArgs::from_arg_matches(sub)?;
+            let program = match args.program {
+                Some(p) => p,
+                None => std::env::current_exe().context("the path of this program")?,
+            };
+            let text = pipeline.snakefile(
+                &cfg,
+                &crate::pipeline::SnakefileOptions {
+                    program,
+                    config: global.config.clone(),
+                    data: global.data.clone(),
+                    sets: global.sets.clone(),
+                },
+            );
+            match &args.out {
+                Some(out) => {
+                    if let Ok(d) = global.data.canonicalize()
+                        && out
+                            .parent()
+                            .filter(|p| !p.as_os_str().is_empty())
+                            .unwrap_or(std::path::Path::new("."))
+                            .canonicalize()
+                            .is_ok_and(|p| p.starts_with(&d))
+                    {
+                        bail!(
+                            "--out {}: is inside the data folder {}; write it elsewhere",
+                            out.display(),
+                            global.data.display()
+                        );
+                    }
+                    crate::table::write_atomic(out, text.as_bytes())
+                        .with_context(|| format!("--out {}", out.display()))?;
+                }
+                None => out!("{text}"),
             }
             return Ok(Exit::Success);
         }

@@ -40,6 +40,7 @@ pub mod fresh;
 mod gc;
 mod lock;
 mod session;
+mod snakefile;
 mod summary;
 mod tables;
 
@@ -51,6 +52,7 @@ pub use fresh::StaleReason;
 pub const MAX_INPUT_FILE: u64 = 1 << 30;
 pub use gc::Garbage;
 pub use session::{LOCK_TIMEOUT, Session, Status};
+pub use snakefile::SnakefileOptions;
 pub use summary::status_lines;
 pub use tables::{ColumnInfo, TableInfo};
 
@@ -472,7 +474,7 @@ pub fn table_path(data: &Path, table: &TableSpec, partition: &Partition) -> Path
 }
 
 /// The commands of the frame itself; no stage may take their names.
-pub const COMMANDS: [&str; 5] = ["run", "status", "dag", "gc", "tables"];
+pub const COMMANDS: [&str; 6] = ["run", "status", "dag", "gc", "tables", "snakefile"];
 
 /// The stages of a study in data-flow order, checked for consistency.
 pub struct Pipeline<C> {

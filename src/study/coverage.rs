@@ -26,7 +26,8 @@ impl Stage<StudyConfig> for Coverage {
         super::costs::COVERAGE.work(cfg)
     }
     fn version(&self) -> u32 {
-        1
+        // 2: the simulator's components and `hidden` instead of the target's.
+        2
     }
     fn uses_seed(&self) -> bool {
         false

@@ -1554,3 +1554,80 @@ fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
         cli::Exit::Error
     );
 }
+
+/// `snakefile` has the pipeline's graph: a rule per stage, a job per
+/// partition, each job's inputs exactly the records of the partitions it
+/// reads, every record in `rule all`, and each job one `--single` run of
+/// its partition with the global options it was generated with.
+#[test]
+fn the_snakefile_has_the_pipelines_graph_one_job_per_partition() {
+    let s = Study::new("snakefile");
+    let p = test_pipeline();
+    let data = s.data();
+    let text = p.snakefile(
+        &s.config(),
+        &blindspots::pipeline::SnakefileOptions {
+            program: PathBuf::from("/opt/bin/blindspots"),
+            config: s.config_path(),
+            data: data.clone(),
+            sets: vec![("gen.n".into(), "3".into())],
+        },
+    );
+    let rec = |stage: &str, part: &str| manifest::record_path(&data, stage, part).display().to_string();
+    // The entries of one dictionary of the Snakefile: key -> its line.
+    let dict = |name: &str| -> BTreeMap<String, String> {
+        let start = text
+            .find(&format!("\n{name} = {{\n"))
+            .unwrap_or_else(|| panic!("{name} in:\n{text}"));
+        text[start..]
+            .lines()
+            .skip(2)
+            .take_while(|l| *l != "}")
+            .map(|l| {
+                let (k, v) = l.trim().split_once(": ").unwrap();
+                (k.trim_matches('"').to_string(), v.to_string())
+            })
+            .collect()
+    };
+    for stage in ["gen", "square", "sum"] {
+        assert!(text.contains(&format!("\nrule {stage}:\n")), "{text}");
+    }
+    let square = dict("INPUTS_square");
+    assert_eq!(square.keys().collect::<Vec<_>>(), ["group=a", "group=b"]);
+    for g in ["a", "b"] {
+        let want = format!("[{:?}],", rec("gen", &format!("group={g}")));
+        assert_eq!(square[&format!("group={g}")], want);
+    }
+    let sum = dict("INPUTS_sum");
+    let want = format!(
+        "[{:?}, {:?}],",
+        rec("square", "group=a"),
+        rec("square", "group=b")
+    );
+    assert_eq!(sum[""], want);
+    // Every partition's record is a target, and is some rule's output.
+    let all: Vec<&str> = text
+        .split("\nALL = [\n")
+        .nth(1)
+        .unwrap()
+        .split("\n]")
+        .next()
+        .unwrap()
+        .lines()
+        .collect();
+    assert_eq!(all.len(), ALL.len(), "{all:?}");
+    assert!(
+        text.contains(&format!("output: {:?}", rec("square", "group={group}"))),
+        "{text}"
+    );
+    // One --single run of the job's partition, with the given options.
+    assert!(text.contains("--set gen.n=3"), "{text}");
+    assert!(
+        text.contains("{BLINDSPOTS} -q square --single -p group={wildcards.group} && touch {output:q}"),
+        "{text}"
+    );
+    assert!(
+        text.contains("BLINDSPOTS = \"/opt/bin/blindspots --config "),
+        "{text}"
+    );
+}

@@ -342,7 +342,58 @@ fn check_observation_counts(data: &Path) {
             let reviewed = f.bool("reviewed");
             let am = t.ends_with("AM");
             assert_eq!(reviewed.iter().all(|&r| r), !am, "{part}: reviewed flags");
+            check_coverage(data, comps, &part, &f);
         }
+    }
+}
+
+/// `coverage` (Figure 5's counts) is `observations` counted: per budget and
+/// real state, the observations summed over runs and the runs that saw it;
+/// every real state is listed, with the simulator state it projects to and
+/// its ground truth.
+fn check_coverage(data: &Path, comps: &'static [&'static str], part: &str, obs: &table::Frame) {
+    let cov = read(data, &tables::COVERAGE, Some(comps), part);
+    let mut count: BTreeMap<(i32, i32), i64> = BTreeMap::new();
+    let mut runs: BTreeMap<(i32, i32), std::collections::BTreeSet<i32>> = BTreeMap::new();
+    for ((&b, &r), &s) in obs
+        .i32("budget")
+        .iter()
+        .zip(obs.i32("run"))
+        .zip(obs.i32("real_state_id"))
+    {
+        *count.entry((b, s)).or_default() += 1;
+        runs.entry((b, s)).or_default().insert(r);
+    }
+    let oracle = part.rsplit_once('/').unwrap().0;
+    let target: Vec<&'static str> = comps.iter().copied().chain(["type"]).collect();
+    let truth = read(data, &tables::TRUTH_REAL, Some(&target), oracle);
+    let n_real = truth.len();
+    let budgets: std::collections::BTreeSet<i32> = obs.i32("budget").iter().copied().collect();
+    assert_eq!(
+        cov.len(),
+        budgets.len() * n_real,
+        "{part}: a row per budget and real state"
+    );
+    for i in 0..cov.len() {
+        let key = (cov.i32("budget")[i], cov.i32("real_state_id")[i]);
+        let s = key.1 as usize;
+        assert_eq!(
+            cov.i64("observations")[i],
+            count.get(&key).copied().unwrap_or(0),
+            "{part} {key:?}"
+        );
+        assert_eq!(
+            cov.i32("runs")[i] as usize,
+            runs.get(&key).map_or(0, |r| r.len()),
+            "{part} {key:?}"
+        );
+        assert_eq!(truth.i32("real_state_id")[s], key.1);
+        assert_eq!(
+            cov.i32("sim_state_id")[i],
+            truth.i32("sim_state_id")[s],
+            "{part} {key:?}"
+        );
+        assert_eq!(cov.bool("blind")[i], truth.bool("blind")[s], "{part} {key:?}");
     }
 }
 

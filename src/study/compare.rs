@@ -154,10 +154,13 @@ fn check_fresh(cfg: &StudyConfig, data: &Path, ui: &Ui) -> anyhow::Result<()> {
         .flat_map(|r| r.reasons.iter().map(ToString::to_string).collect::<Vec<_>>())
         .collect();
     if !stale.is_empty() {
+        let mut why = stale.iter().take(3).cloned().collect::<Vec<_>>().join("; ");
+        if stale.len() > 3 {
+            why.push_str(&format!("; and {} more", stale.len() - 3));
+        }
         bail!(
-            "the report under {} is stale ({}); run `blindspots run` (or `blindspots report`) first",
-            data.display(),
-            stale.join("; ")
+            "the report under {} is stale ({why}); run `blindspots run` (or `blindspots report`) first",
+            data.display()
         );
     }
     Ok(())

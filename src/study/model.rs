@@ -279,8 +279,29 @@ fn prepared_from_roles(cells: &[Cell], roles: &Frame, origin: &str) -> anyhow::R
         .collect()
 }
 
+/// The `roles` columns `prepared_from_roles` reads: all but `kind`, a
+/// string per row (a cell's kind follows from its labels), which would
+/// cost tens of bytes a row in memory.
+const ROLES_READ: [&str; 15] = [
+    "run",
+    "budget",
+    "row",
+    "sim_state_id",
+    "label",
+    "n_folds",
+    "fold",
+    "calibration",
+    "final_mult",
+    "cv0_train",
+    "cv0_score",
+    "cv1_train",
+    "cv1_score",
+    "cv2_train",
+    "cv2_score",
+];
+
 fn read_prepared(ctx: &Ctx<'_, StudyConfig>, cells: &[Cell]) -> anyhow::Result<Vec<Prepared>> {
-    let f = ctx.read(&tables::ROLES, ctx.partition)?;
+    let f = ctx.read_columns(&tables::ROLES, ctx.partition, Some(&ROLES_READ))?;
     prepared_from_roles(
         cells,
         &f,

@@ -80,6 +80,53 @@ pub(crate) fn stem(d: &str) -> String {
         .collect()
 }
 
+/// Which F1 a line of a figure plots.
+#[derive(Clone, Copy)]
+struct F1Cell<'s> {
+    d: &'s str,
+    o: &'s str,
+    t: &'s str,
+    m: &'s str,
+    sub: &'s str,
+}
+
+/// F1 against budget for one cell, as a line with its band, and its points
+/// as rows of the figure's data table (domain, oracle, type, method,
+/// subset, budget, mean, sem, n).
+fn f1_line(
+    ix: &Index,
+    c: F1Cell,
+    budgets: &[i32],
+    color: plot::RGBColor,
+    rows: &mut Vec<Vec<Cell>>,
+) -> Series {
+    let mut points = Vec::new();
+    for &b in budgets {
+        if let Some(x) = ix.f1(c.d, c.o, c.t, c.m, c.sub, b) {
+            points.push((f64::from(b), x.est.mean, x.est.sem));
+            let [mean, sem] = stat_cells(x);
+            rows.push(vec![
+                str_cell(c.d),
+                str_cell(c.o),
+                str_cell(c.t),
+                str_cell(c.m),
+                str_cell(c.sub),
+                Cell::Int(b.into()),
+                mean,
+                sem,
+                Cell::Int(x.n as i64),
+            ]);
+        }
+    }
+    Series {
+        color,
+        dashed: false,
+        band: true,
+        secondary: false,
+        points,
+    }
+}
+
 const METHODS: [(&str, &str, plot::RGBColor); 3] = [
     ("ds", "DS (Dawid–Skene)", plot::BLUE),
     ("mv", "MV (majority vote)", plot::ORANGE),
@@ -99,31 +146,14 @@ pub(crate) fn figure4(ix: &Index) -> Vec<(Pending, SummaryTable)> {
             for o in ORACLES {
                 let mut series = Vec::new();
                 for (m, _, color) in METHODS {
-                    let mut points = Vec::new();
-                    for &b in &budgets {
-                        if let Some(x) = ix.f1(d, o, t, m, "seen", b) {
-                            points.push((f64::from(b), x.est.mean, x.est.sem));
-                            let [mean, sem] = stat_cells(x);
-                            rows.push(vec![
-                                str_cell(d),
-                                str_cell(o),
-                                str_cell(t),
-                                str_cell(m),
-                                str_cell("seen"),
-                                Cell::Int(b.into()),
-                                mean,
-                                sem,
-                                Cell::Int(x.n as i64),
-                            ]);
-                        }
-                    }
-                    series.push(Series {
-                        color,
-                        dashed: false,
-                        band: true,
-                        secondary: false,
-                        points,
-                    });
+                    let cell = F1Cell {
+                        d,
+                        o,
+                        t,
+                        m,
+                        sub: "seen",
+                    };
+                    series.push(f1_line(ix, cell, &budgets, color, &mut rows));
                 }
                 panels.push(Panel {
                     title: format!("{t}, {}", oracle_title(o)),
@@ -201,31 +231,14 @@ pub(crate) fn figure_f1_by_type(ix: &Index) -> Vec<(Pending, SummaryTable)> {
             for sub in ["seen", "unseen"] {
                 let mut series = Vec::new();
                 for (t, color) in TYPE_COLORS {
-                    let mut points = Vec::new();
-                    for &b in &budgets {
-                        if let Some(x) = ix.f1(d, o, t, "ds", sub, b) {
-                            points.push((f64::from(b), x.est.mean, x.est.sem));
-                            let [mean, sem] = stat_cells(x);
-                            rows.push(vec![
-                                str_cell(d),
-                                str_cell(o),
-                                str_cell(t),
-                                str_cell("ds"),
-                                str_cell(sub),
-                                Cell::Int(b.into()),
-                                mean,
-                                sem,
-                                Cell::Int(x.n as i64),
-                            ]);
-                        }
-                    }
-                    series.push(Series {
-                        color,
-                        dashed: false,
-                        band: true,
-                        secondary: false,
-                        points,
-                    });
+                    let cell = F1Cell {
+                        d,
+                        o,
+                        t,
+                        m: "ds",
+                        sub,
+                    };
+                    series.push(f1_line(ix, cell, &budgets, color, &mut rows));
                 }
                 panels.push(Panel {
                     title: format!("{}, {sub} states", oracle_title(o)),

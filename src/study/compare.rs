@@ -139,16 +139,7 @@ fn load(report: &Path) -> anyhow::Result<Tables> {
 /// This study's report must be fresh: numbers from a stale one would
 /// belong to another config.
 fn check_fresh(cfg: &StudyConfig, data: &Path, ui: &Ui) -> anyhow::Result<()> {
-    let pipeline = super::pipeline()?;
-    let session = crate::pipeline::Session {
-        pipeline: &pipeline,
-        cfg,
-        data: data.to_path_buf(),
-        ui,
-        lock_timeout: crate::pipeline::LOCK_TIMEOUT,
-    };
-    let stale: Vec<String> = session
-        .status()
+    let stale: Vec<String> = super::status(cfg, data, ui)?
         .into_iter()
         .filter(|r| r.stage == "report")
         .flat_map(|r| r.reasons.iter().map(ToString::to_string).collect::<Vec<_>>())
@@ -201,6 +192,14 @@ fn domain_title(d: &str) -> String {
     }
 }
 
+/// The domains of either study's table, the paper's two first.
+fn domains_of<'a>(a: &'a BTreeMap<String, i64>, b: &'a BTreeMap<String, i64>) -> Vec<&'a String> {
+    let mut d: Vec<&String> = a.keys().chain(b.keys()).collect();
+    d.sort_by_key(|d| (["catcher", "flappy"].iter().position(|x| x == d), d.to_string()));
+    d.dedup();
+    d
+}
+
 /// The Markdown of the comparison.
 fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
     let mut md = String::new();
@@ -209,9 +208,7 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
         md,
         "Each cell: {a}, {b}, the paper (mean ± standard error over runs, at each report's table budget).\n"
     );
-    let mut domains: Vec<&String> = ours.budget2.keys().chain(other.budget2.keys()).collect();
-    domains.sort_by_key(|d| (["catcher", "flappy"].iter().position(|x| x == d), d.to_string()));
-    domains.dedup();
+    let domains = domains_of(&ours.budget2, &other.budget2);
     let mut flagged = Vec::new();
     md.push_str("## Table 2: F1 by feedback type (DS)\n\n");
     for d in &domains {
@@ -269,9 +266,7 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
         md.push_str(&table(&header, &rows));
     }
     md.push_str("## Table 3: oracle-in-the-loop reward and % queries\n\n");
-    let mut domains3: Vec<&String> = ours.budget3.keys().chain(other.budget3.keys()).collect();
-    domains3.sort_by_key(|d| (["catcher", "flappy"].iter().position(|x| x == d), d.to_string()));
-    domains3.dedup();
+    let domains3 = domains_of(&ours.budget3, &other.budget3);
     for d in &domains3 {
         let budget = |t: &Tables| t.budget3.get(*d).map_or("—".into(), |b| b.to_string());
         let _ = writeln!(

@@ -520,6 +520,24 @@ pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
     )
 }
 
+/// The status of every partition of the study `cfg` under `data`, for the
+/// commands that read stage outputs directly (`predict`, `compare`).
+pub(crate) fn status(
+    cfg: &StudyConfig,
+    data: &std::path::Path,
+    ui: &crate::ui::Ui,
+) -> anyhow::Result<Vec<crate::pipeline::Status>> {
+    let pipeline = pipeline()?;
+    let session = crate::pipeline::Session {
+        pipeline: &pipeline,
+        cfg,
+        data: data.to_path_buf(),
+        ui,
+        lock_timeout: crate::pipeline::LOCK_TIMEOUT,
+    };
+    Ok(session.status())
+}
+
 /// Study-specific commands beyond the stages.
 pub fn extras() -> Extras<StudyConfig> {
     Extras {

@@ -86,17 +86,8 @@ pub(crate) fn check_out(data: &Path, out: &Path, input: Option<&Path>) -> anyhow
 /// missing). A stale model (the config or an upstream table changed since)
 /// is used, with a warning saying why.
 fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partition) -> anyhow::Result<()> {
-    let pipeline = super::pipeline()?;
-    let session = crate::pipeline::Session {
-        pipeline: &pipeline,
-        cfg,
-        data: data.to_path_buf(),
-        ui,
-        lock_timeout: crate::pipeline::LOCK_TIMEOUT,
-    };
     let path = part.path();
-    let rows: Vec<_> = session
-        .status()
+    let rows: Vec<_> = super::status(cfg, data, ui)?
         .into_iter()
         .filter(|r| r.stage == "fit" || r.stage == "calibrate")
         .collect();

@@ -218,6 +218,11 @@ pub enum Column {
     OptF64(Vec<Option<f64>>),
     Bool(Vec<bool>),
     Str(Vec<String>),
+    /// A string column written from runs: each value and how many rows in a
+    /// row it fills. It encodes exactly as the `Str` column of the expanded
+    /// values, without a heap string per row (for columns that repeat one
+    /// value per cell over millions of rows). Frames read back hold `Str`.
+    StrRuns(Vec<(String, usize)>),
 }
 
 impl Column {
@@ -229,6 +234,7 @@ impl Column {
             Column::OptF64(v) => v.len(),
             Column::Bool(v) => v.len(),
             Column::Str(v) => v.len(),
+            Column::StrRuns(v) => v.iter().map(|(_, n)| n).sum(),
         }
     }
 
@@ -242,7 +248,7 @@ impl Column {
             Column::I64(_) => DType::I64,
             Column::F64(_) | Column::OptF64(_) => DType::F64,
             Column::Bool(_) => DType::Bool,
-            Column::Str(_) => DType::Str,
+            Column::Str(_) | Column::StrRuns(_) => DType::Str,
         }
     }
 
@@ -256,6 +262,7 @@ impl Column {
             Column::OptF64(v) => Arc::new(Float64Array::from(v)),
             Column::Bool(v) => Arc::new(BooleanArray::from(v)),
             Column::Str(v) => Arc::new(StringArray::from_iter_values(v.iter())),
+            Column::StrRuns(v) => Arc::new(runs_array(&v)),
         }
     }
 
@@ -267,8 +274,13 @@ impl Column {
             Column::OptF64(v) => Arc::new(Float64Array::from(v.clone())),
             Column::Bool(v) => Arc::new(BooleanArray::from(v.clone())),
             Column::Str(v) => Arc::new(StringArray::from_iter_values(v.iter())),
+            Column::StrRuns(v) => Arc::new(runs_array(v)),
         }
     }
+}
+
+fn runs_array(runs: &[(String, usize)]) -> StringArray {
+    StringArray::from_iter_values(runs.iter().flat_map(|(s, n)| std::iter::repeat_n(s.as_str(), *n)))
 }
 
 /// Errors about tables, each naming the file (and column) concerned.
@@ -944,6 +956,42 @@ mod tests {
         );
         let back = decode(Path::new("mem.parquet"), &bytes, &DEMO).unwrap();
         assert_eq!(back, f);
+    }
+
+    #[test]
+    fn a_string_column_from_runs_writes_the_bytes_of_its_expanded_values() {
+        let with = |tag: Column| {
+            Frame::new(
+                &DEMO,
+                vec![
+                    ("id", Column::I64(vec![1, 2, 3, 4])),
+                    ("x", Column::F64(vec![0.5, -1.0, 2.25, 0.0])),
+                    ("m", Column::OptF64(vec![None; 4])),
+                    ("ok", Column::Bool(vec![true; 4])),
+                    ("tag", tag),
+                ],
+            )
+            .unwrap()
+        };
+        let plain = with(Column::Str(["a", "a", "a", "b"].map(String::from).to_vec()));
+        let runs = with(Column::StrRuns(vec![("a".into(), 3), ("b".into(), 1)]));
+        assert_eq!(encode(&runs), encode(&plain));
+        assert_eq!(encode_owned(runs.clone()), encode(&plain));
+        // Read back, it is a plain string column.
+        let back = decode(Path::new("r"), &encode(&runs), &DEMO).unwrap();
+        assert_eq!(back.str("tag"), ["a", "a", "a", "b"]);
+        // A run count that disagrees with the other columns is refused.
+        let short = Frame::new(
+            &DEMO,
+            vec![
+                ("id", Column::I64(vec![1, 2])),
+                ("x", Column::F64(vec![0.5, -1.0])),
+                ("m", Column::OptF64(vec![None; 2])),
+                ("ok", Column::Bool(vec![true; 2])),
+                ("tag", Column::StrRuns(vec![("a".into(), 3)])),
+            ],
+        );
+        assert!(short.is_err());
     }
 
     #[test]

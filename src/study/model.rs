@@ -151,9 +151,16 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
     let n_rows: usize = cells.iter().map(|c| c.rows.len()).sum();
     // The 14 integer columns, in the order of `values` below.
     let mut ints: Vec<Vec<i32>> = (0..14).map(|_| Vec::with_capacity(n_rows)).collect();
-    let (mut kind, mut calibration) = (Vec::with_capacity(n_rows), Vec::with_capacity(n_rows));
+    let mut calibration = Vec::with_capacity(n_rows);
+    // One kind per cell, repeated over its rows.
+    let mut kind: Vec<(String, usize)> = Vec::new();
     for (cell, p) in cells.iter().zip(preps) {
         let n = cell.rows.len();
+        let name = store::kind_name(p.kind);
+        match kind.last_mut() {
+            Some((k, count)) if k == name => *count += n,
+            _ => kind.push((name.to_string(), n)),
+        }
         let n_folds = p.folds.len();
         for i in 0..n {
             let fold = p
@@ -189,7 +196,6 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
             for (c, v) in ints.iter_mut().zip(values) {
                 c.push(v);
             }
-            kind.push(store::kind_name(p.kind).to_string());
             calibration.push(p.roles.as_ref().is_some_and(|r| r.calibration[i]));
         }
     }
@@ -206,7 +212,7 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
             ("row", row),
             ("sim_state_id", state),
             ("label", label),
-            ("kind", Column::Str(kind)),
+            ("kind", Column::StrRuns(kind)),
             ("n_folds", n_folds),
             ("fold", fold),
             ("calibration", Column::Bool(calibration)),

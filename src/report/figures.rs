@@ -26,6 +26,14 @@ enum Drawn {
 }
 
 impl Pending {
+    fn lines(name: String, caption: String, chart: Chart) -> Self {
+        Pending {
+            name,
+            caption,
+            chart: Drawn::Lines(chart),
+        }
+    }
+
     pub fn heat(name: String, caption: String, chart: plot::HeatChart) -> Self {
         Pending {
             name,
@@ -127,6 +135,19 @@ fn f1_line(
     }
 }
 
+/// The data table of an F1-against-budget figure: the rows `f1_line` wrote.
+fn f1_data(name: &str, rows: Vec<Vec<Cell>>) -> SummaryTable {
+    SummaryTable {
+        name: format!("{name}_data"),
+        columns: [
+            "domain", "oracle", "type", "method", "subset", "budget", "mean", "sem", "n",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+    }
+}
+
 const METHODS: [(&str, &str, plot::RGBColor); 3] = [
     ("ds", "DS (Dawid–Skene)", plot::BLUE),
     ("mv", "MV (majority vote)", plot::ORANGE),
@@ -186,23 +207,8 @@ pub(crate) fn figure4(ix: &Index) -> Vec<(Pending, SummaryTable)> {
                 })
                 .collect(),
         };
-        let data = SummaryTable {
-            name: format!("{name}_data"),
-            columns: [
-                "domain", "oracle", "type", "method", "subset", "budget", "mean", "sem", "n",
-            ]
-            .map(String::from)
-            .to_vec(),
-            rows,
-        };
-        out.push((
-            Pending {
-                name,
-                caption,
-                chart: Drawn::Lines(chart),
-            },
-            data,
-        ));
+        let data = f1_data(&name, rows);
+        out.push((Pending::lines(name, caption, chart), data));
     }
     out
 }
@@ -271,23 +277,8 @@ pub(crate) fn figure_f1_by_type(ix: &Index) -> Vec<(Pending, SummaryTable)> {
                 })
                 .collect(),
         };
-        let data = SummaryTable {
-            name: format!("{name}_data"),
-            columns: [
-                "domain", "oracle", "type", "method", "subset", "budget", "mean", "sem", "n",
-            ]
-            .map(String::from)
-            .to_vec(),
-            rows,
-        };
-        out.push((
-            Pending {
-                name,
-                caption,
-                chart: Drawn::Lines(chart),
-            },
-            data,
-        ));
+        let data = f1_data(&name, rows);
+        out.push((Pending::lines(name, caption, chart), data));
     }
     out
 }
@@ -410,14 +401,7 @@ pub(crate) fn figure6(ix: &Index) -> Vec<(Pending, SummaryTable)> {
             .to_vec(),
             rows,
         };
-        out.push((
-            Pending {
-                name,
-                caption,
-                chart: Drawn::Lines(chart),
-            },
-            data,
-        ));
+        out.push((Pending::lines(name, caption, chart), data));
     }
     out
 }

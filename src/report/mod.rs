@@ -26,7 +26,9 @@ mod tests;
 
 use serde::{Deserialize, Serialize};
 
+pub(crate) use md::table as markdown_table;
 pub use summary::TYPES;
+pub(crate) use summary::{ORACLES, domain_title, oracle_title};
 
 /// One classifier score of one run (docs/METHOD.md §7): a domain, oracle, feedback
 /// type, aggregation method, run, budget and subset of simulator states.

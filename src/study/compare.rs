@@ -12,6 +12,7 @@ use anyhow::{Context, bail};
 
 use super::StudyConfig;
 use crate::cli::{CompareArgs, Exit};
+use crate::report::{ORACLES, TYPES, domain_title, markdown_table, oracle_title};
 use crate::table::{self, DType, Frame, TableSpec};
 use crate::ui::Ui;
 
@@ -176,20 +177,43 @@ fn show_paper(x: Option<f64>, decimals: usize) -> String {
     x.map_or("—".to_string(), |v| format!("{v:.decimals$}"))
 }
 
-const ORACLES: [&str; 2] = ["strict", "lenient"];
-
-fn title(s: &str) -> String {
-    let mut c = s.chars();
-    c.next()
-        .map_or(String::new(), |f| f.to_uppercase().chain(c).collect())
+/// A domain's heading, with each study's table budget.
+fn heading(d: &str, budgets: [&BTreeMap<String, i64>; 2], a: &str, b: &str) -> String {
+    let budget = |t: &BTreeMap<String, i64>| t.get(d).map_or("—".into(), |b| b.to_string());
+    format!(
+        "### {} (budget {a}: {}, {b}: {})\n\n",
+        domain_title(d),
+        budget(budgets[0]),
+        budget(budgets[1])
+    )
 }
 
-fn domain_title(d: &str) -> String {
-    match d {
-        "catcher" => "Catcher".into(),
-        "flappy" => "FlappyBird".into(),
-        o => o.into(),
+/// A comparison table: per oracle and `what`, the three columns ours,
+/// the other study's and the paper's, and the rows under it.
+fn three_columns(first: &str, whats: [&str; 2], a: &str, b: &str, rows: &[Vec<String>]) -> String {
+    let mut header = vec![first.to_string()];
+    for o in ORACLES {
+        for what in whats {
+            header.push(format!("{} {what}: {a}", oracle_title(o)));
+            header.push(b.to_string());
+            header.push("paper".into());
+        }
     }
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    markdown_table(&header, rows)
+}
+
+/// The row names (feedback types or agents) either study has in domain
+/// `d`, in `order` first.
+fn row_names<'a>(
+    keys: impl Iterator<Item = (&'a String, &'a String)>,
+    d: &str,
+    order: &[&str],
+) -> Vec<String> {
+    let mut names: Vec<&String> = keys.filter(|(k, _)| k.as_str() == d).map(|(_, n)| n).collect();
+    names.sort_by_key(|t| (order.iter().position(|x| x == t), t.to_string()));
+    names.dedup();
+    names.into_iter().cloned().collect()
 }
 
 /// The domains of either study's table, the paper's two first.
@@ -212,37 +236,15 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
     let mut flagged = Vec::new();
     md.push_str("## Table 2: F1 by feedback type (DS)\n\n");
     for d in &domains {
-        let budget = |t: &Tables| t.budget2.get(*d).map_or("—".into(), |b| b.to_string());
-        let _ = writeln!(
-            md,
-            "### {} (budget {a}: {}, {b}: {})\n",
-            domain_title(d),
-            budget(ours),
-            budget(other)
-        );
-        let mut header = vec!["Feedback".to_string()];
-        for o in ORACLES {
-            for sub in ["seen", "unseen"] {
-                header.push(format!("{} {sub}: {a}", title(o)));
-                header.push(b.to_string());
-                header.push("paper".into());
-            }
-        }
-        let mut types: Vec<&String> = ours
-            .t2
-            .keys()
-            .chain(other.t2.keys())
-            .filter(|k| &k.0 == *d)
-            .map(|k| &k.1)
-            .collect();
-        types.sort_by_key(|t| (crate::report::TYPES.iter().position(|x| x == t), t.to_string()));
-        types.dedup();
+        md.push_str(&heading(d, [&ours.budget2, &other.budget2], a, b));
+        let keys = ours.t2.keys().chain(other.t2.keys()).map(|k| (&k.0, &k.1));
+        let types = row_names(keys, d, &TYPES);
         let mut rows = Vec::new();
         for t in types {
             let mut line = vec![t.clone()];
             for o in ORACLES {
                 for sub in ["seen", "unseen"] {
-                    let key = (d.to_string(), t.clone(), o.to_string(), sub.to_string());
+                    let key = (d.to_string(), t.to_string(), o.to_string(), sub.to_string());
                     let x = ours.t2.get(&key).copied().unwrap_or((None, None));
                     let y = other.t2.get(&key).copied().unwrap_or((None, None));
                     let paper = x.1.or(y.1);
@@ -263,42 +265,19 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
             }
             rows.push(line);
         }
-        md.push_str(&table(&header, &rows));
+        md.push_str(&three_columns("Feedback", ["seen", "unseen"], a, b, &rows));
     }
     md.push_str("## Table 3: oracle-in-the-loop reward and % queries\n\n");
     let domains3 = domains_of(&ours.budget3, &other.budget3);
     for d in &domains3 {
-        let budget = |t: &Tables| t.budget3.get(*d).map_or("—".into(), |b| b.to_string());
-        let _ = writeln!(
-            md,
-            "### {} (budget {a}: {}, {b}: {})\n",
-            domain_title(d),
-            budget(ours),
-            budget(other)
-        );
-        let mut header = vec!["Agent".to_string()];
-        for o in ORACLES {
-            for what in ["reward", "% queries"] {
-                header.push(format!("{} {what}: {a}", title(o)));
-                header.push(b.to_string());
-                header.push("paper".into());
-            }
-        }
-        let mut agents: Vec<&String> = ours
-            .t3
-            .keys()
-            .chain(other.t3.keys())
-            .filter(|k| &k.0 == *d)
-            .map(|k| &k.1)
-            .collect();
-        let order = ["AQ", "NQ", "R-A", "R-AM", "D-A", "D-AM", "C"];
-        agents.sort_by_key(|t| (order.iter().position(|x| x == t), t.to_string()));
-        agents.dedup();
+        md.push_str(&heading(d, [&ours.budget3, &other.budget3], a, b));
+        let keys = ours.t3.keys().chain(other.t3.keys()).map(|k| (&k.0, &k.1));
+        let agents = row_names(keys, d, &["AQ", "NQ", "R-A", "R-AM", "D-A", "D-AM", "C"]);
         let mut rows = Vec::new();
         for ag in agents {
             let mut line = vec![ag.clone()];
             for o in ORACLES {
-                let key = (d.to_string(), ag.clone(), o.to_string());
+                let key = (d.to_string(), ag.to_string(), o.to_string());
                 let x = ours.t3.get(&key).copied().unwrap_or_default();
                 let y = other.t3.get(&key).copied().unwrap_or_default();
                 let pr = x.paper_reward.or(y.paper_reward);
@@ -326,7 +305,7 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
             }
             rows.push(line);
         }
-        md.push_str(&table(&header, &rows));
+        md.push_str(&three_columns("Agent", ["reward", "% queries"], a, b, &rows));
     }
     md.push_str(
         "## Cells that differ from the paper\n\nBy more than max(0.05, 2 standard errors) for F1, \
@@ -339,16 +318,6 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
         md.push('\n');
     }
     md
-}
-
-fn table(header: &[String], rows: &[Vec<String>]) -> String {
-    let mut out = format!("| {} |\n", header.join(" | "));
-    out.push_str(&format!("|{}\n", " --- |".repeat(header.len())));
-    for r in rows {
-        out.push_str(&format!("| {} |\n", r.join(" | ")));
-    }
-    out.push('\n');
-    out
 }
 
 pub fn compare(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &CompareArgs) -> anyhow::Result<Exit> {

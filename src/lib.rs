@@ -3,6 +3,7 @@
 //! AAMAS 2018). See ARCHITECTURE.md for the map of this crate.
 
 pub mod aggregate;
+pub mod byo;
 pub mod cli;
 pub mod config;
 pub mod domain;

@@ -1,5 +1,6 @@
-//! The `blindspots` binary: builds the study's pipeline and hands the command
-//! line to `cli`. All behaviour lives in the library.
+//! The `blindspots` binary: builds the pipeline of the study the config
+//! names (the paper's, or `study = "feedback"`) and hands the command line
+//! to `cli`. All behaviour lives in the library.
 
 use std::process::ExitCode;
 
@@ -13,18 +14,37 @@ fn main() -> ExitCode {
             eprintln!("internal error: {info}");
         }
     }));
-    let pipeline = match blindspots::study::pipeline() {
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    match blindspots::byo::kind_of_args(&args) {
+        blindspots::byo::StudyKind::Feedback => run(
+            blindspots::byo::pipeline(),
+            blindspots::byo::ABOUT,
+            &blindspots::byo::extras(),
+            args,
+        ),
+        blindspots::byo::StudyKind::Paper => run(
+            blindspots::study::pipeline(),
+            blindspots::study::ABOUT,
+            &blindspots::study::extras(),
+            args,
+        ),
+    }
+}
+
+/// Runs the command line on a study's pipeline (the config file's
+/// `study = "..."` chose it).
+fn run<C: blindspots::pipeline::PipelineConfig>(
+    pipeline: anyhow::Result<blindspots::pipeline::Pipeline<C>>,
+    about: &'static str,
+    extras: &blindspots::cli::Extras<C>,
+    args: Vec<std::ffi::OsString>,
+) -> ExitCode {
+    let pipeline = match pipeline {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: {e:#}");
             return blindspots::cli::Exit::Error.into();
         }
     };
-    blindspots::cli::main_with(
-        &pipeline,
-        blindspots::study::ABOUT,
-        &blindspots::study::extras(),
-        std::env::args_os(),
-    )
-    .into()
+    blindspots::cli::main_with(&pipeline, about, extras, args).into()
 }

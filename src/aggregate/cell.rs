@@ -39,6 +39,9 @@ pub struct CellObservations<'a> {
     pub sim_state: &'a [i32],
     pub label: &'a [i32],
     pub reviewed: &'a [bool],
+    /// Who gave each label (`0..n_observers`); `None`: one observer.
+    pub observer: Option<&'a [i32]>,
+    pub n_observers: usize,
 }
 
 /// One training row: a state, its label and weight, and (al) how many
@@ -70,29 +73,38 @@ pub struct CellQuality {
     pub true_pi_10: Option<f64>,
 }
 
-/// One cell's result: training rows (by state), DS estimates, quality.
+/// One cell's result: training rows (by state), DS estimates, and quality
+/// when the truth is known.
 pub struct CellResult {
     pub rows: Vec<TrainingRow>,
     pub ds: Option<DsResult>,
-    pub quality: CellQuality,
+    pub quality: Option<CellQuality>,
 }
 
-/// Aggregates one cell's observations; `truth[s]` is whether simulator state
-/// `s` is a blind spot (every observed state must index it).
-pub fn aggregate_cell(obs: &CellObservations<'_>, truth: &[bool], how: Aggregation) -> CellResult {
+/// Aggregates one cell's observations of states `0..n_states` (every
+/// observed state must be one); `truth[s]`, when known, is whether state `s`
+/// is a blind spot.
+pub fn aggregate_cell(
+    obs: &CellObservations<'_>,
+    n_states: usize,
+    truth: Option<&[bool]>,
+    how: Aggregation,
+) -> CellResult {
     let CellObservations {
         rows,
         sim_state: sim,
         label,
         reviewed,
+        observer,
+        n_observers,
     } = *obs;
     // Items are the cell's distinct simulator states, in state order.
-    let mut seen = vec![false; truth.len()];
+    let mut seen = vec![false; n_states];
     for &i in rows {
         seen[sim[i as usize] as usize] = true;
     }
-    let states: Vec<u32> = (0..truth.len() as u32).filter(|&s| seen[s as usize]).collect();
-    let mut items = vec![0u32; truth.len()];
+    let states: Vec<u32> = (0..n_states as u32).filter(|&s| seen[s as usize]).collect();
+    let mut items = vec![0u32; n_states];
     for (item, &s) in states.iter().enumerate() {
         items[s as usize] = item as u32;
     }
@@ -101,13 +113,12 @@ pub fn aggregate_cell(obs: &CellObservations<'_>, truth: &[bool], how: Aggregati
         let i = i as usize;
         Obs {
             item: item_of(sim[i] as u32),
-            observer: 0,
+            observer: observer.map_or(0, |o| o[i] as u16),
             label: label[i] as u16,
             reviewed: reviewed[i],
         }
     });
-    let (counts, reviewed_positive) = Counts::from_observations(states.len(), 2, 1, observations);
-    let item_truth: Vec<bool> = states.iter().map(|&s| truth[s as usize]).collect();
+    let (counts, reviewed_positive) = Counts::from_observations(states.len(), 2, n_observers.max(1), observations);
     let n_labels = |item: usize| counts.pooled(item).iter().sum::<u32>();
 
     let (out_rows, ds): (Vec<TrainingRow>, _) = match how {
@@ -170,8 +181,23 @@ pub fn aggregate_cell(obs: &CellObservations<'_>, truth: &[bool], how: Aggregati
         }
     };
 
-    // Quality over the training rows, each copy counted (one row per state
-    // except for al).
+    let quality = truth.map(|truth| cell_quality(obs, &states, &out_rows, truth));
+    CellResult {
+        quality,
+        rows: out_rows,
+        ds,
+    }
+}
+
+/// How well a cell's training rows match the truth: over the training rows,
+/// each copy counted (one row per state except for al), and the true noise
+/// rates of the cell's observations.
+fn cell_quality(
+    obs: &CellObservations<'_>,
+    states: &[u32],
+    out_rows: &[TrainingRow],
+    truth: &[bool],
+) -> CellQuality {
     let copies = || {
         out_rows
             .iter()
@@ -183,8 +209,11 @@ pub fn aggregate_cell(obs: &CellObservations<'_>, truth: &[bool], how: Aggregati
         &copies().map(|r| truth[r.state as usize]).collect::<Vec<_>>(),
     );
     let (mut n0, mut n01, mut n1, mut n10) = (0u64, 0u64, 0u64, 0u64);
-    for &i in rows {
-        let (t, l) = (truth[sim[i as usize] as usize], label[i as usize] == 1);
+    for &i in obs.rows {
+        let (t, l) = (
+            truth[obs.sim_state[i as usize] as usize],
+            obs.label[i as usize] == 1,
+        );
         if t {
             n1 += 1;
             n10 += !l as u64;
@@ -194,17 +223,14 @@ pub fn aggregate_cell(obs: &CellObservations<'_>, truth: &[bool], how: Aggregati
         }
     }
     let ratio = |a: u64, b: u64| (b > 0).then(|| a as f64 / b as f64);
-    CellResult {
-        quality: CellQuality {
-            n_states: states.len(),
-            accuracy: q.accuracy,
-            mse: q.mse,
-            recall: q.recall,
-            true_prior: item_truth.iter().filter(|&&t| t).count() as f64 / states.len().max(1) as f64,
-            true_pi_01: ratio(n01, n0),
-            true_pi_10: ratio(n10, n1),
-        },
-        rows: out_rows,
-        ds,
+    let blind = states.iter().filter(|&&s| truth[s as usize]).count();
+    CellQuality {
+        n_states: states.len(),
+        accuracy: q.accuracy,
+        mse: q.mse,
+        recall: q.recall,
+        true_prior: blind as f64 / states.len().max(1) as f64,
+        true_pi_01: ratio(n01, n0),
+        true_pi_10: ratio(n10, n1),
     }
 }

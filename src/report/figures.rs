@@ -26,7 +26,7 @@ enum Drawn {
 }
 
 impl Pending {
-    fn lines(name: String, caption: String, chart: Chart) -> Self {
+    pub fn lines(name: String, caption: String, chart: Chart) -> Self {
         Pending {
             name,
             caption,

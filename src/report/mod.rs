@@ -15,6 +15,7 @@
 mod checks;
 mod coverage;
 mod figures;
+pub mod feedback;
 mod md;
 mod paper;
 mod plot;

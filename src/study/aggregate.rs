@@ -40,7 +40,8 @@ impl Stage<StudyConfig> for Aggregate {
         super::costs::AGGREGATE.work(cfg)
     }
     fn version(&self) -> u32 {
-        1
+        // 2: `ds_params.observer`.
+        2
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "oracle", "type", "method"]
@@ -204,8 +205,10 @@ fn aggregate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Resul
                 sim_state: sim,
                 label,
                 reviewed,
+                observer: None,
+                n_observers: 1,
             };
-            aggregate_cell(&obs, &truth, how)
+            aggregate_cell(&obs, truth.len(), Some(&truth), how)
         })
         .collect();
     frames(source, &order, &outs, variant)
@@ -243,82 +246,19 @@ fn frames<D: Domain>(
     outs: &[CellResult],
     variant: Option<DsVariant>,
 ) -> anyhow::Result<Vec<Frame>> {
-    let all_rows = || outs.iter().flat_map(|o| o.rows.iter());
-    let per_row = |f: fn(&CellKey) -> i32| {
-        order
-            .iter()
-            .zip(outs)
-            .flat_map(move |(k, o)| std::iter::repeat_n(f(k), o.rows.len()))
-            .collect::<Vec<_>>()
-    };
-    let mut cols = vec![
-        ("run", Column::I32(per_row(|k| k.run))),
-        ("budget", Column::I32(per_row(|k| k.budget))),
-        (
-            "sim_state_id",
-            Column::I32(all_rows().map(|r| r.state as i32).collect()),
-        ),
-    ];
-    cols.extend(component_columns(source, all_rows().map(|r| r.state as usize)));
-    cols.push(("label", Column::I32(all_rows().map(|r| r.label as i32).collect())));
-    cols.push(("p_blind", Column::F64(all_rows().map(|r| r.p_blind).collect())));
-    cols.push(("weight", Column::F64(all_rows().map(|r| r.weight).collect())));
-    cols.push((
-        "copies",
-        Column::I32(all_rows().map(|r| r.copies as i32).collect()),
-    ));
-    cols.push((
-        "n_labels",
-        Column::I32(all_rows().map(|r| r.n_labels as i32).collect()),
-    ));
-    cols.push((
-        "reviewed_positive",
-        Column::Bool(all_rows().map(|r| r.reviewed_positive).collect()),
-    ));
-    let labels = Frame::new(spec_for(&tables::LABELS, source), cols)?;
-
-    let ds: Vec<(&CellKey, &agg::DsResult, DsVariant)> = order
-        .iter()
-        .zip(outs)
-        .filter_map(|(k, o)| Some((k, o.ds.as_ref()?, variant?)))
-        .collect();
-    let pi = |j: usize, l: usize| Column::F64(ds.iter().map(|(_, r, _)| r.pi(0, j, l)).collect());
-    let params = Frame::new(
-        &tables::DS_PARAMS,
-        vec![
-            ("run", Column::I32(ds.iter().map(|(k, _, _)| k.run).collect())),
-            (
-                "budget",
-                Column::I32(ds.iter().map(|(k, _, _)| k.budget).collect()),
-            ),
-            (
-                "variant",
-                Column::Str(ds.iter().map(|(_, _, v)| v.name().to_string()).collect()),
-            ),
-            (
-                "prior_blind",
-                Column::F64(ds.iter().map(|(_, r, _)| r.prior[1]).collect()),
-            ),
-            ("pi_0_0", pi(0, 0)),
-            ("pi_0_1", pi(0, 1)),
-            ("pi_1_0", pi(1, 0)),
-            ("pi_1_1", pi(1, 1)),
-            (
-                "iterations",
-                Column::I32(ds.iter().map(|(_, r, _)| r.iterations as i32).collect()),
-            ),
-            (
-                "log_likelihood",
-                Column::F64(ds.iter().map(|(_, r, _)| r.log_likelihood).collect()),
-            ),
-            (
-                "converged",
-                Column::Bool(ds.iter().map(|(_, r, _)| r.converged).collect()),
-            ),
-        ],
+    let states = outs.iter().flat_map(|o| o.rows.iter()).map(|r| r.state as usize);
+    let labels = labels_frame(
+        spec_for(&tables::LABELS, source),
+        order,
+        outs,
+        component_columns(source, states),
     )?;
+    let params = ds_params_frame(order, outs, variant, &["oracle".to_string()])?;
 
-    let q = || outs.iter().map(|o| &o.quality);
+    let q = || {
+        outs.iter()
+            .map(|o| o.quality.as_ref().expect("the paper's cells have ground truth"))
+    };
     let quality = Frame::new(
         &tables::AGGREGATE_QUALITY,
         vec![
@@ -345,4 +285,96 @@ fn frames<D: Domain>(
         ],
     )?;
     Ok(vec![labels, params, quality])
+}
+
+/// The `labels` table of a partition's cells, with `components` (one
+/// column per state component, a value per training row) after
+/// `sim_state_id`.
+pub(crate) fn labels_frame(
+    spec: &'static TableSpec,
+    order: &[CellKey],
+    outs: &[CellResult],
+    components: Vec<(&'static str, Column)>,
+) -> anyhow::Result<Frame> {
+    let all_rows = || outs.iter().flat_map(|o| o.rows.iter());
+    let per_row = |f: fn(&CellKey) -> i32| {
+        order
+            .iter()
+            .zip(outs)
+            .flat_map(move |(k, o)| std::iter::repeat_n(f(k), o.rows.len()))
+            .collect::<Vec<_>>()
+    };
+    let mut cols = vec![
+        ("run", Column::I32(per_row(|k| k.run))),
+        ("budget", Column::I32(per_row(|k| k.budget))),
+        (
+            "sim_state_id",
+            Column::I32(all_rows().map(|r| r.state as i32).collect()),
+        ),
+    ];
+    cols.extend(components);
+    cols.push(("label", Column::I32(all_rows().map(|r| r.label as i32).collect())));
+    cols.push(("p_blind", Column::F64(all_rows().map(|r| r.p_blind).collect())));
+    cols.push(("weight", Column::F64(all_rows().map(|r| r.weight).collect())));
+    cols.push((
+        "copies",
+        Column::I32(all_rows().map(|r| r.copies as i32).collect()),
+    ));
+    cols.push((
+        "n_labels",
+        Column::I32(all_rows().map(|r| r.n_labels as i32).collect()),
+    ));
+    cols.push((
+        "reviewed_positive",
+        Column::Bool(all_rows().map(|r| r.reviewed_positive).collect()),
+    ));
+    Ok(Frame::new(spec, cols)?)
+}
+
+/// The `ds_params` table of a partition's cells: one row per (cell,
+/// observer) for the cells DS aggregated, observers named by `observers`
+/// (index order). Empty for mv and al (`variant` None).
+pub(crate) fn ds_params_frame(
+    order: &[CellKey],
+    outs: &[CellResult],
+    variant: Option<DsVariant>,
+    observers: &[String],
+) -> anyhow::Result<Frame> {
+    let mut rows: Vec<(&CellKey, &agg::DsResult, DsVariant, usize)> = Vec::new();
+    for (k, o) in order.iter().zip(outs) {
+        if let (Some(r), Some(v)) = (o.ds.as_ref(), variant) {
+            rows.extend((0..observers.len()).map(|ob| (k, r, v, ob)));
+        }
+    }
+    let f64s = |f: &dyn Fn(&agg::DsResult, usize) -> f64| Column::F64(rows.iter().map(|(_, r, _, o)| f(r, *o)).collect());
+    let pi = |j: usize, l: usize| f64s(&move |r, o| r.pi(o, j, l));
+    Ok(Frame::new(
+        &tables::DS_PARAMS,
+        vec![
+            ("run", Column::I32(rows.iter().map(|(k, ..)| k.run).collect())),
+            ("budget", Column::I32(rows.iter().map(|(k, ..)| k.budget).collect())),
+            (
+                "observer",
+                Column::Str(rows.iter().map(|(.., o)| observers[*o].clone()).collect()),
+            ),
+            (
+                "variant",
+                Column::Str(rows.iter().map(|(_, _, v, _)| v.name().to_string()).collect()),
+            ),
+            ("prior_blind", f64s(&|r, _| r.prior[1])),
+            ("pi_0_0", pi(0, 0)),
+            ("pi_0_1", pi(0, 1)),
+            ("pi_1_0", pi(1, 0)),
+            ("pi_1_1", pi(1, 1)),
+            (
+                "iterations",
+                Column::I32(rows.iter().map(|(_, r, ..)| r.iterations as i32).collect()),
+            ),
+            ("log_likelihood", f64s(&|r, _| r.log_likelihood)),
+            (
+                "converged",
+                Column::Bool(rows.iter().map(|(_, r, ..)| r.converged).collect()),
+            ),
+        ],
+    )?)
 }

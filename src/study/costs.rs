@@ -71,12 +71,22 @@ pub const EVALUATE: PerRow = PerRow {
 impl PerRow {
     /// The peak memory of one partition of the study `cfg`.
     pub fn memory(&self, cfg: &StudyConfig) -> u64 {
-        self.bytes.saturating_mul(observation_rows(cfg))
+        self.memory_of(observation_rows(cfg))
     }
 
     /// The work of one partition of the study `cfg`.
     pub fn work(&self, cfg: &StudyConfig) -> u64 {
-        self.nanos.saturating_mul(observation_rows(cfg))
+        self.work_of(observation_rows(cfg))
+    }
+
+    /// The peak memory of a partition of `rows` observation rows.
+    pub fn memory_of(&self, rows: u64) -> u64 {
+        self.bytes.saturating_mul(rows)
+    }
+
+    /// The work of a partition of `rows` observation rows.
+    pub fn work_of(&self, rows: u64) -> u64 {
+        self.nanos.saturating_mul(rows)
     }
 }
 

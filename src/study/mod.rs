@@ -40,6 +40,10 @@ pub const ABOUT: &str = "Find the blind spots of a simulator-trained policy from
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StudyConfig {
+    /// Optional: `study = "paper"` (a feedback study's file says "feedback"
+    /// and is read as `crate::byo::FeedbackConfig`).
+    #[serde(default)]
+    pub study: Option<crate::byo::StudyKind>,
     /// The one global seed every random draw derives from.
     pub seed: u64,
     /// The domains studied.
@@ -270,6 +274,12 @@ impl PipelineConfig for StudyConfig {
 
     fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
         let base = src.base_dir();
+        if self.study == Some(crate::byo::StudyKind::Feedback) {
+            return Err(src.error_at(
+                "study",
+                "study = \"feedback\" cannot be set with --set; write it in the config file (see examples/icy-gridworld/study.toml)".into(),
+            ));
+        }
         if self.domains.is_empty() {
             return Err(src.error_at(
                 "domains",

@@ -15,28 +15,105 @@ use rayon::prelude::*;
 use super::aggregate::group_cells;
 use super::domains::{DomainName, spec_for};
 use super::store::{self, ParamCols, read_models};
-use super::{CellKey, StudyConfig, tables};
+use super::{CellKey, ModelConfig, StudyConfig, tables};
 use crate::domain::Domain;
 use crate::model::{self, Fitted, FoldWeights, ModelKind, Prepared, Roles, Rows};
-use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
+use crate::pipeline::{Ctx, Outputs, Partition, PipelineConfig, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
-const KEYS: [&str; 4] = ["domain", "oracle", "type", "method"];
-
-fn model_partitions(cfg: &StudyConfig) -> Vec<Partition> {
-    super::aggregate::Aggregate.partitions(cfg)
+/// What the model stages need of a study: its model settings and
+/// partitions, and its states' features and visit weights. The paper's
+/// study takes them from its domains; the feedback study (`crate::byo`)
+/// from the user's states table.
+pub trait ModelStudy: PipelineConfig + Sized + 'static {
+    /// The keys of the model stages' partitions (those of `aggregate`).
+    const KEYS: &'static [&'static str];
+    fn model(&self) -> &ModelConfig;
+    /// The partitions of `aggregate`, which the model stages share.
+    fn model_partitions(&self) -> Vec<Partition>;
+    /// The observation rows of one partition, for the cost estimates.
+    fn observation_rows(&self) -> u64;
+    /// The tables the states' features are read from (beyond `labels`).
+    fn space_reads() -> Vec<Read<Self>>;
+    /// The tables `fit` reads the visit weights from, beyond `space_reads`.
+    fn visit_reads() -> Vec<Read<Self>>;
+    /// The states of a partition's labels: their number and features.
+    fn space(ctx: &Ctx<'_, Self>) -> anyhow::Result<Space>;
+    /// Visit weight per state.
+    fn visit_weights(ctx: &Ctx<'_, Self>, space: &Space) -> anyhow::Result<Vec<f64>>;
 }
 
-/// One (budget, run) cell's training rows, al copies expanded, with the
-/// visit weight of each row's state.
+/// The states a partition's labels refer to by `sim_state_id`: their
+/// features, state-major.
+pub struct Space {
+    /// What the states are, for errors ("catcher", "the states table").
+    pub name: String,
+    pub n_states: usize,
+    pub n_features: usize,
+    /// `x[s * n_features + f]`: feature `f` of state `s`.
+    pub x: Vec<f64>,
+    /// The concrete `labels` schema (the paper's carries the components).
+    pub labels: &'static TableSpec,
+}
+
+impl Space {
+    /// A domain's simulator states, their components as features.
+    pub fn of_domain<D: Domain>(d: &D) -> Space {
+        let n = d.component_names().len();
+        let mut x = Vec::with_capacity(d.n_states() * n);
+        for s in 0..d.n_states() {
+            x.extend(d.state(s).iter().map(|&v| f64::from(v)));
+        }
+        Space {
+            name: format!("{} state", d.name()),
+            n_states: d.n_states(),
+            n_features: n,
+            x,
+            labels: spec_for(&tables::LABELS, d),
+        }
+    }
+
+    pub fn features(&self, s: usize) -> &[f64] {
+        &self.x[s * self.n_features..(s + 1) * self.n_features]
+    }
+}
+
+impl ModelStudy for StudyConfig {
+    const KEYS: &'static [&'static str] = &["domain", "oracle", "type", "method"];
+    fn model(&self) -> &ModelConfig {
+        &self.model
+    }
+    fn model_partitions(&self) -> Vec<Partition> {
+        super::aggregate::Aggregate.partitions(self)
+    }
+    fn observation_rows(&self) -> u64 {
+        super::costs::observation_rows(self)
+    }
+    fn space_reads() -> Vec<Read<Self>> {
+        Vec::new()
+    }
+    fn visit_reads() -> Vec<Read<Self>> {
+        vec![Read::keys(&tables::VISITS, &["domain"])]
+    }
+    fn space(ctx: &Ctx<'_, Self>) -> anyhow::Result<Space> {
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
+        Ok(crate::with_domain!(d, |source, _target| Space::of_domain(&source)))
+    }
+    fn visit_weights(ctx: &Ctx<'_, Self>, _: &Space) -> anyhow::Result<Vec<f64>> {
+        let d = ctx.partition.get("domain").parse::<DomainName>()?;
+        crate::with_domain!(d, |source, _target| read_visit_weights(ctx, &source))
+    }
+}
+
+/// One (budget, run) cell's training rows, al copies expanded.
 pub struct Cell {
     pub key: CellKey,
     pub rows: Rows,
 }
 
-/// The cells of a `labels` frame, in table order.
-fn cells_from_labels<D: Domain>(source: &D, labels: &Frame, origin: &str) -> anyhow::Result<Vec<Cell>> {
-    let comps: Vec<&[i32]> = source.component_names().iter().map(|c| labels.i32(c)).collect();
+/// The cells of a `labels` frame, in table order, each row's features
+/// those of its state in `space`.
+fn cells_from_labels(space: &Space, labels: &Frame, origin: &str) -> anyhow::Result<Vec<Cell>> {
     let (state, label, weight, copies) = (
         labels.i32("sim_state_id"),
         labels.i32("label"),
@@ -47,16 +124,16 @@ fn cells_from_labels<D: Domain>(source: &D, labels: &Frame, origin: &str) -> any
     let mut cells = Vec::with_capacity(order.len());
     for (key, idx) in order.into_iter().zip(groups) {
         let mut rows = Rows {
-            n_features: comps.len(),
+            n_features: space.n_features,
             ..Rows::default()
         };
         for &i in &idx {
             let i = i as usize;
-            if state[i] < 0 || state[i] as usize >= source.n_states() {
+            if state[i] < 0 || state[i] as usize >= space.n_states {
                 bail!(
-                    "{origin}: row {i}: sim_state_id {} is not a {} state",
+                    "{origin}: row {i}: sim_state_id {} is not a {}",
                     state[i],
-                    source.name()
+                    space.name
                 );
             }
             if !(weight[i] > 0.0 && weight[i].is_finite()) || copies[i] < 1 {
@@ -67,7 +144,7 @@ fn cells_from_labels<D: Domain>(source: &D, labels: &Frame, origin: &str) -> any
                 );
             }
             for _ in 0..copies[i] {
-                rows.x.extend(comps.iter().map(|c| f64::from(c[i])));
+                rows.x.extend_from_slice(space.features(state[i] as usize));
                 rows.y.push(label[i] == 1);
                 rows.w.push(weight[i]);
                 rows.state.push(state[i] as u32);
@@ -78,17 +155,20 @@ fn cells_from_labels<D: Domain>(source: &D, labels: &Frame, origin: &str) -> any
     Ok(cells)
 }
 
-fn read_cells<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<Cell>> {
-    let spec = spec_for(&tables::LABELS, source);
-    let f = ctx.read(spec, ctx.partition)?;
+/// The `labels` columns the model stages read (not the components, which
+/// `Space` holds once per state).
+const LABELS_READ: [&str; 6] = ["run", "budget", "sim_state_id", "label", "weight", "copies"];
+
+fn read_cells<C: ModelStudy>(ctx: &Ctx<'_, C>, space: &Space) -> anyhow::Result<Vec<Cell>> {
+    let f = ctx.read_columns(space.labels, ctx.partition, Some(&LABELS_READ))?;
     cells_from_labels(
-        source,
+        space,
         &f,
-        &ctx.path_of(spec, ctx.partition).display().to_string(),
+        &ctx.path_of(space.labels, ctx.partition).display().to_string(),
     )
 }
 
-fn cell_seed(ctx: &Ctx<'_, StudyConfig>, key: CellKey) -> crate::seed::Rng {
+fn cell_seed<C: ModelStudy>(ctx: &Ctx<'_, C>, key: CellKey) -> crate::seed::Rng {
     ctx.seed()
         .with_u64(key.budget as u64)
         .with_u64(key.run as u64)
@@ -99,7 +179,7 @@ fn cell_seed(ctx: &Ctx<'_, StudyConfig>, key: CellKey) -> crate::seed::Rng {
 
 pub struct Oversample;
 
-impl Stage<StudyConfig> for Oversample {
+impl<C: ModelStudy> Stage<C> for Oversample {
     fn name(&self) -> &'static str {
         "oversample"
     }
@@ -109,41 +189,40 @@ impl Stage<StudyConfig> for Oversample {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::costs::OVERSAMPLE.memory(cfg)
+    fn memory(&self, cfg: &C, _: &Partition) -> u64 {
+        super::costs::OVERSAMPLE.memory_of(cfg.observation_rows())
     }
-    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::costs::OVERSAMPLE.work(cfg)
+    fn work(&self, cfg: &C, _: &Partition) -> u64 {
+        super::costs::OVERSAMPLE.work_of(cfg.observation_rows())
     }
     fn version(&self) -> u32 {
         1
     }
     fn partition_keys(&self) -> &'static [&'static str] {
-        &KEYS
+        C::KEYS
     }
-    fn reads(&self) -> Vec<Read<StudyConfig>> {
-        vec![Read::same(&tables::LABELS)]
+    fn reads(&self) -> Vec<Read<C>> {
+        let mut r = vec![Read::same(&tables::LABELS)];
+        r.extend(C::space_reads());
+        r
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::ROLES]
     }
-    fn partitions(&self, cfg: &StudyConfig) -> Vec<Partition> {
-        model_partitions(cfg)
+    fn partitions(&self, cfg: &C) -> Vec<Partition> {
+        cfg.model_partitions()
     }
-    fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
-        serde_json::json!({ "oversample": cfg.model.oversample })
+    fn settings(&self, cfg: &C, _: &Partition) -> serde_json::Value {
+        serde_json::json!({ "oversample": cfg.model().oversample })
     }
-    fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = ctx.partition.get("domain").parse::<DomainName>()?;
-        let mode = ctx.cfg.model.oversample;
-        crate::with_domain!(d, |source, _target| {
-            let cells = read_cells(ctx, &source)?;
-            let preps: Vec<Prepared> = cells
-                .par_iter()
-                .map(|c| model::prepare(&c.rows, mode, &mut cell_seed(ctx, c.key)))
-                .collect();
-            Ok(vec![roles_frame(&cells, &preps)?].into())
-        })
+    fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs> {
+        let mode = ctx.cfg.model().oversample;
+        let cells = read_cells(ctx, &C::space(ctx)?)?;
+        let preps: Vec<Prepared> = cells
+            .par_iter()
+            .map(|c| model::prepare(&c.rows, mode, &mut cell_seed(ctx, c.key)))
+            .collect();
+        Ok(vec![roles_frame(&cells, &preps)?].into())
     }
 }
 
@@ -306,7 +385,7 @@ const ROLES_READ: [&str; 15] = [
     "cv2_score",
 ];
 
-fn read_prepared(ctx: &Ctx<'_, StudyConfig>, cells: &[Cell]) -> anyhow::Result<Vec<Prepared>> {
+fn read_prepared<C: ModelStudy>(ctx: &Ctx<'_, C>, cells: &[Cell]) -> anyhow::Result<Vec<Prepared>> {
     let f = ctx.read_columns(&tables::ROLES, ctx.partition, Some(&ROLES_READ))?;
     prepared_from_roles(
         cells,
@@ -319,7 +398,7 @@ fn read_prepared(ctx: &Ctx<'_, StudyConfig>, cells: &[Cell]) -> anyhow::Result<V
 
 pub struct Fit;
 
-impl Stage<StudyConfig> for Fit {
+impl<C: ModelStudy> Stage<C> for Fit {
     fn name(&self) -> &'static str {
         "fit"
     }
@@ -329,11 +408,11 @@ impl Stage<StudyConfig> for Fit {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::costs::FIT.memory(cfg)
+    fn memory(&self, cfg: &C, _: &Partition) -> u64 {
+        super::costs::FIT.memory_of(cfg.observation_rows())
     }
-    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::costs::FIT.work(cfg)
+    fn work(&self, cfg: &C, _: &Partition) -> u64 {
+        super::costs::FIT.work_of(cfg.observation_rows())
     }
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
@@ -345,31 +424,30 @@ impl Stage<StudyConfig> for Fit {
         5
     }
     fn partition_keys(&self) -> &'static [&'static str] {
-        &KEYS
+        C::KEYS
     }
-    fn reads(&self) -> Vec<Read<StudyConfig>> {
-        vec![
-            Read::same(&tables::LABELS),
-            Read::same(&tables::ROLES),
-            Read::keys(&tables::VISITS, &["domain"]),
-        ]
+    fn reads(&self) -> Vec<Read<C>> {
+        let mut r = vec![Read::same(&tables::LABELS), Read::same(&tables::ROLES)];
+        r.extend(C::visit_reads());
+        r.extend(C::space_reads());
+        r
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::SEARCH_LOG, &tables::MODELS, &tables::FOREST]
     }
-    fn partitions(&self, cfg: &StudyConfig) -> Vec<Partition> {
-        model_partitions(cfg)
+    fn partitions(&self, cfg: &C) -> Vec<Partition> {
+        cfg.model_partitions()
     }
-    fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
+    fn settings(&self, cfg: &C, _: &Partition) -> serde_json::Value {
+        let m = cfg.model();
         serde_json::json!({
-            "n_configs": cfg.model.n_configs.0,
-            "learner": cfg.model.learner,
-            "max_features": cfg.model.max_features,
+            "n_configs": m.n_configs.0,
+            "learner": m.learner,
+            "max_features": m.max_features,
         })
     }
-    fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = ctx.partition.get("domain").parse::<DomainName>()?;
-        crate::with_domain!(d, |source, _target| fit(ctx, &source)).map(Outputs::from)
+    fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs> {
+        fit(ctx).map(Outputs::from)
     }
 }
 
@@ -388,14 +466,17 @@ pub fn read_visit_weights<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> 
     Ok(f.f64("weight").to_vec())
 }
 
-fn fit<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> anyhow::Result<Vec<Frame>> {
-    let cells = read_cells(ctx, source)?;
+fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Frame>> {
+    let space = C::space(ctx)?;
+    let cells = read_cells(ctx, &space)?;
     let preps = read_prepared(ctx, &cells)?;
-    let visits = read_visit_weights(ctx, source)?;
-    let n_configs = ctx.cfg.model.n_configs.0 as usize;
+    let visits = C::visit_weights(ctx, &space)?;
+    drop(space);
+    let m = ctx.cfg.model();
+    let n_configs = m.n_configs.0 as usize;
     let learner = model::LearnerSettings {
-        learner: ctx.cfg.model.learner,
-        max_features: ctx.cfg.model.max_features,
+        learner: m.learner,
+        max_features: m.max_features,
     };
     let bar = ctx.cells(cells.len());
     let fitted: Vec<(Fitted, Option<model::SearchResult>)> = cells
@@ -470,7 +551,7 @@ fn search_log_frame(
 
 pub struct Calibrate;
 
-impl Stage<StudyConfig> for Calibrate {
+impl<C: ModelStudy> Stage<C> for Calibrate {
     fn name(&self) -> &'static str {
         "calibrate"
     }
@@ -480,23 +561,25 @@ impl Stage<StudyConfig> for Calibrate {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::costs::CALIBRATE.memory(cfg)
+    fn memory(&self, cfg: &C, _: &Partition) -> u64 {
+        super::costs::CALIBRATE.memory_of(cfg.observation_rows())
     }
-    fn work(&self, cfg: &StudyConfig, _: &Partition) -> u64 {
-        super::costs::CALIBRATE.work(cfg)
+    fn work(&self, cfg: &C, _: &Partition) -> u64 {
+        super::costs::CALIBRATE.work_of(cfg.observation_rows())
     }
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.
         2
     }
     fn partition_keys(&self) -> &'static [&'static str] {
-        &KEYS
+        C::KEYS
     }
-    fn reads(&self) -> Vec<Read<StudyConfig>> {
-        [&tables::LABELS, &tables::ROLES, &tables::MODELS, &tables::FOREST]
+    fn reads(&self) -> Vec<Read<C>> {
+        let mut r: Vec<Read<C>> = [&tables::LABELS, &tables::ROLES, &tables::MODELS, &tables::FOREST]
             .map(Read::same)
-            .into()
+            .into();
+        r.extend(C::space_reads());
+        r
     }
     fn writes(&self) -> Vec<&'static TableSpec> {
         vec![&tables::THRESHOLDS]
@@ -504,31 +587,31 @@ impl Stage<StudyConfig> for Calibrate {
     fn uses_seed(&self) -> bool {
         false
     }
-    fn partitions(&self, cfg: &StudyConfig) -> Vec<Partition> {
-        model_partitions(cfg)
+    fn partitions(&self, cfg: &C) -> Vec<Partition> {
+        cfg.model_partitions()
     }
-    fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
-        serde_json::json!({ "calibration": cfg.model.calibration })
+    fn settings(&self, cfg: &C, _: &Partition) -> serde_json::Value {
+        serde_json::json!({ "calibration": cfg.model().calibration })
     }
-    fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
-        let d = ctx.partition.get("domain").parse::<DomainName>()?;
-        let rule = ctx.cfg.model.calibration;
-        crate::with_domain!(d, |source, _target| {
-            let cells = read_cells(ctx, &source)?;
-            let preps = read_prepared(ctx, &cells)?;
-            let models = read_models(ctx, ctx.partition, source.component_names().len())?;
-            let mut cals = Vec::with_capacity(cells.len());
-            for (c, p) in cells.iter().zip(&preps) {
-                let m = models.get(&c.key).with_context(|| {
-                    format!(
-                        "no model for budget {} run {}; rerun `blindspots fit`",
-                        c.key.budget, c.key.run
-                    )
-                })?;
-                cals.push(model::calibrate_prepared(&c.rows, p, m, rule));
-            }
-            let keys: Vec<CellKey> = cells.iter().map(|c| c.key).collect();
-            Ok(vec![store::thresholds_frame(&keys, &cals)?].into())
-        })
+    fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs> {
+        let rule = ctx.cfg.model().calibration;
+        let space = C::space(ctx)?;
+        let n_features = space.n_features;
+        let cells = read_cells(ctx, &space)?;
+        drop(space);
+        let preps = read_prepared(ctx, &cells)?;
+        let models = read_models(ctx, ctx.partition, n_features)?;
+        let mut cals = Vec::with_capacity(cells.len());
+        for (c, p) in cells.iter().zip(&preps) {
+            let m = models.get(&c.key).with_context(|| {
+                format!(
+                    "no model for budget {} run {}; rerun `blindspots fit`",
+                    c.key.budget, c.key.run
+                )
+            })?;
+            cals.push(model::calibrate_prepared(&c.rows, p, m, rule));
+        }
+        let keys: Vec<CellKey> = cells.iter().map(|c| c.key).collect();
+        Ok(vec![store::thresholds_frame(&keys, &cals)?].into())
     }
 }

@@ -14,12 +14,14 @@ use crate::cli::{Exit, PredictArgs};
 use crate::domain::Domain;
 use crate::pipeline::{Partition, table_path};
 use crate::table::{self, Column, DType, Frame};
+use crate::model::Model;
 use crate::ui::Ui;
 
 const KEYS: [&str; 4] = ["domain", "oracle", "type", "method"];
 
-/// Parses `domain=catcher/oracle=strict/type=R-AM/method=ds`.
-fn parse_partition(s: &str) -> anyhow::Result<Partition> {
+/// Parses `domain=catcher/oracle=strict/type=R-AM/method=ds` (the study's
+/// model partition keys `keys`, in order).
+pub(crate) fn parse_partition(s: &str, keys_expected: &[&str]) -> anyhow::Result<Partition> {
     let mut pairs = Vec::new();
     for part in s.split('/') {
         let (k, v) = part
@@ -28,16 +30,19 @@ fn parse_partition(s: &str) -> anyhow::Result<Partition> {
         pairs.push((k, v));
     }
     let keys: Vec<&str> = pairs.iter().map(|(k, _)| *k).collect();
-    if keys != KEYS {
-        bail!("--model {s}: expected the keys {} in that order", KEYS.join(", "));
+    if keys != keys_expected {
+        bail!(
+            "--model {s}: expected the keys {} in that order",
+            keys_expected.join(", ")
+        );
     }
     Ok(Partition::new(&pairs))
 }
 
 pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
     check_out(data, &a.out, Some(&a.states))?;
-    let part = parse_partition(&a.model)?;
-    check_model_partition(cfg, data, ui, &part)?;
+    let part = parse_partition(&a.model, &KEYS)?;
+    check_model_partition(super::status(cfg, data, ui)?, &KEYS, ui, &part)?;
     let d = part.get("domain").parse::<DomainName>()?;
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
 }
@@ -85,14 +90,20 @@ pub(crate) fn check_out(data: &Path, out: &Path, input: Option<&Path>) -> anyhow
 /// `calibrate` tables those their runs recorded (not damaged, swapped or
 /// missing). A stale model (the config or an upstream table changed since)
 /// is used, with a warning saying why.
-fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partition) -> anyhow::Result<()> {
+/// `status` is every partition's status; `keys` the model partitions' keys.
+pub(crate) fn check_model_partition(
+    status: Vec<crate::pipeline::Status>,
+    keys: &[&str],
+    ui: &Ui,
+    part: &Partition,
+) -> anyhow::Result<()> {
     let path = part.path();
-    let rows: Vec<_> = super::status(cfg, data, ui)?
+    let rows: Vec<_> = status
         .into_iter()
         .filter(|r| r.stage == "fit" || r.stage == "calibrate")
         .collect();
     if !rows.iter().any(|r| r.partition == path) {
-        let mut values: Vec<Vec<String>> = vec![Vec::new(); KEYS.len()];
+        let mut values: Vec<Vec<String>> = vec![Vec::new(); keys.len()];
         for r in rows.iter().filter(|r| r.stage == "fit") {
             for (k, kv) in r.partition.split('/').enumerate() {
                 let v = kv.split_once('=').map_or(kv, |(_, v)| v).to_string();
@@ -101,7 +112,7 @@ fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partiti
                 }
             }
         }
-        let takes: Vec<String> = KEYS
+        let takes: Vec<String> = keys
             .iter()
             .zip(&values)
             .map(|(k, v)| format!("{k}: {}", v.join(", ")))
@@ -150,13 +161,9 @@ fn check_model_partition(cfg: &StudyConfig, data: &Path, ui: &Ui, part: &Partiti
     Ok(())
 }
 
-fn predict_with<D: Domain>(
-    source: &D,
-    data: &Path,
-    ui: &Ui,
-    a: &PredictArgs,
-    part: &Partition,
-) -> anyhow::Result<Exit> {
+/// The calibrated model of run `a.run`, budget `a.budget` of the model
+/// partition `part`, read from its tables under `data`.
+pub(crate) fn load_model(data: &Path, part: &Partition, n_features: usize, a: &PredictArgs) -> anyhow::Result<Model> {
     let read = |spec: &'static crate::table::TableSpec| -> anyhow::Result<Frame> {
         let p = table_path(data, spec, part);
         if !p.exists() {
@@ -171,7 +178,7 @@ fn predict_with<D: Domain>(
     let forest = read(&tables::FOREST)?;
     let thresholds = read(&tables::THRESHOLDS)?;
     let origin = table_path(data, &tables::FOREST, part).display().to_string();
-    let mut all = models_from_frames(source.component_names().len(), &models, &forest, &origin)?;
+    let mut all = models_from_frames(n_features, &models, &forest, &origin)?;
     let key = CellKey {
         budget: a.budget,
         run: a.run,
@@ -195,7 +202,17 @@ fn predict_with<D: Domain>(
                 a.run, a.budget
             )
         })?;
-    let model = fitted.with_threshold(thresholds.f64("threshold")[row]);
+    Ok(fitted.with_threshold(thresholds.f64("threshold")[row]))
+}
+
+fn predict_with<D: Domain>(
+    source: &D,
+    data: &Path,
+    ui: &Ui,
+    a: &PredictArgs,
+    part: &Partition,
+) -> anyhow::Result<Exit> {
+    let model = load_model(data, part, source.component_names().len(), a)?;
 
     let names = source.component_names();
     let expected = format!("the {} state components {}", source.name(), names.join(", "));

@@ -166,7 +166,7 @@ fn read_coverage(ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Vec<rep::Coverage
 }
 
 /// A report summary table as a frame, its column types read off its cells.
-fn summary_frame(t: &rep::SummaryTable) -> anyhow::Result<Frame> {
+pub(crate) fn summary_frame(t: &rep::SummaryTable) -> anyhow::Result<Frame> {
     let mut specs = Vec::new();
     let mut cols = Vec::new();
     for (c, name) in t.columns.iter().enumerate() {

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use anyhow::{Context, bail};
 
-use super::{CellKey, StudyConfig, tables};
+use super::{CellKey, tables};
 use crate::model::{self, Calibration, Criterion, Fitted, Forest, Model, ModelKind, Node, Tree, TreeParams};
 use crate::pipeline::{Ctx, Partition};
 use crate::table::{Column, Frame};
@@ -230,8 +230,8 @@ pub fn models_from_frames(
     Ok(out)
 }
 
-pub fn read_models(
-    ctx: &Ctx<'_, StudyConfig>,
+pub fn read_models<C: crate::pipeline::PipelineConfig>(
+    ctx: &Ctx<'_, C>,
     part: &Partition,
     n_features: usize,
 ) -> anyhow::Result<BTreeMap<CellKey, Fitted>> {
@@ -275,8 +275,8 @@ pub fn thresholds_frame(keys: &[CellKey], cals: &[Calibration]) -> anyhow::Resul
 
 /// The calibrated models of a partition: `read_models`, each with its
 /// threshold from `thresholds` (one per model, no other).
-pub fn read_calibrated(
-    ctx: &Ctx<'_, StudyConfig>,
+pub fn read_calibrated<C: crate::pipeline::PipelineConfig>(
+    ctx: &Ctx<'_, C>,
     part: &Partition,
     n_features: usize,
 ) -> anyhow::Result<BTreeMap<CellKey, Model>> {

@@ -363,10 +363,15 @@ pub static LABELS: TableSpec = TableSpec {
 
 pub static DS_PARAMS: TableSpec = TableSpec {
     name: "ds_params",
-    doc: "Dawid-Skene estimates per (run, budget) (stage `aggregate`; empty for mv and al). pi_j_l = P(observed label l | true class j).",
+    doc: "Dawid-Skene estimates per (run, budget) and observer (stage `aggregate`; empty for mv and al). pi_j_l = P(observed label l | true class j), the observer's confusion.",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),
+        col(
+            "observer",
+            DType::Str,
+            "who gave the labels (the simulated oracle's feedback has the one observer `oracle`)",
+        ),
         col("variant", DType::Str, "classic or constrained"),
         col("prior_blind", DType::F64, "estimated P(true class = blind spot)"),
         col("pi_0_0", DType::F64, "P(label 0 | safe)"),

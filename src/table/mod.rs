@@ -125,31 +125,42 @@ impl TableSpec {
     /// column per name. The result is built once per (table, names) and
     /// lives for the whole process, like the static specs.
     pub fn with_components(&'static self, names: &[&'static str]) -> &'static TableSpec {
+        self.with_placeholder(COMPONENTS, DType::I32, "state component (docs/METHOD.md §2)", names)
+    }
+
+    /// This spec with its column `placeholder` replaced by one column of
+    /// type `dtype` per name (documented as `doc`). Cached per table,
+    /// placeholder and names, so each concrete spec is made once.
+    pub fn with_placeholder(
+        &'static self,
+        placeholder: &'static str,
+        dtype: DType,
+        doc: &'static str,
+        names: &[&'static str],
+    ) -> &'static TableSpec {
         use std::collections::HashMap;
         use std::sync::{Mutex, OnceLock};
-        type Cache = Mutex<HashMap<(&'static str, Vec<&'static str>), &'static TableSpec>>;
+        type Cache = Mutex<HashMap<(&'static str, &'static str, Vec<&'static str>), &'static TableSpec>>;
         static CACHE: OnceLock<Cache> = OnceLock::new();
         let cache = CACHE.get_or_init(Default::default);
         let mut cache = cache.lock().unwrap_or_else(|e| e.into_inner());
-        cache.entry((self.name, names.to_vec())).or_insert_with(|| {
-            let mut columns = Vec::with_capacity(self.columns.len() + names.len());
-            for c in self.columns {
-                if c.name == COMPONENTS {
-                    columns.extend(
-                        names
-                            .iter()
-                            .map(|&n| col(n, DType::I32, "state component (docs/METHOD.md §2)")),
-                    );
-                } else {
-                    columns.push(*c);
+        cache
+            .entry((self.name, placeholder, names.to_vec()))
+            .or_insert_with(|| {
+                let mut columns = Vec::with_capacity(self.columns.len() + names.len());
+                for c in self.columns {
+                    if c.name == placeholder {
+                        columns.extend(names.iter().map(|&n| col(n, dtype, doc)));
+                    } else {
+                        columns.push(*c);
+                    }
                 }
-            }
-            Box::leak(Box::new(TableSpec {
-                name: self.name,
-                doc: self.doc,
-                columns: Box::leak(columns.into_boxed_slice()),
-            }))
-        })
+                Box::leak(Box::new(TableSpec {
+                    name: self.name,
+                    doc: self.doc,
+                    columns: Box::leak(columns.into_boxed_slice()),
+                }))
+            })
     }
 
     /// This spec restricted to the columns named (kept in spec order), for
@@ -1037,3 +1048,6 @@ mod tests {
         assert!(e.to_string().contains("1 columns given"));
     }
 }
+
+mod user;
+pub use user::{UserColumn, UserTable, read_user_table};

@@ -1,0 +1,462 @@
+//! Stage `ingest`: the user's states and feedback files (Parquet or CSV),
+//! every column checked, into the pipeline's own tables: `states` (features
+//! as Float64, visit weights normalised), `truth`, `feedback` (time order,
+//! states and observers by index) and `observers`.
+//!
+//! Column names default to ours (`key`, `label`, `observer`, `reviewed`,
+//! `time`, `weight`, `blind`), with crowd-kit's `task` (the state key) and
+//! `worker` (the observer) accepted as they are, and `episode` for `time`;
+//! `[input.columns]` names others. A feedback file without a key column
+//! names its states by their feature values.
+
+use std::collections::{BTreeMap, HashMap};
+
+use anyhow::{Context, bail};
+
+use super::tables::{FEEDBACK, OBSERVERS, TRUTH, states_spec};
+use super::{FeedbackConfig, MAX_OBSERVERS};
+use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
+use crate::table::{Column, Frame, TableSpec, UserColumn, UserTable, read_user_table};
+
+pub struct Ingest;
+
+impl Stage<FeedbackConfig> for Ingest {
+    fn name(&self) -> &'static str {
+        "ingest"
+    }
+    fn about(&self) -> &'static str {
+        "Read and check your states and feedback files (Parquet or CSV) into the study's tables"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn partition_keys(&self) -> &'static [&'static str] {
+        &[]
+    }
+    fn reads(&self) -> Vec<Read<FeedbackConfig>> {
+        Vec::new()
+    }
+    fn writes(&self) -> Vec<&'static TableSpec> {
+        vec![&super::tables::STATES, &TRUTH, &FEEDBACK, &OBSERVERS]
+    }
+    fn partitions(&self, _: &FeedbackConfig) -> Vec<Partition> {
+        vec![Partition::root()]
+    }
+    fn settings(&self, cfg: &FeedbackConfig, _: &Partition) -> serde_json::Value {
+        serde_json::json!({
+            "features": cfg.input.features,
+            "columns": cfg.input.columns,
+            "budgets": cfg.budgets(),
+        })
+    }
+    fn files(&self, cfg: &FeedbackConfig, _: &Partition) -> Vec<std::path::PathBuf> {
+        vec![cfg.input.states.clone(), cfg.input.feedback.clone()]
+    }
+    fn uses_seed(&self) -> bool {
+        false
+    }
+    fn run(&self, ctx: &Ctx<'_, FeedbackConfig>) -> anyhow::Result<Outputs> {
+        let input = &ctx.cfg.input;
+        let states = read_user_table(&input.states, &ctx.read_file(&input.states)?)?;
+        let feedback = read_user_table(&input.feedback, &ctx.read_file(&input.feedback)?)?;
+        let s = read_states(ctx.cfg, &states)?;
+        let f = read_feedback(ctx.cfg, &feedback, &s)?;
+        let n = f.state.len() as u64;
+        if let Some(&b) = ctx.cfg.budgets().iter().find(|&&b| b > n) {
+            bail!(
+                "{}: {n} labels, fewer than the budget of {b} in sample.budgets; list budgets up to {n}",
+                feedback.origin
+            );
+        }
+        Ok(frames(ctx.cfg, s, f)?.into())
+    }
+}
+
+/// A column of a user's table by the configured name, or the first of the
+/// default names present; `None` when absent and not configured.
+fn find<'t>(
+    t: &'t UserTable,
+    configured: &Option<String>,
+    defaults: &[&str],
+    key: &str,
+) -> anyhow::Result<Option<(&'t str, &'t UserColumn)>> {
+    match configured {
+        Some(name) => match t.columns.iter().find(|(n, _)| n == name) {
+            Some((n, c)) => Ok(Some((n.as_str(), c))),
+            None => bail!(
+                "{}: no column `{name}` (input.columns.{key}); its columns are {}",
+                t.origin,
+                t.names().join(", ")
+            ),
+        },
+        None => Ok(defaults
+            .iter()
+            .find_map(|d| t.columns.iter().find(|(n, _)| n == d))
+            .map(|(n, c)| (n.as_str(), c))),
+    }
+}
+
+/// The error for a null value.
+fn null(t: &UserTable, name: &str, i: usize, expected: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: {}: column `{name}` is empty; expected {expected}",
+        t.origin,
+        t.place(i)
+    )
+}
+
+/// A numeric column as finite floats.
+fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Result<Vec<f64>> {
+    let v: Vec<f64> = match c {
+        UserColumn::Int(v) => v
+            .iter()
+            .enumerate()
+            .map(|(i, x)| x.map(|x| x as f64).ok_or_else(|| null(t, name, i, expected)))
+            .collect::<anyhow::Result<_>>()?,
+        UserColumn::Float(v) => v
+            .iter()
+            .enumerate()
+            .map(|(i, x)| x.ok_or_else(|| null(t, name, i, expected)))
+            .collect::<anyhow::Result<_>>()?,
+        other => {
+            let i = (0..other.len())
+                .find(|&i| !other.is_null(i) && !matches!(other, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok())))
+                .unwrap_or(0);
+            bail!(
+                "{}: {}: column `{name}` is {} (a {} column); expected {expected}",
+                t.origin,
+                t.place(i),
+                other.show(i),
+                other.type_name()
+            );
+        }
+    };
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        bail!(
+            "{}: {}: column `{name}` is {}; expected a finite number ({expected})",
+            t.origin,
+            t.place(i),
+            v[i]
+        );
+    }
+    Ok(v)
+}
+
+/// A 0/1 column: integers or floats 0 and 1, or booleans.
+fn zero_one(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Result<Vec<bool>> {
+    let bad = |i: usize| {
+        anyhow::anyhow!(
+            "{}: {}: column `{name}` is {}; expected 0 or 1 ({expected})",
+            t.origin,
+            t.place(i),
+            c.show(i)
+        )
+    };
+    (0..c.len())
+        .map(|i| match c {
+            _ if c.is_null(i) => Err(null(t, name, i, expected)),
+            UserColumn::Bool(v) => Ok(v[i].expect("not null")),
+            UserColumn::Int(v) => match v[i] {
+                Some(0) => Ok(false),
+                Some(1) => Ok(true),
+                _ => Err(bad(i)),
+            },
+            UserColumn::Float(v) => match v[i] {
+                Some(x) if x == 0.0 => Ok(false),
+                Some(x) if x == 1.0 => Ok(true),
+                _ => Err(bad(i)),
+            },
+            _ => Err(bad(i)),
+        })
+        .collect()
+}
+
+/// A key-like column (strings or integers) as strings.
+fn names(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Result<Vec<String>> {
+    (0..c.len())
+        .map(|i| match c {
+            _ if c.is_null(i) => Err(null(t, name, i, expected)),
+            UserColumn::Str(v) => Ok(v[i].clone().expect("not null")),
+            UserColumn::Int(v) => Ok(v[i].expect("not null").to_string()),
+            other => bail!(
+                "{}: {}: column `{name}` is {} (a {} column); expected {expected}",
+                t.origin,
+                t.place(i),
+                other.show(i),
+                other.type_name()
+            ),
+        })
+        .collect()
+}
+
+/// The checked states file.
+struct States {
+    keys: Vec<String>,
+    features: Vec<Vec<f64>>,
+    weight: Vec<f64>,
+    blind: Option<Vec<bool>>,
+}
+
+const KEY_NAMES: [&str; 2] = ["key", "task"];
+
+fn read_states(cfg: &FeedbackConfig, t: &UserTable) -> anyhow::Result<States> {
+    let cols = &cfg.input.columns;
+    if t.n_rows == 0 {
+        bail!("{}: no rows; expected one row per state", t.origin);
+    }
+    if t.n_rows > i32::MAX as usize {
+        bail!("{}: {} rows; at most {} states", t.origin, t.n_rows, i32::MAX);
+    }
+    let (kname, kcol) = find(t, &cols.key, &KEY_NAMES, "key")?.with_context(|| {
+        format!(
+            "{}: no key column: expected `key` (or crowd-kit's `task`), or name it in input.columns.key; its columns are {}",
+            t.origin,
+            t.names().join(", ")
+        )
+    })?;
+    let keys = names(t, kname, kcol, "a state key (a string or an integer)")?;
+    let mut first: HashMap<&str, usize> = HashMap::with_capacity(keys.len());
+    for (i, k) in keys.iter().enumerate() {
+        if let Some(j) = first.insert(k, i) {
+            bail!(
+                "{}: {}: key {k:?} again (first at {}); expected each state once",
+                t.origin,
+                t.place(i),
+                t.place(j)
+            );
+        }
+    }
+    let mut features = Vec::with_capacity(cfg.input.features.len());
+    for (i, f) in cfg.input.features.iter().enumerate() {
+        let c = t.column(f).with_context(|| {
+            format!(
+                "{}: no column `{f}` (input.features.{i}); its columns are {}",
+                t.origin,
+                t.names().join(", ")
+            )
+        })?;
+        features.push(numbers(t, f, c, "a number (a feature in input.features)")?);
+    }
+    let weight = match find(t, &cols.weight, &["weight"], "weight")? {
+        None => vec![1.0 / t.n_rows as f64; t.n_rows],
+        Some((n, c)) => {
+            let w = numbers(t, n, c, "a visit weight >= 0")?;
+            if let Some(i) = w.iter().position(|&x| x < 0.0) {
+                bail!(
+                    "{}: {}: column `{n}` is {}; expected a visit weight >= 0",
+                    t.origin,
+                    t.place(i),
+                    w[i]
+                );
+            }
+            let total: f64 = w.iter().sum();
+            if !(total > 0.0 && total.is_finite()) {
+                bail!(
+                    "{}: column `{n}` sums to {total}; expected visit weights with a positive, finite sum",
+                    t.origin
+                );
+            }
+            w.iter().map(|x| x / total).collect()
+        }
+    };
+    let blind = match find(t, &cols.blind, &["blind"], "blind")? {
+        None => None,
+        Some((n, c)) => Some(zero_one(t, n, c, "1 for a blind spot, 0 otherwise")?),
+    };
+    Ok(States {
+        keys,
+        features,
+        weight,
+        blind,
+    })
+}
+
+/// The checked feedback file, in time order.
+struct Feedback {
+    state: Vec<i32>,
+    observer: Vec<i32>,
+    label: Vec<bool>,
+    reviewed: Vec<bool>,
+    time: Vec<f64>,
+    row: Vec<i64>,
+    observers: Vec<String>,
+}
+
+fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Result<Feedback> {
+    let cols = &cfg.input.columns;
+    let n = t.n_rows;
+    if n == 0 {
+        bail!("{}: no rows; expected one row per label", t.origin);
+    }
+    if n > i32::MAX as usize {
+        bail!("{}: {n} rows; at most {} labels", t.origin, i32::MAX);
+    }
+    let state: Vec<i32> = match find(t, &cols.key, &KEY_NAMES, "key")? {
+        Some((kname, kcol)) => {
+            let index: HashMap<&str, i32> = s.keys.iter().enumerate().map(|(i, k)| (k.as_str(), i as i32)).collect();
+            let keys = names(t, kname, kcol, "the key of a state in the states file")?;
+            keys.iter()
+                .enumerate()
+                .map(|(i, k)| {
+                    index.get(k.as_str()).copied().with_context(|| {
+                        format!(
+                            "{}: {}: column `{kname}` is {k:?}, which is no state's key in {}",
+                            t.origin,
+                            t.place(i),
+                            cfg.input.states.display()
+                        )
+                    })
+                })
+                .collect::<anyhow::Result<_>>()?
+        }
+        None => by_features(cfg, t, s)?,
+    };
+    let (lname, lcol) = find(t, &cols.label, &["label"], "label")?.with_context(|| {
+        format!(
+            "{}: no label column: expected `label`, or name it in input.columns.label; its columns are {}",
+            t.origin,
+            t.names().join(", ")
+        )
+    })?;
+    let label = zero_one(t, lname, lcol, "1 where the agent's action was unacceptable, 0 where it was fine")?;
+    let reviewed = match find(t, &cols.reviewed, &["reviewed"], "reviewed")? {
+        None => vec![false; n],
+        Some((name, c)) => zero_one(t, name, c, "1 for a verified answer, 0 for a bare label")?,
+    };
+    let time = match find(t, &cols.time, &["time", "episode"], "time")? {
+        None => (0..n).map(|i| i as f64).collect(),
+        Some((name, c)) => numbers(t, name, c, "the label's time (a number)")?,
+    };
+    let observer_names = match find(t, &cols.observer, &["observer", "worker"], "observer")? {
+        None => vec!["all".to_string(); n],
+        Some((name, c)) => names(t, name, c, "who gave the label (a string or an integer)")?,
+    };
+    let mut index: BTreeMap<&str, i32> = observer_names.iter().map(|o| (o.as_str(), 0)).collect();
+    if index.len() > MAX_OBSERVERS {
+        bail!(
+            "{}: {} observers; at most {MAX_OBSERVERS}",
+            t.origin,
+            index.len()
+        );
+    }
+    for (i, v) in index.values_mut().enumerate() {
+        *v = i as i32;
+    }
+    let observers: Vec<String> = index.keys().map(|k| k.to_string()).collect();
+    let observer: Vec<i32> = observer_names.iter().map(|o| index[o.as_str()]).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| time[a].total_cmp(&time[b]));
+    let pick = |v: &[i32]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    let pickb = |v: &[bool]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    Ok(Feedback {
+        state: pick(&state),
+        observer: pick(&observer),
+        label: pickb(&label),
+        reviewed: pickb(&reviewed),
+        time: order.iter().map(|&i| time[i]).collect(),
+        row: order.iter().map(|&i| i as i64).collect(),
+        observers,
+    })
+}
+
+/// Each feedback row's state found by its feature values.
+fn by_features(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Result<Vec<i32>> {
+    let feats = &cfg.input.features;
+    if let Some(f) = feats.iter().find(|f| t.column(f).is_none()) {
+        bail!(
+            "{}: no key column (`key`, crowd-kit's `task`, or input.columns.key) and no feature column `{f}`: \
+             name each label's state by its key or by all of input.features; its columns are {}",
+            t.origin,
+            t.names().join(", ")
+        );
+    }
+    // Features compared exactly, -0 as 0.
+    let bits = |x: f64| (x + 0.0).to_bits();
+    let mut index: HashMap<Vec<u64>, i32> = HashMap::with_capacity(s.keys.len());
+    for st in 0..s.keys.len() {
+        let v: Vec<u64> = s.features.iter().map(|c| bits(c[st])).collect();
+        if let Some(other) = index.insert(v, st as i32) {
+            bail!(
+                "{}: states {:?} and {:?} have the same features, so a feedback file without a key column cannot tell them apart; add a key column to {}",
+                cfg.input.states.display(),
+                s.keys[other as usize],
+                s.keys[st],
+                t.origin
+            );
+        }
+    }
+    let cols: Vec<Vec<f64>> = feats
+        .iter()
+        .map(|f| numbers(t, f, t.column(f).expect("checked"), "a state's feature value"))
+        .collect::<anyhow::Result<_>>()?;
+    (0..t.n_rows)
+        .map(|i| {
+            let v: Vec<u64> = cols.iter().map(|c| bits(c[i])).collect();
+            index.get(&v).copied().with_context(|| {
+                format!(
+                    "{}: {}: features ({}) match no state of {}",
+                    t.origin,
+                    t.place(i),
+                    feats
+                        .iter()
+                        .zip(&cols)
+                        .map(|(f, c)| format!("{f} = {}", c[i]))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    cfg.input.states.display()
+                )
+            })
+        })
+        .collect()
+}
+
+fn frames(cfg: &FeedbackConfig, s: States, f: Feedback) -> anyhow::Result<Vec<Frame>> {
+    let n = s.keys.len();
+    let mut cols: Vec<(&str, Column)> = vec![
+        ("sim_state_id", Column::I32((0..n as i32).collect())),
+        ("key", Column::Str(s.keys)),
+    ];
+    for (name, v) in super::feature_names(cfg).into_iter().zip(s.features) {
+        cols.push((name, Column::F64(v)));
+    }
+    cols.push(("weight", Column::F64(s.weight)));
+    let states = Frame::new(states_spec(cfg), cols)?;
+    let truth = match s.blind {
+        Some(b) => Frame::new(
+            &TRUTH,
+            vec![
+                ("sim_state_id", Column::I32((0..n as i32).collect())),
+                ("blind", Column::Bool(b)),
+            ],
+        )?,
+        None => Frame::new(
+            &TRUTH,
+            vec![("sim_state_id", Column::I32(vec![])), ("blind", Column::Bool(vec![]))],
+        )?,
+    };
+    let mut counts = vec![0i64; f.observers.len()];
+    for &o in &f.observer {
+        counts[o as usize] += 1;
+    }
+    let feedback = Frame::new(
+        &FEEDBACK,
+        vec![
+            ("position", Column::I32((0..f.state.len() as i32).collect())),
+            ("sim_state_id", Column::I32(f.state)),
+            ("observer", Column::I32(f.observer)),
+            ("label", Column::I32(f.label.iter().map(|&l| l as i32).collect())),
+            ("reviewed", Column::Bool(f.reviewed)),
+            ("time", Column::F64(f.time)),
+            ("row", Column::I64(f.row)),
+        ],
+    )?;
+    let observers = Frame::new(
+        &OBSERVERS,
+        vec![
+            ("observer", Column::I32((0..f.observers.len() as i32).collect())),
+            ("name", Column::Str(f.observers)),
+            ("n_labels", Column::I64(counts)),
+        ],
+    )?;
+    Ok(vec![states, truth, feedback, observers])
+}

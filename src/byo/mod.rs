@@ -1,0 +1,344 @@
+//! The feedback study: bring your own states and feedback. A user's agent,
+//! trained in their own simulator, and a log of labels about it (a person
+//! vetoed an action, took over, or approved) go through the same chain as
+//! the paper's study: aggregate the labels (Dawid-Skene with one confusion
+//! matrix per observer, majority vote, all labels), oversample, fit,
+//! calibrate, evaluate, report, predict. The config says `study =
+//! "feedback"`; its first stage, `ingest`, reads and checks the user's
+//! files, and every later stage reads only the pipeline's own tables.
+//!
+//! The model stages are the paper study's (`study::model`, through
+//! [`ModelStudy`]); aggregation reuses `crate::aggregate`; the tables the
+//! two studies share (`labels`, `ds_params`, `roles`, `models`, `forest`,
+//! `thresholds`, `search_log`) keep one schema.
+
+pub mod aggregate;
+pub mod evaluate;
+pub mod ingest;
+pub mod predict;
+pub mod report;
+pub mod tables;
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+
+use crate::aggregate::DsVariant;
+use crate::cli::Extras;
+use crate::config::{ConfigError, Positive, Source};
+use crate::pipeline::{Ctx, Partition, Pipeline, PipelineConfig, Read};
+use crate::study::model::{ModelStudy, Space};
+use crate::study::{Budgets, Method, ModelConfig};
+
+pub const ABOUT: &str = "Find the blind spots of your own agent from your own states and noisy feedback \
+(the feedback study: `study = \"feedback\"` in the config). Each stage reads and writes Parquet tables \
+under --data; `blindspots run` rebuilds whatever is stale.";
+
+/// The study kind a config file names (`study = "..."`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StudyKind {
+    /// The paper's study on its simulated domains (pipeline.toml).
+    Paper,
+    /// Your own states and feedback.
+    Feedback,
+}
+
+/// A feedback study's config file. Unknown keys anywhere are errors.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeedbackConfig {
+    /// Always "feedback" here.
+    pub study: StudyKind,
+    pub seed: u64,
+    pub input: InputConfig,
+    pub sample: SampleConfig,
+    pub aggregate: AggregateConfig,
+    pub model: ModelConfig,
+    pub report: ReportConfig,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputConfig {
+    /// One row per state: a key, the feature columns, optional weight and blind.
+    pub states: PathBuf,
+    /// One row per label.
+    pub feedback: PathBuf,
+    /// The states' feature columns (numeric), in model order.
+    pub features: Vec<String>,
+    #[serde(default)]
+    pub columns: ColumnNames,
+}
+
+/// Column names in the user's files, where they differ from the defaults.
+#[derive(Clone, Debug, Default, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ColumnNames {
+    pub key: Option<String>,
+    pub label: Option<String>,
+    pub observer: Option<String>,
+    pub reviewed: Option<String>,
+    pub time: Option<String>,
+    pub weight: Option<String>,
+    pub blind: Option<String>,
+}
+
+/// Which labels a (budget, run) cell holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Order {
+    /// The first `budget` labels in time order (every run the same labels).
+    Time,
+    /// `budget` labels drawn at random per run (nested over budgets).
+    Random,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SampleConfig {
+    pub budgets: Budgets,
+    pub runs: Positive,
+    pub order: Order,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AggregateConfig {
+    pub methods: Vec<Method>,
+    pub max_iter: Positive,
+    pub tol: f64,
+    /// "classic" (free confusion per observer) or "constrained".
+    pub ds_variant: DsVariant,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReportConfig {
+    /// States listed as the most likely blind spots.
+    pub top: Positive,
+}
+
+/// The most observers a study may name (DS keeps a confusion per observer).
+pub const MAX_OBSERVERS: usize = 10_000;
+
+impl FeedbackConfig {
+    pub fn budgets(&self) -> Vec<u64> {
+        self.sample.budgets.values()
+    }
+}
+
+impl PipelineConfig for FeedbackConfig {
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
+        if self.study != StudyKind::Feedback {
+            return Err(src.error_at("study", "expected study = \"feedback\" in a feedback study".into()));
+        }
+        let base = src.base_dir();
+        self.input.states = base.join(&self.input.states);
+        self.input.feedback = base.join(&self.input.feedback);
+        if self.input.features.is_empty() {
+            return Err(src.error_at(
+                "input.features",
+                "`input.features` is empty: name the states table's feature columns".into(),
+            ));
+        }
+        if let Some(i) = (0..self.input.features.len()).find(|&i| self.input.features[..i].contains(&self.input.features[i])) {
+            return Err(src.error_at(
+                &format!("input.features.{i}"),
+                format!("`input.features` lists `{}` twice", self.input.features[i]),
+            ));
+        }
+        let n = self.sample.budgets.count();
+        if n == 0 || n > crate::study::MAX_BUDGETS {
+            return Err(src.error_at(
+                "sample.budgets",
+                format!("`sample.budgets` holds {n} budgets; expected 1 to {}", crate::study::MAX_BUDGETS),
+            ));
+        }
+        let budgets = self.budgets();
+        if let Some(i) = (1..budgets.len()).find(|&i| budgets[i] <= budgets[i - 1]) {
+            return Err(src.error_at(
+                &format!("sample.budgets.{i}"),
+                format!(
+                    "sample.budgets: {} after {}; list the budgets in increasing order, each once",
+                    budgets[i],
+                    budgets[i - 1]
+                ),
+            ));
+        }
+        if let Some(i) = budgets.iter().position(|&b| b > crate::study::MAX_BUDGET) {
+            return Err(src.error_at(
+                &format!("sample.budgets.{i}"),
+                format!("sample.budgets: {} labels; at most {}", budgets[i], crate::study::MAX_BUDGET),
+            ));
+        }
+        if self.sample.runs.0 > crate::study::MAX_RUNS {
+            return Err(src.error_at(
+                "sample.runs",
+                format!("sample.runs = {}: at most {}", self.sample.runs.0, crate::study::MAX_RUNS),
+            ));
+        }
+        let m = &self.aggregate.methods;
+        if m.is_empty() {
+            return Err(src.error_at(
+                "aggregate.methods",
+                "`aggregate.methods` is empty: list some of \"ds\", \"mv\", \"al\"".into(),
+            ));
+        }
+        if let Some(i) = (0..m.len()).find(|&i| m[..i].contains(&m[i])) {
+            return Err(src.error_at(
+                &format!("aggregate.methods.{i}"),
+                format!("`aggregate.methods` lists {} twice", m[i]),
+            ));
+        }
+        if !(self.aggregate.tol > 0.0) {
+            return Err(src.error_at(
+                "aggregate.tol",
+                format!("aggregate.tol = {}: expected a positive number", self.aggregate.tol),
+            ));
+        }
+        if self.aggregate.max_iter.0 > crate::study::MAX_ITER {
+            return Err(src.error_at(
+                "aggregate.max_iter",
+                format!("aggregate.max_iter = {}: at most {}", self.aggregate.max_iter.0, crate::study::MAX_ITER),
+            ));
+        }
+        let grid = crate::model::search_space().len() as u64;
+        if self.model.n_configs.0 > grid {
+            return Err(src.error_at(
+                "model.n_configs",
+                format!("model.n_configs = {}: the search space holds {grid} configurations; at most {grid}", self.model.n_configs.0),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The feature names as the `'static` strings table specs hold (a process
+/// loads one config, so leaking them costs a few bytes once).
+pub fn feature_names(cfg: &FeedbackConfig) -> Vec<&'static str> {
+    use std::collections::HashMap;
+    use std::sync::Mutex;
+    static NAMES: Mutex<Option<HashMap<String, &'static str>>> = Mutex::new(None);
+    let mut names = NAMES.lock().unwrap_or_else(|e| e.into_inner());
+    let names = names.get_or_insert_with(HashMap::new);
+    cfg.input
+        .features
+        .iter()
+        .map(|f| *names.entry(f.clone()).or_insert_with(|| Box::leak(f.clone().into_boxed_str())))
+        .collect()
+}
+
+impl ModelStudy for FeedbackConfig {
+    const KEYS: &'static [&'static str] = &["method"];
+    fn model(&self) -> &ModelConfig {
+        &self.model
+    }
+    fn model_partitions(&self) -> Vec<Partition> {
+        self.aggregate
+            .methods
+            .iter()
+            .map(|m| Partition::new(&[("method", m.name())]))
+            .collect()
+    }
+    fn observation_rows(&self) -> u64 {
+        let labels = self.budgets().iter().fold(0u64, |a, &b| a.saturating_add(b));
+        labels.saturating_mul(self.sample.runs.0)
+    }
+    fn space_reads() -> Vec<Read<Self>> {
+        vec![Read::keys(&tables::STATES, &[])]
+    }
+    fn visit_reads() -> Vec<Read<Self>> {
+        Vec::new()
+    }
+    fn space(ctx: &Ctx<'_, Self>) -> anyhow::Result<Space> {
+        Ok(tables::read_states(ctx)?.space)
+    }
+    fn visit_weights(ctx: &Ctx<'_, Self>, _: &Space) -> anyhow::Result<Vec<f64>> {
+        Ok(tables::read_states(ctx)?.weight)
+    }
+}
+
+/// The feedback study's stages in data-flow order.
+pub fn pipeline() -> anyhow::Result<Pipeline<FeedbackConfig>> {
+    use crate::study::model;
+    Pipeline::new(
+        "blindspots",
+        vec![
+            Box::new(ingest::Ingest),
+            Box::new(aggregate::Aggregate),
+            Box::new(model::Oversample),
+            Box::new(model::Fit),
+            Box::new(model::Calibrate),
+            Box::new(evaluate::Evaluate),
+            Box::new(report::Report),
+        ],
+    )
+}
+
+/// The status of every partition of the study `cfg` under `data` (for
+/// `predict`).
+pub(crate) fn status(
+    cfg: &FeedbackConfig,
+    data: &std::path::Path,
+    ui: &crate::ui::Ui,
+) -> anyhow::Result<Vec<crate::pipeline::Status>> {
+    let pipeline = pipeline()?;
+    let session = crate::pipeline::Session {
+        pipeline: &pipeline,
+        cfg,
+        data: data.to_path_buf(),
+        ui,
+        lock_timeout: crate::pipeline::LOCK_TIMEOUT,
+    };
+    Ok(session.status())
+}
+
+/// The feedback study's commands beyond the stages.
+pub fn extras() -> Extras<FeedbackConfig> {
+    Extras {
+        predict: Some(predict::predict),
+        compare: None,
+    }
+}
+
+/// The study kind of the config file the command line names (`--config`,
+/// else pipeline.toml): `Feedback` when the file says `study = "feedback"`.
+/// Anything else (no file, a file that does not parse, no `study` key) is
+/// the paper's study, whose loading then reports the problem in full.
+pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
+    let mut path = PathBuf::from("pipeline.toml");
+    let mut it = args.iter().skip(1);
+    while let Some(a) = it.next() {
+        let a = a.to_string_lossy();
+        if a == "--" {
+            break;
+        }
+        if a == "--config" {
+            if let Some(p) = it.next() {
+                path = PathBuf::from(p);
+            }
+        } else if let Some(p) = a.strip_prefix("--config=") {
+            path = PathBuf::from(p);
+        }
+    }
+    let Ok(meta) = std::fs::metadata(&path) else {
+        return StudyKind::Paper;
+    };
+    if !meta.is_file() || meta.len() > 16 << 20 {
+        return StudyKind::Paper;
+    }
+    let feedback = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
+        .is_some_and(|t| t.get("study").and_then(|v| v.as_str()) == Some("feedback"));
+    if feedback {
+        StudyKind::Feedback
+    } else {
+        StudyKind::Paper
+    }
+}

@@ -1,0 +1,125 @@
+//! `blindspots predict` in the feedback study: for a table of states (the
+//! feature columns of `input.features`, Parquet or CSV), P(blind spot) from
+//! a fitted model and whether the agent should ask for help there.
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+
+use super::FeedbackConfig;
+use crate::cli::{Exit, PredictArgs};
+use crate::study::model::ModelStudy;
+use crate::study::predict::{check_model_partition, check_out, load_model, parse_partition};
+use crate::table::{self, Column, DType, Frame, UserColumn};
+use crate::ui::Ui;
+
+pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
+    check_out(data, &a.out, Some(&a.states))?;
+    let part = parse_partition(&a.model, FeedbackConfig::KEYS)?;
+    check_model_partition(super::status(cfg, data, ui)?, FeedbackConfig::KEYS, ui, &part)?;
+    let names = &cfg.input.features;
+    let model = load_model(data, &part, names.len(), a)?;
+    let bytes = std::fs::read(&a.states).with_context(|| format!("cannot read {}", a.states.display()))?;
+    let t = table::read_user_table(&a.states, &bytes)?;
+    let mut cols: Vec<Vec<Option<f64>>> = Vec::with_capacity(names.len());
+    for n in names {
+        let c = t.column(n).with_context(|| {
+            format!(
+                "{}: no column `{n}`; expected the feature columns of input.features ({}); its columns are {}",
+                t.origin,
+                names.join(", "),
+                t.names().join(", ")
+            )
+        })?;
+        cols.push(match c {
+            UserColumn::Int(v) => v.iter().map(|x| x.map(|x| x as f64)).collect(),
+            UserColumn::Float(v) => v.clone(),
+            other => bail!(
+                "{}: column `{n}` is a {} column; expected numbers (a feature of input.features)",
+                t.origin,
+                other.type_name()
+            ),
+        });
+    }
+    let n = t.n_rows;
+    let (mut p, mut ask, mut valid) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    let mut x = vec![0.0; names.len()];
+    let mut n_unknown = 0;
+    for i in 0..n {
+        let mut ok = true;
+        for (c, col) in cols.iter().enumerate() {
+            match col[i] {
+                Some(v) if v.is_finite() => x[c] = v,
+                other => {
+                    if !a.allow_unknown {
+                        bail!(
+                            "{}: {}: column `{}` is {}; expected a finite number, or pass --allow-unknown to mark such rows valid = false",
+                            t.origin,
+                            t.place(i),
+                            names[c],
+                            other.map_or("empty".to_string(), |v| v.to_string())
+                        );
+                    }
+                    ok = false;
+                }
+            }
+        }
+        if !ok {
+            // No features, no P: the agent asks for help there.
+            n_unknown += 1;
+            p.push(None);
+            ask.push(true);
+            valid.push(false);
+            continue;
+        }
+        let prob = model.predict_proba(&x);
+        p.push(Some(prob));
+        ask.push(prob >= model.threshold);
+        valid.push(true);
+    }
+    let key = ["key", "task"].into_iter().chain(cfg.input.columns.key.as_deref()).rev().find_map(|k| {
+        Some((k, t.column(k)?))
+    });
+    let mut specs = vec![("row".to_string(), DType::I64, false)];
+    let mut columns = vec![Column::I64((0..n as i64).collect())];
+    if let Some((k, c)) = key {
+        specs.push((k.to_string(), DType::Str, true));
+        let shown: Vec<Option<String>> = (0..n)
+            .map(|i| match c {
+                UserColumn::Str(v) => v[i].clone(),
+                UserColumn::Int(v) => v[i].map(|x| x.to_string()),
+                other => (!other.is_null(i)).then(|| other.show(i)),
+            })
+            .collect();
+        if shown.iter().any(Option::is_none) {
+            bail!("{}: column `{k}` has empty keys; give every row a key, or drop the column", t.origin);
+        }
+        columns.push(Column::Str(shown.into_iter().flatten().collect()));
+        specs.last_mut().expect("pushed").2 = false;
+    }
+    for (name, col) in names.iter().zip(cols) {
+        specs.push((name.clone(), DType::F64, true));
+        columns.push(Column::OptF64(col));
+    }
+    specs.extend([
+        ("valid".to_string(), DType::Bool, false),
+        ("p_blind".to_string(), DType::F64, true),
+        ("blind_spot".to_string(), DType::Bool, false),
+    ]);
+    let n_ask = ask.iter().zip(&valid).filter(|&(&b, &v)| b && v).count();
+    columns.extend([Column::Bool(valid), Column::OptF64(p), Column::Bool(ask)]);
+    let spec = table::dynamic_spec("predictions", &specs);
+    let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
+    table::write_atomic(&a.out, &table::encode(&frame)).with_context(|| format!("cannot write {}", a.out.display()))?;
+    let unknown = if n_unknown > 0 {
+        format!(", {n_unknown} rows without finite features (valid = false; ask for help there)")
+    } else {
+        String::new()
+    };
+    ui.info(&format!(
+        "wrote {n} predictions to {}: {n_ask} predicted blind spots (ask for help where P >= {:.4}){unknown}",
+        a.out.display(),
+        model.threshold
+    ));
+    Ok(Exit::Success)
+}

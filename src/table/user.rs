@@ -1,0 +1,402 @@
+//! Tables users bring (the feedback study's states and feedback): Parquet
+//! or CSV, any column types, read whole and typed per column, so that the
+//! caller can check each column's values and name the row at fault.
+
+use std::path::Path;
+
+use arrow_array::types::*;
+use arrow_array::{Array, BooleanArray, LargeStringArray, PrimitiveArray, StringArray, StringViewArray};
+use parquet::arrow::arrow_reader::{ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
+
+use super::TableError;
+
+/// One column of a user's table; `None` is a null (Parquet) or an empty
+/// field (CSV).
+#[derive(Clone, Debug, PartialEq)]
+pub enum UserColumn {
+    Int(Vec<Option<i64>>),
+    Float(Vec<Option<f64>>),
+    Bool(Vec<Option<bool>>),
+    Str(Vec<Option<String>>),
+    /// A column of a type the feedback study never reads (a date, a list):
+    /// its type's name, for errors.
+    Other(String, usize),
+}
+
+impl UserColumn {
+    pub fn len(&self) -> usize {
+        match self {
+            UserColumn::Int(v) => v.len(),
+            UserColumn::Float(v) => v.len(),
+            UserColumn::Bool(v) => v.len(),
+            UserColumn::Str(v) => v.len(),
+            UserColumn::Other(_, n) => *n,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The type's name in errors.
+    pub fn type_name(&self) -> &str {
+        match self {
+            UserColumn::Int(_) => "integer",
+            UserColumn::Float(_) => "float",
+            UserColumn::Bool(_) => "boolean",
+            UserColumn::Str(_) => "string",
+            UserColumn::Other(t, _) => t,
+        }
+    }
+
+    /// Row `i` as text, for errors.
+    pub fn show(&self, i: usize) -> String {
+        match self {
+            UserColumn::Int(v) => v[i].map_or("null".into(), |x| x.to_string()),
+            UserColumn::Float(v) => v[i].map_or("null".into(), |x| x.to_string()),
+            UserColumn::Bool(v) => v[i].map_or("null".into(), |x| x.to_string()),
+            UserColumn::Str(v) => v[i].as_ref().map_or("null".into(), |x| format!("{x:?}")),
+            UserColumn::Other(t, _) => format!("a {t} value"),
+        }
+    }
+
+    pub fn is_null(&self, i: usize) -> bool {
+        match self {
+            UserColumn::Int(v) => v[i].is_none(),
+            UserColumn::Float(v) => v[i].is_none(),
+            UserColumn::Bool(v) => v[i].is_none(),
+            UserColumn::Str(v) => v[i].is_none(),
+            UserColumn::Other(..) => false,
+        }
+    }
+}
+
+/// A user's table, read whole.
+#[derive(Clone, Debug)]
+pub struct UserTable {
+    /// The file, for errors.
+    pub origin: String,
+    /// Rows are named by their line in a CSV file, by their index otherwise.
+    lines: Option<Vec<usize>>,
+    pub columns: Vec<(String, UserColumn)>,
+    pub n_rows: usize,
+}
+
+impl UserTable {
+    pub fn column(&self, name: &str) -> Option<&UserColumn> {
+        self.columns.iter().find(|(n, _)| n == name).map(|(_, c)| c)
+    }
+
+    pub fn names(&self) -> Vec<&str> {
+        self.columns.iter().map(|(n, _)| n.as_str()).collect()
+    }
+
+    /// Where row `i` is: `line 12` of a CSV file, `row 10` of a Parquet file.
+    pub fn place(&self, i: usize) -> String {
+        match &self.lines {
+            Some(l) => format!("line {}", l[i]),
+            None => format!("row {i}"),
+        }
+    }
+}
+
+/// Reads a user's table from its bytes: CSV when the name ends in `.csv`,
+/// else Parquet. Columns named twice are refused.
+pub fn read_user_table(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
+    let origin = path.display().to_string();
+    let is_csv = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    let t = if is_csv {
+        read_csv(&origin, bytes)?
+    } else if bytes.starts_with(b"PAR1") {
+        read_parquet(path, bytes)?
+    } else {
+        return Err(TableError::Input(format!(
+            "{origin}: neither a Parquet file nor named *.csv; expected a Parquet table or a CSV file with a header line"
+        )));
+    };
+    for (i, (n, _)) in t.columns.iter().enumerate() {
+        if let Some(j) = t.columns[..i].iter().position(|(m, _)| m == n) {
+            return Err(TableError::Input(format!(
+                "{origin}: column `{n}` appears twice (columns {} and {}); expected each name once",
+                j + 1,
+                i + 1
+            )));
+        }
+    }
+    Ok(t)
+}
+
+fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
+    let corrupt = |e: &dyn std::fmt::Display| TableError::Corrupt {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    // Without the embedded Arrow schema, strings read as Utf8 whichever
+    // writer (Polars' views, pandas' large strings) made the file.
+    let options = ArrowReaderOptions::new().with_skip_arrow_metadata(true);
+    let builder = ParquetRecordBatchReaderBuilder::try_new_with_options(bytes::Bytes::copy_from_slice(bytes), options)
+        .map_err(|e| corrupt(&e))?;
+    let schema = builder.schema().clone();
+    let mut columns: Vec<(String, UserColumn)> = schema
+        .fields()
+        .iter()
+        .map(|f| {
+            let t = f.data_type();
+            let c = if t.is_integer() {
+                UserColumn::Int(Vec::new())
+            } else if t.is_floating() {
+                UserColumn::Float(Vec::new())
+            } else if *t == arrow_schema::DataType::Boolean {
+                UserColumn::Bool(Vec::new())
+            } else if matches!(
+                t,
+                arrow_schema::DataType::Utf8 | arrow_schema::DataType::LargeUtf8 | arrow_schema::DataType::Utf8View
+            ) {
+                UserColumn::Str(Vec::new())
+            } else {
+                UserColumn::Other(t.to_string(), 0)
+            };
+            (f.name().clone(), c)
+        })
+        .collect();
+    let reader = builder.build().map_err(|e| corrupt(&e))?;
+    let mut n_rows = 0;
+    for b in reader {
+        let b = b.map_err(|e| corrupt(&e))?;
+        for (k, (name, col)) in columns.iter_mut().enumerate() {
+            append(b.column(k).as_ref(), col).map_err(|v| {
+                TableError::Input(format!(
+                    "{}: column `{name}` row {}: {v} is beyond the 64-bit signed integers",
+                    path.display(),
+                    n_rows
+                ))
+            })?;
+        }
+        n_rows += b.num_rows();
+    }
+    Ok(UserTable {
+        origin: path.display().to_string(),
+        lines: None,
+        columns,
+        n_rows,
+    })
+}
+
+/// Appends an Arrow array to a column of its kind; an unsigned value above
+/// `i64::MAX` is returned.
+fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), u64> {
+    fn prim<T: arrow_array::ArrowPrimitiveType, U>(a: &dyn Array, out: &mut Vec<Option<U>>, f: impl Fn(T::Native) -> U) -> bool {
+        match a.as_any().downcast_ref::<PrimitiveArray<T>>() {
+            Some(v) => {
+                out.extend((0..v.len()).map(|i| (!v.is_null(i)).then(|| f(v.value(i)))));
+                true
+            }
+            None => false,
+        }
+    }
+    match out {
+        UserColumn::Int(v) => {
+            if let Some(u) = a.as_any().downcast_ref::<PrimitiveArray<UInt64Type>>() {
+                for i in 0..u.len() {
+                    v.push(if u.is_null(i) {
+                        None
+                    } else {
+                        Some(i64::try_from(u.value(i)).map_err(|_| u.value(i))?)
+                    });
+                }
+                return Ok(());
+            }
+            let _ = prim::<Int8Type, _>(a, v, i64::from)
+                || prim::<Int16Type, _>(a, v, i64::from)
+                || prim::<Int32Type, _>(a, v, i64::from)
+                || prim::<Int64Type, _>(a, v, |x| x)
+                || prim::<UInt8Type, _>(a, v, i64::from)
+                || prim::<UInt16Type, _>(a, v, i64::from)
+                || prim::<UInt32Type, _>(a, v, i64::from);
+        }
+        UserColumn::Float(v) => {
+            let _ = prim::<Float16Type, _>(a, v, |x| x.to_f64())
+                || prim::<Float32Type, _>(a, v, f64::from)
+                || prim::<Float64Type, _>(a, v, |x| x);
+        }
+        UserColumn::Bool(v) => {
+            if let Some(b) = a.as_any().downcast_ref::<BooleanArray>() {
+                v.extend((0..b.len()).map(|i| (!b.is_null(i)).then(|| b.value(i))));
+            }
+        }
+        UserColumn::Str(v) => {
+            let any = a.as_any();
+            if let Some(s) = any.downcast_ref::<StringArray>() {
+                v.extend((0..s.len()).map(|i| (!s.is_null(i)).then(|| s.value(i).to_string())));
+            } else if let Some(s) = any.downcast_ref::<LargeStringArray>() {
+                v.extend((0..s.len()).map(|i| (!s.is_null(i)).then(|| s.value(i).to_string())));
+            } else if let Some(s) = any.downcast_ref::<StringViewArray>() {
+                v.extend((0..s.len()).map(|i| (!s.is_null(i)).then(|| s.value(i).to_string())));
+            }
+        }
+        UserColumn::Other(_, n) => *n += a.len(),
+    }
+    Ok(())
+}
+
+/// CSV as RFC 4180 writes it: a header line, fields separated by commas,
+/// fields in double quotes may hold commas, line breaks and `""`. Each
+/// column's type is what all its non-empty fields parse as: integers, else
+/// floats, else booleans (`true`/`false`, any case), else strings.
+fn read_csv(origin: &str, bytes: &[u8]) -> Result<UserTable, TableError> {
+    let err = |m: String| TableError::Input(format!("{origin}: {m}"));
+    let text = std::str::from_utf8(bytes).map_err(|e| {
+        let line = 1 + bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count();
+        err(format!("line {line}: not UTF-8 text; expected a CSV file"))
+    })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let records = split_records(text).map_err(|(line, m)| err(format!("line {line}: {m}")))?;
+    let mut records = records.into_iter();
+    let Some((_, header)) = records.next() else {
+        return Err(err("empty; expected a header line naming the columns".into()));
+    };
+    if let Some(i) = header.iter().position(|h| h.trim().is_empty()) {
+        return Err(err(format!("line 1: column {} has no name; name every column", i + 1)));
+    }
+    let mut fields: Vec<Vec<String>> = vec![Vec::new(); header.len()];
+    let mut lines = Vec::new();
+    for (line, rec) in records {
+        if rec.len() == 1 && rec[0].is_empty() {
+            continue; // a blank line
+        }
+        if rec.len() != header.len() {
+            return Err(err(format!(
+                "line {line}: {} fields; the header has {}",
+                rec.len(),
+                header.len()
+            )));
+        }
+        for (f, v) in fields.iter_mut().zip(rec) {
+            f.push(v);
+        }
+        lines.push(line);
+    }
+    let columns = header
+        .into_iter()
+        .zip(fields)
+        .map(|(h, f)| (h.trim().to_string(), infer(f)))
+        .collect();
+    Ok(UserTable {
+        origin: origin.to_string(),
+        n_rows: lines.len(),
+        lines: Some(lines),
+        columns,
+    })
+}
+
+/// The records of a CSV text with the line each starts on (1-based).
+fn split_records(text: &str) -> Result<Vec<(usize, Vec<String>)>, (usize, String)> {
+    let mut out = Vec::new();
+    let mut chars = text.chars().peekable();
+    let mut line = 1;
+    while chars.peek().is_some() {
+        let start = line;
+        let mut rec = Vec::new();
+        let mut field = String::new();
+        let mut quoted = false;
+        loop {
+            match chars.next() {
+                None => {
+                    if quoted {
+                        return Err((start, "a quoted field is not closed".into()));
+                    }
+                    rec.push(std::mem::take(&mut field));
+                    break;
+                }
+                Some('"') if quoted => {
+                    if chars.peek() == Some(&'"') {
+                        chars.next();
+                        field.push('"');
+                    } else {
+                        quoted = false;
+                    }
+                }
+                Some('"') if field.is_empty() => quoted = true,
+                Some('\n') if quoted => {
+                    line += 1;
+                    field.push('\n');
+                }
+                Some(c) if quoted => field.push(c),
+                Some(',') => rec.push(std::mem::take(&mut field)),
+                Some('\r') if chars.peek() == Some(&'\n') => {}
+                Some('\n') => {
+                    line += 1;
+                    rec.push(std::mem::take(&mut field));
+                    break;
+                }
+                Some(c) => field.push(c),
+            }
+        }
+        out.push((start, rec));
+    }
+    Ok(out)
+}
+
+/// A CSV column typed by what all its non-empty fields parse as.
+fn infer(fields: Vec<String>) -> UserColumn {
+    let present = || fields.iter().filter(|f| !f.trim().is_empty()).map(|f| f.trim());
+    let opt = |f: &String| (!f.trim().is_empty()).then(|| f.trim().to_string());
+    if present().all(|f| f.parse::<i64>().is_ok()) {
+        UserColumn::Int(fields.iter().map(|f| opt(f).map(|v| v.parse().expect("checked"))).collect())
+    } else if present().all(|f| f.parse::<f64>().is_ok()) {
+        UserColumn::Float(fields.iter().map(|f| opt(f).map(|v| v.parse().expect("checked"))).collect())
+    } else if present().all(|f| f.eq_ignore_ascii_case("true") || f.eq_ignore_ascii_case("false")) {
+        UserColumn::Bool(fields.iter().map(|f| opt(f).map(|v| v.eq_ignore_ascii_case("true"))).collect())
+    } else {
+        UserColumn::Str(fields.iter().map(opt).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn csv(text: &str) -> Result<UserTable, TableError> {
+        read_user_table(Path::new("t.csv"), text.as_bytes())
+    }
+
+    #[test]
+    fn csv_columns_are_typed_by_their_values_and_rows_named_by_line() {
+        let t = csv("key,x,ok,name\r\n1,0.5,true,\"a, b\"\n2,,False,\"say \"\"hi\"\"\"\n\n3,2,true,\"two\nlines\"\n4,1e3,false,z\n").unwrap();
+        assert_eq!(t.n_rows, 4);
+        assert_eq!(t.column("key"), Some(&UserColumn::Int(vec![Some(1), Some(2), Some(3), Some(4)])));
+        assert_eq!(
+            t.column("x"),
+            Some(&UserColumn::Float(vec![Some(0.5), None, Some(2.0), Some(1000.0)]))
+        );
+        assert_eq!(
+            t.column("ok"),
+            Some(&UserColumn::Bool(vec![Some(true), Some(false), Some(true), Some(false)]))
+        );
+        let UserColumn::Str(names) = t.column("name").unwrap() else {
+            panic!("strings")
+        };
+        assert_eq!(names[0].as_deref(), Some("a, b"));
+        assert_eq!(names[1].as_deref(), Some("say \"hi\""));
+        assert_eq!(names[2].as_deref(), Some("two\nlines"));
+        // Line 4 is blank; the record with a line break starts on line 5.
+        assert_eq!(t.place(2), "line 5");
+        assert_eq!(t.place(3), "line 7");
+    }
+
+    #[test]
+    fn malformed_csv_is_refused_with_its_line() {
+        let e = csv("a,b\n1,2\n3\n").unwrap_err().to_string();
+        assert!(e.contains("t.csv: line 3: 1 fields; the header has 2"), "{e}");
+        let e = csv("a,b\n1,\"2\n").unwrap_err().to_string();
+        assert!(e.contains("line 2: a quoted field is not closed"), "{e}");
+        let e = csv("a,a\n1,2\n").unwrap_err().to_string();
+        assert!(e.contains("column `a` appears twice"), "{e}");
+        let e = csv("").unwrap_err().to_string();
+        assert!(e.contains("expected a header line"), "{e}");
+        let e = read_user_table(Path::new("t.txt"), b"a,b\n").unwrap_err().to_string();
+        assert!(e.contains("neither a Parquet file nor named *.csv"), "{e}");
+    }
+}

@@ -21,11 +21,16 @@ test-rust:
 	$(CARGO) test --locked
 
 # The Python checks read the tables the way users do, with Polars, compare
-# the forest with scikit-learn's and run the Snakefile through Snakemake; the
+# the forest with scikit-learn's and Dawid-Skene with crowd-kit's, and run
+# the Snakefile through Snakemake; the
 # virtual environment is created (and the pinned packages installed) once.
-$(VENV)/.installed: tests/python/requirements.txt
+# crowd-kit (requirements-nodeps.txt) is installed without its declared
+# dependencies: its Dawid-Skene needs only pandas, attrs and nltk (pinned in
+# requirements.txt), not transformers or pyarrow.
+$(VENV)/.installed: tests/python/requirements.txt tests/python/requirements-nodeps.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -r tests/python/requirements-nodeps.txt
 	touch $@
 
 test-python: $(VENV)/.installed

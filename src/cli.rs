@@ -229,7 +229,8 @@ fn parse_filter(s: &str) -> Result<(String, String), String> {
 /// Arguments of `blindspots predict`.
 #[derive(Args, Debug)]
 pub struct PredictArgs {
-    /// The model partition, e.g. domain=catcher/oracle=strict/type=R-AM/method=ds
+    /// The model partition, e.g. domain=catcher/oracle=strict/type=R-AM/method=ds (a feedback
+    /// study: method=ds)
     #[arg(long, value_name = "PARTITION")]
     pub model: String,
     /// The run whose model to use
@@ -238,17 +239,19 @@ pub struct PredictArgs {
     /// The budget whose model to use
     #[arg(long)]
     pub budget: i32,
-    /// A Parquet table of simulator states: one numeric column per state component
+    /// A Parquet table of simulator states: one numeric column per state component (a feedback
+    /// study: Parquet or CSV, one numeric column per feature of input.features)
     #[arg(long, value_name = "PATH")]
     pub states: PathBuf,
     /// Where to write the predictions (Parquet): row, the state components (Int64 for integer
-    /// input columns, Float64 for float ones), valid, sim_state_id, p_blind, blind_spot.
+    /// input columns, Float64 for float ones), valid, sim_state_id, p_blind, blind_spot (a
+    /// feedback study: row, the key column if any, the features, valid, p_blind, blind_spot).
     /// A new file or a regular file of yours: never the --states table, a file under --data, or a device
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
-    /// Accept rows that are no state of the simulator (off its lattice, or not finite): they get
-    /// valid = false, sim_state_id = -1, p_blind null and blind_spot = true (ask for help),
-    /// instead of an error naming the first such row
+    /// Accept rows that are no state of the simulator (off its lattice, or not finite; a feedback
+    /// study: a feature empty or not finite): they get valid = false, sim_state_id = -1, p_blind
+    /// null and blind_spot = true (ask for help), instead of an error naming the first such row
     #[arg(long)]
     pub allow_unknown: bool,
 }
@@ -384,8 +387,9 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
                  Reads the model partition's `models`, `forest` and `thresholds` tables under --data, and a\n\
                  Parquet table with one numeric column per state component (Catcher: player_x, fruit_x,\n\
                  fruit_y; FlappyBird: next_pipe_bottom_y, next_pipe_dist_to_player, next_pipe_top_y,\n\
-                 player_vel, player_y); other columns are ignored. Writes P(blind spot) and the decision\n\
-                 (ask for help when P >= threshold) per state to --out.",
+                 player_vel, player_y); other columns are ignored. In a feedback study (study = \"feedback\")\n\
+                 the table is Parquet or CSV with one numeric column per feature of input.features.\n\
+                 Writes P(blind spot) and the decision (ask for help when P >= threshold) per state to --out.",
             );
         cmd = cmd.subcommand(predict);
     }

@@ -20,13 +20,14 @@ Files (all in this folder, stdlib only, the same bytes on every run):
   observers.csv        observer, sensitivity, specificity: the truth the
                        study should recover
 
-Run: python3 examples/icy-gridworld/generate.py
+Run: python3 examples/icy-gridworld/generate.py [OUT_DIR]  (default: this folder)
 """
 
 import csv
 import math
 import os
 import random
+import sys
 
 SIZE = 12
 SPEEDS = 3
@@ -47,7 +48,8 @@ def icy(x, y):
 
 
 def main():
-    here = os.path.dirname(os.path.abspath(__file__))
+    here = sys.argv[1] if len(sys.argv) > 1 else os.path.dirname(os.path.abspath(__file__))
+    os.makedirs(here, exist_ok=True)
     rng = random.Random(20181218)
     states = []
     for x in range(SIZE):

@@ -118,7 +118,8 @@ pub fn aggregate_cell(
             reviewed: reviewed[i],
         }
     });
-    let (counts, reviewed_positive) = Counts::from_observations(states.len(), 2, n_observers.max(1), observations);
+    let (counts, reviewed_positive) =
+        Counts::from_observations(states.len(), 2, n_observers.max(1), observations);
     let n_labels = |item: usize| counts.pooled(item).iter().sum::<u32>();
 
     let (out_rows, ds): (Vec<TrainingRow>, _) = match how {

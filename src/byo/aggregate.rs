@@ -70,16 +70,30 @@ impl Stage<FeedbackConfig> for Aggregate {
     fn run(&self, ctx: &Ctx<'_, FeedbackConfig>) -> anyhow::Result<Outputs> {
         let cfg = ctx.cfg;
         let root = Partition::root();
-        let fb = ctx.read_columns(&FEEDBACK, &root, Some(&["sim_state_id", "observer", "label", "reviewed"]))?;
-        let observers = ctx.read_columns(&OBSERVERS, &root, Some(&["name"]))?.str("name").to_vec();
+        let fb = ctx.read_columns(
+            &FEEDBACK,
+            &root,
+            Some(&["sim_state_id", "observer", "label", "reviewed"]),
+        )?;
+        let observers = ctx
+            .read_columns(&OBSERVERS, &root, Some(&["name"]))?
+            .str("name")
+            .to_vec();
         let states = super::tables::read_states(ctx)?;
         let n_states = states.keys.len();
         let truth = super::tables::read_truth(ctx, n_states)?;
         let origin = ctx.path_of(&FEEDBACK, &root).display().to_string();
         let (sim, observer, label) = (fb.i32("sim_state_id"), fb.i32("observer"), fb.i32("label"));
         for i in 0..fb.len() {
-            if sim[i] < 0 || sim[i] as usize >= n_states || observer[i] < 0 || observer[i] as usize >= observers.len() || !(0..=1).contains(&label[i]) {
-                anyhow::bail!("{origin}: row {i} does not match `states` and `observers`; rerun `blindspots ingest`");
+            if sim[i] < 0
+                || sim[i] as usize >= n_states
+                || observer[i] < 0
+                || observer[i] as usize >= observers.len()
+                || !(0..=1).contains(&label[i])
+            {
+                anyhow::bail!(
+                    "{origin}: row {i} does not match `states` and `observers`; rerun `blindspots ingest`"
+                );
             }
         }
         let variant = (method(ctx.partition) == Method::Ds).then_some(cfg.aggregate.ds_variant);

@@ -87,7 +87,10 @@ impl Stage<FeedbackConfig> for Evaluate {
                 budget: labels.i32("budget")[i],
                 run: labels.i32("run")[i],
             };
-            labelled.entry(key).or_default().insert(labels.i32("sim_state_id")[i]);
+            labelled
+                .entry(key)
+                .or_default()
+                .insert(labels.i32("sim_state_id")[i]);
         }
         let cv = best_cv_f1(&ctx.read(&tables::SEARCH_LOG, part)?);
         let th = ctx.read(&tables::THRESHOLDS, part)?;
@@ -116,7 +119,9 @@ impl Stage<FeedbackConfig> for Evaluate {
                 let m = models
                     .get(key)
                     .with_context(|| format!("no model for {key}; rerun `blindspots fit`"))?;
-                let p: Vec<f64> = (0..space.n_states).map(|s| m.predict_proba(space.features(s))).collect();
+                let p: Vec<f64> = (0..space.n_states)
+                    .map(|s| m.predict_proba(space.features(s)))
+                    .collect();
                 let ask: Vec<bool> = p.iter().map(|&x| x >= m.threshold).collect();
                 let seen: Vec<bool> = {
                     let mut v = vec![false; space.n_states];
@@ -198,13 +203,19 @@ fn evaluation_frame(rows: &[(Row, Vec<f64>)]) -> anyhow::Result<Frame> {
         vec![
             ("run", Column::I32(r().map(|r| r.key.run).collect())),
             ("budget", Column::I32(r().map(|r| r.key.budget).collect())),
-            ("n_states_labelled", Column::I32(r().map(|r| r.n_labelled).collect())),
+            (
+                "n_states_labelled",
+                Column::I32(r().map(|r| r.n_labelled).collect()),
+            ),
             ("threshold", Column::F64(r().map(|r| r.threshold).collect())),
             ("cv_f1", opt(|r| r.cv_f1)),
             ("holdout_prior", opt(|r| r.prior)),
             ("holdout_predicted_rate", opt(|r| r.rate)),
             ("n_holdout", Column::I32(r().map(|r| r.n_holdout).collect())),
-            ("predicted_share", Column::F64(r().map(|r| r.predicted_share).collect())),
+            (
+                "predicted_share",
+                Column::F64(r().map(|r| r.predicted_share).collect()),
+            ),
             ("query_rate", Column::F64(r().map(|r| r.query_rate).collect())),
             ("f1", opt(|r| r.f1)),
             ("precision", opt(|r| r.precision)),
@@ -217,8 +228,16 @@ fn evaluation_frame(rows: &[(Row, Vec<f64>)]) -> anyhow::Result<Frame> {
 
 /// Every state's P over the runs of the largest budget.
 fn scores_frame(rows: &[(Row, Vec<f64>)], n_states: usize, w: &[f64]) -> anyhow::Result<Frame> {
-    let last: Vec<(&Row, &Vec<f64>)> = rows.iter().filter(|(_, p)| !p.is_empty()).map(|(r, p)| (r, p)).collect();
-    let (mut mean, mut se, mut ask) = (Vec::with_capacity(n_states), Vec::with_capacity(n_states), Vec::with_capacity(n_states));
+    let last: Vec<(&Row, &Vec<f64>)> = rows
+        .iter()
+        .filter(|(_, p)| !p.is_empty())
+        .map(|(r, p)| (r, p))
+        .collect();
+    let (mut mean, mut se, mut ask) = (
+        Vec::with_capacity(n_states),
+        Vec::with_capacity(n_states),
+        Vec::with_capacity(n_states),
+    );
     for s in 0..n_states {
         let ps: Vec<f64> = last.iter().map(|(_, p)| p[s]).collect();
         let (m, e) = crate::evaluate::mean_sem(&ps).unwrap_or((0.0, 0.0));

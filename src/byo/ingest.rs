@@ -162,8 +162,8 @@ fn zero_one(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow
                 _ => Err(bad(i)),
             },
             UserColumn::Float(v) => match v[i] {
-                Some(x) if x == 0.0 => Ok(false),
-                Some(x) if x == 1.0 => Ok(true),
+                Some(0.0) => Ok(false),
+                Some(1.0) => Ok(true),
                 _ => Err(bad(i)),
             },
             _ => Err(bad(i)),
@@ -293,7 +293,12 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     }
     let state: Vec<i32> = match find(t, &cols.key, &KEY_NAMES, "key")? {
         Some((kname, kcol)) => {
-            let index: HashMap<&str, i32> = s.keys.iter().enumerate().map(|(i, k)| (k.as_str(), i as i32)).collect();
+            let index: HashMap<&str, i32> = s
+                .keys
+                .iter()
+                .enumerate()
+                .map(|(i, k)| (k.as_str(), i as i32))
+                .collect();
             let keys = names(t, kname, kcol, "the key of a state in the states file")?;
             keys.iter()
                 .enumerate()
@@ -318,7 +323,12 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
             t.names().join(", ")
         )
     })?;
-    let label = zero_one(t, lname, lcol, "1 where the agent's action was unacceptable, 0 where it was fine")?;
+    let label = zero_one(
+        t,
+        lname,
+        lcol,
+        "1 where the agent's action was unacceptable, 0 where it was fine",
+    )?;
     let reviewed = match find(t, &cols.reviewed, &["reviewed"], "reviewed")? {
         None => vec![false; n],
         Some((name, c)) => zero_one(t, name, c, "1 for a verified answer, 0 for a bare label")?,
@@ -333,11 +343,7 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     };
     let mut index: BTreeMap<&str, i32> = observer_names.iter().map(|o| (o.as_str(), 0)).collect();
     if index.len() > MAX_OBSERVERS {
-        bail!(
-            "{}: {} observers; at most {MAX_OBSERVERS}",
-            t.origin,
-            index.len()
-        );
+        bail!("{}: {} observers; at most {MAX_OBSERVERS}", t.origin, index.len());
     }
     for (i, v) in index.values_mut().enumerate() {
         *v = i as i32;
@@ -431,7 +437,10 @@ fn frames(cfg: &FeedbackConfig, s: States, f: Feedback) -> anyhow::Result<Vec<Fr
         )?,
         None => Frame::new(
             &TRUTH,
-            vec![("sim_state_id", Column::I32(vec![])), ("blind", Column::Bool(vec![]))],
+            vec![
+                ("sim_state_id", Column::I32(vec![])),
+                ("blind", Column::Bool(vec![])),
+            ],
         )?,
     };
     let mut counts = vec![0i64; f.observers.len()];

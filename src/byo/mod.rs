@@ -135,7 +135,10 @@ impl PipelineConfig for FeedbackConfig {
 
     fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
         if self.study != StudyKind::Feedback {
-            return Err(src.error_at("study", "expected study = \"feedback\" in a feedback study".into()));
+            return Err(src.error_at(
+                "study",
+                "expected study = \"feedback\" in a feedback study".into(),
+            ));
         }
         let base = src.base_dir();
         self.input.states = base.join(&self.input.states);
@@ -146,7 +149,9 @@ impl PipelineConfig for FeedbackConfig {
                 "`input.features` is empty: name the states table's feature columns".into(),
             ));
         }
-        if let Some(i) = (0..self.input.features.len()).find(|&i| self.input.features[..i].contains(&self.input.features[i])) {
+        if let Some(i) = (0..self.input.features.len())
+            .find(|&i| self.input.features[..i].contains(&self.input.features[i]))
+        {
             return Err(src.error_at(
                 &format!("input.features.{i}"),
                 format!("`input.features` lists `{}` twice", self.input.features[i]),
@@ -156,7 +161,10 @@ impl PipelineConfig for FeedbackConfig {
         if n == 0 || n > crate::study::MAX_BUDGETS {
             return Err(src.error_at(
                 "sample.budgets",
-                format!("`sample.budgets` holds {n} budgets; expected 1 to {}", crate::study::MAX_BUDGETS),
+                format!(
+                    "`sample.budgets` holds {n} budgets; expected 1 to {}",
+                    crate::study::MAX_BUDGETS
+                ),
             ));
         }
         let budgets = self.budgets();
@@ -173,13 +181,21 @@ impl PipelineConfig for FeedbackConfig {
         if let Some(i) = budgets.iter().position(|&b| b > crate::study::MAX_BUDGET) {
             return Err(src.error_at(
                 &format!("sample.budgets.{i}"),
-                format!("sample.budgets: {} labels; at most {}", budgets[i], crate::study::MAX_BUDGET),
+                format!(
+                    "sample.budgets: {} labels; at most {}",
+                    budgets[i],
+                    crate::study::MAX_BUDGET
+                ),
             ));
         }
         if self.sample.runs.0 > crate::study::MAX_RUNS {
             return Err(src.error_at(
                 "sample.runs",
-                format!("sample.runs = {}: at most {}", self.sample.runs.0, crate::study::MAX_RUNS),
+                format!(
+                    "sample.runs = {}: at most {}",
+                    self.sample.runs.0,
+                    crate::study::MAX_RUNS
+                ),
             ));
         }
         let m = &self.aggregate.methods;
@@ -195,23 +211,33 @@ impl PipelineConfig for FeedbackConfig {
                 format!("`aggregate.methods` lists {} twice", m[i]),
             ));
         }
-        if !(self.aggregate.tol > 0.0) {
+        if self.aggregate.tol.is_nan() || self.aggregate.tol <= 0.0 {
             return Err(src.error_at(
                 "aggregate.tol",
-                format!("aggregate.tol = {}: expected a positive number", self.aggregate.tol),
+                format!(
+                    "aggregate.tol = {}: expected a positive number",
+                    self.aggregate.tol
+                ),
             ));
         }
         if self.aggregate.max_iter.0 > crate::study::MAX_ITER {
             return Err(src.error_at(
                 "aggregate.max_iter",
-                format!("aggregate.max_iter = {}: at most {}", self.aggregate.max_iter.0, crate::study::MAX_ITER),
+                format!(
+                    "aggregate.max_iter = {}: at most {}",
+                    self.aggregate.max_iter.0,
+                    crate::study::MAX_ITER
+                ),
             ));
         }
         let grid = crate::model::search_space().len() as u64;
         if self.model.n_configs.0 > grid {
             return Err(src.error_at(
                 "model.n_configs",
-                format!("model.n_configs = {}: the search space holds {grid} configurations; at most {grid}", self.model.n_configs.0),
+                format!(
+                    "model.n_configs = {}: the search space holds {grid} configurations; at most {grid}",
+                    self.model.n_configs.0
+                ),
             ));
         }
         Ok(())
@@ -229,7 +255,11 @@ pub fn feature_names(cfg: &FeedbackConfig) -> Vec<&'static str> {
     cfg.input
         .features
         .iter()
-        .map(|f| *names.entry(f.clone()).or_insert_with(|| Box::leak(f.clone().into_boxed_str())))
+        .map(|f| {
+            *names
+                .entry(f.clone())
+                .or_insert_with(|| Box::leak(f.clone().into_boxed_str()))
+        })
         .collect()
 }
 

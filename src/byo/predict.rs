@@ -42,7 +42,11 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         });
     }
     let n = t.n_rows;
-    let (mut p, mut ask, mut valid) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    let (mut p, mut ask, mut valid) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
     let mut x = vec![0.0; names.len()];
     let mut n_unknown = 0;
     for i in 0..n {
@@ -77,9 +81,11 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         ask.push(prob >= model.threshold);
         valid.push(true);
     }
-    let key = ["key", "task"].into_iter().chain(cfg.input.columns.key.as_deref()).rev().find_map(|k| {
-        Some((k, t.column(k)?))
-    });
+    let key = ["key", "task"]
+        .into_iter()
+        .chain(cfg.input.columns.key.as_deref())
+        .rev()
+        .find_map(|k| Some((k, t.column(k)?)));
     let mut specs = vec![("row".to_string(), DType::I64, false)];
     let mut columns = vec![Column::I64((0..n as i64).collect())];
     if let Some((k, c)) = key {
@@ -92,7 +98,10 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
             })
             .collect();
         if shown.iter().any(Option::is_none) {
-            bail!("{}: column `{k}` has empty keys; give every row a key, or drop the column", t.origin);
+            bail!(
+                "{}: column `{k}` has empty keys; give every row a key, or drop the column",
+                t.origin
+            );
         }
         columns.push(Column::Str(shown.into_iter().flatten().collect()));
         specs.last_mut().expect("pushed").2 = false;
@@ -110,7 +119,8 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
     columns.extend([Column::Bool(valid), Column::OptF64(p), Column::Bool(ask)]);
     let spec = table::dynamic_spec("predictions", &specs);
     let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
-    table::write_atomic(&a.out, &table::encode(&frame)).with_context(|| format!("cannot write {}", a.out.display()))?;
+    table::write_atomic(&a.out, &table::encode(&frame))
+        .with_context(|| format!("cannot write {}", a.out.display()))?;
     let unknown = if n_unknown > 0 {
         format!(", {n_unknown} rows without finite features (valid = false; ask for help there)")
     } else {

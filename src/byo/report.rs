@@ -75,7 +75,11 @@ impl Stage<FeedbackConfig> for Report {
         let mut rates = vec![[0u64; 4]; obs.len()];
         if let Some(t) = &truth {
             for i in 0..fb.len() {
-                let (s, o, l) = (fb.i32("sim_state_id")[i] as usize, fb.i32("observer")[i] as usize, fb.i32("label")[i] == 1);
+                let (s, o, l) = (
+                    fb.i32("sim_state_id")[i] as usize,
+                    fb.i32("observer")[i] as usize,
+                    fb.i32("label")[i] == 1,
+                );
                 let r = &mut rates[o];
                 if t[s] {
                     r[0] += 1;
@@ -123,7 +127,10 @@ impl Stage<FeedbackConfig> for Report {
             }
         }
         // The states ranked by the first method's scores (DS when listed).
-        let top_part = ds_partitions(cfg, &root).into_iter().next().unwrap_or_else(|| parts[0].clone());
+        let top_part = ds_partitions(cfg, &root)
+            .into_iter()
+            .next()
+            .unwrap_or_else(|| parts[0].clone());
         let scores = ctx.read(&STATE_SCORES, &top_part)?;
         let (p, w) = (scores.f64("p_blind"), scores.f64("weight"));
         let mut order: Vec<usize> = (0..scores.len()).collect();
@@ -147,7 +154,12 @@ impl Stage<FeedbackConfig> for Report {
             n_labels: fb.len(),
             runs: cfg.sample.runs.0,
             budgets: cfg.budgets().iter().map(|&b| b as i32).collect(),
-            methods: cfg.aggregate.methods.iter().map(|m| m.name().to_string()).collect(),
+            methods: cfg
+                .aggregate
+                .methods
+                .iter()
+                .map(|m| m.name().to_string())
+                .collect(),
             has_truth: truth.is_some(),
             observers,
             ds,

@@ -18,9 +18,17 @@ pub static STATES: TableSpec = TableSpec {
     name: "states",
     doc: "The user's states (stage `ingest`, one partition), in the states file's order: one row per state.",
     columns: &[
-        col("sim_state_id", DType::I32, "state index: the row's position in the states file"),
+        col(
+            "sim_state_id",
+            DType::I32,
+            "state index: the row's position in the states file",
+        ),
         col("key", DType::Str, "the state's key in the user's files"),
-        col(FEATURES, DType::F64, "the feature columns named by `input.features`"),
+        col(
+            FEATURES,
+            DType::F64,
+            "the feature columns named by `input.features`",
+        ),
         col(
             "weight",
             DType::F64,
@@ -45,9 +53,21 @@ pub static FEEDBACK: TableSpec = TableSpec {
         col("position", DType::I32, "the label's place in time order, 0-based"),
         col("sim_state_id", DType::I32, "the labelled state"),
         col("observer", DType::I32, "who gave it: the index into `observers`"),
-        col("label", DType::I32, "1: the agent's action was unacceptable there; 0: it was fine"),
-        col("reviewed", DType::Bool, "a verified answer, not a bare disagreement with the agent"),
-        col("time", DType::F64, "the file's time value (its row number without a time column)"),
+        col(
+            "label",
+            DType::I32,
+            "1: the agent's action was unacceptable there; 0: it was fine",
+        ),
+        col(
+            "reviewed",
+            DType::Bool,
+            "a verified answer, not a bare disagreement with the agent",
+        ),
+        col(
+            "time",
+            DType::F64,
+            "the file's time value (its row number without a time column)",
+        ),
         col("row", DType::I64, "the label's row in the feedback file, 0-based"),
     ],
 };
@@ -57,7 +77,11 @@ pub static OBSERVERS: TableSpec = TableSpec {
     doc: "The observers who gave labels (stage `ingest`), sorted by name; `observer` elsewhere indexes this table.",
     columns: &[
         col("observer", DType::I32, "observer index"),
-        col("name", DType::Str, "the name in the feedback file (`all` without an observer column)"),
+        col(
+            "name",
+            DType::Str,
+            "the name in the feedback file (`all` without an observer column)",
+        ),
         col("n_labels", DType::I64, "labels given"),
     ],
 };
@@ -68,18 +92,54 @@ pub static EVALUATION: TableSpec = TableSpec {
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "labels in the cell"),
-        col("n_states_labelled", DType::I32, "distinct states the cell's labels touch"),
-        col("threshold", DType::F64, "the calibrated threshold on P(blind spot)"),
-        col_null("cv_f1", DType::F64, "the search's best mean cross-validated F1 (null when no search ran)"),
-        col_null("holdout_prior", DType::F64, "blind-spot share of the calibration hold-out's labels"),
-        col_null("holdout_predicted_rate", DType::F64, "the model's blind-spot rate on the hold-out at the threshold"),
+        col(
+            "n_states_labelled",
+            DType::I32,
+            "distinct states the cell's labels touch",
+        ),
+        col(
+            "threshold",
+            DType::F64,
+            "the calibrated threshold on P(blind spot)",
+        ),
+        col_null(
+            "cv_f1",
+            DType::F64,
+            "the search's best mean cross-validated F1 (null when no search ran)",
+        ),
+        col_null(
+            "holdout_prior",
+            DType::F64,
+            "blind-spot share of the calibration hold-out's labels",
+        ),
+        col_null(
+            "holdout_predicted_rate",
+            DType::F64,
+            "the model's blind-spot rate on the hold-out at the threshold",
+        ),
         col("n_holdout", DType::I32, "hold-out rows"),
-        col("predicted_share", DType::F64, "visit-weighted mean P(blind spot) over every state"),
-        col("query_rate", DType::F64, "visit-weighted share of states where the agent would ask for help (P >= threshold)"),
-        col_null("f1", DType::F64, "visit-weighted F1 against `blind`, every state (null without ground truth or when undefined)"),
+        col(
+            "predicted_share",
+            DType::F64,
+            "visit-weighted mean P(blind spot) over every state",
+        ),
+        col(
+            "query_rate",
+            DType::F64,
+            "visit-weighted share of states where the agent would ask for help (P >= threshold)",
+        ),
+        col_null(
+            "f1",
+            DType::F64,
+            "visit-weighted F1 against `blind`, every state (null without ground truth or when undefined)",
+        ),
         col_null("precision", DType::F64, "visit-weighted precision, every state"),
         col_null("recall", DType::F64, "visit-weighted recall, every state"),
-        col_null("f1_labelled", DType::F64, "F1 over the states the cell's labels touch"),
+        col_null(
+            "f1_labelled",
+            DType::F64,
+            "F1 over the states the cell's labels touch",
+        ),
         col_null("f1_unlabelled", DType::F64, "F1 over the states they do not"),
     ],
 };
@@ -90,8 +150,16 @@ pub static STATE_SCORES: TableSpec = TableSpec {
     columns: &[
         col("sim_state_id", DType::I32, "state index"),
         col("p_blind", DType::F64, "mean P(blind spot) over runs"),
-        col("p_blind_se", DType::F64, "its standard error over runs (0 for one run)"),
-        col("ask_share", DType::F64, "share of runs whose model asks for help here"),
+        col(
+            "p_blind_se",
+            DType::F64,
+            "its standard error over runs (0 for one run)",
+        ),
+        col(
+            "ask_share",
+            DType::F64,
+            "share of runs whose model asks for help here",
+        ),
         col("weight", DType::F64, "the state's visit weight"),
     ],
 };
@@ -102,7 +170,12 @@ pub fn all() -> Vec<&'static TableSpec> {
 
 /// The concrete `states` schema of a config's features.
 pub fn states_spec(cfg: &FeedbackConfig) -> &'static TableSpec {
-    STATES.with_placeholder(FEATURES, DType::F64, "state feature (`input.features`)", &super::feature_names(cfg))
+    STATES.with_placeholder(
+        FEATURES,
+        DType::F64,
+        "state feature (`input.features`)",
+        &super::feature_names(cfg),
+    )
 }
 
 /// The `states` table as the later stages use it.
@@ -120,7 +193,10 @@ pub fn read_states(ctx: &Ctx<'_, FeedbackConfig>) -> anyhow::Result<States> {
     let origin = ctx.path_of(spec, &part).display().to_string();
     let ids = f.i32("sim_state_id");
     if let Some(i) = ids.iter().enumerate().position(|(i, &s)| s != i as i32) {
-        bail!("{origin}: row {i}: sim_state_id {}; expected {i} (rerun `blindspots ingest`)", ids[i]);
+        bail!(
+            "{origin}: row {i}: sim_state_id {}; expected {i} (rerun `blindspots ingest`)",
+            ids[i]
+        );
     }
     let names = super::feature_names(ctx.cfg);
     let cols: Vec<&[f64]> = names.iter().map(|n| f.f64(n)).collect();

@@ -86,7 +86,11 @@ pub fn build(r: &FeedbackReport) -> Report {
         r.observers.len(),
         if r.observers.len() == 1 { "" } else { "s" },
         r.budgets.len(),
-        r.budgets.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", "),
+        r.budgets
+            .iter()
+            .map(|b| b.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
         r.runs,
         if r.runs == 1 { "" } else { "s" },
         r.methods.join(", "),
@@ -99,14 +103,24 @@ pub fn build(r: &FeedbackReport) -> Report {
     let mut tables = Vec::new();
 
     // Observers.
-    md.push_str(&format!("## Observers\n\nDawid-Skene's estimate of each observer's confusion at budget {last}: \
-        sensitivity P(label 1 | blind spot) and specificity P(label 0 | safe)"));
-    md.push_str(if r.has_truth { ", beside the rates their labels show against `blind`.\n\n" } else { ".\n\n" });
+    md.push_str(&format!(
+        "## Observers\n\nDawid-Skene's estimate of each observer's confusion at budget {last}: \
+        sensitivity P(label 1 | blind spot) and specificity P(label 0 | safe)"
+    ));
+    md.push_str(if r.has_truth {
+        ", beside the rates their labels show against `blind`.\n\n"
+    } else {
+        ".\n\n"
+    });
     let mut rows = Vec::new();
     let mut data = Vec::new();
     for o in &r.observers {
         let of = |f: fn(&DsRow) -> f64| {
-            let v: Vec<f64> = r.ds.iter().filter(|d| d.observer == o.name && d.budget == last).map(f).collect();
+            let v: Vec<f64> =
+                r.ds.iter()
+                    .filter(|d| d.observer == o.name && d.budget == last)
+                    .map(f)
+                    .collect();
             est(&v)
         };
         let (sens, spec) = (of(|d| d.pi_1_1), of(|d| d.pi_0_0));
@@ -157,14 +171,28 @@ pub fn build(r: &FeedbackReport) -> Report {
     md.push_str(&format!(
         "## Learning curve\n\n{score_name} and query rate (the share of the agent's visits where the model asks for help) against budget.\n\n"
     ));
-    let colors = [plot::BLUE, plot::ORANGE, plot::GREEN, plot::VERMILLION, plot::PURPLE];
-    let (mut f1_series, mut q_series, mut legend, mut data, mut rows) = (vec![], vec![], vec![], vec![], vec![]);
+    let colors = [
+        plot::BLUE,
+        plot::ORANGE,
+        plot::GREEN,
+        plot::VERMILLION,
+        plot::PURPLE,
+    ];
+    let (mut f1_series, mut q_series, mut legend, mut data, mut rows) =
+        (vec![], vec![], vec![], vec![], vec![]);
     for (mi, m) in r.methods.iter().enumerate() {
         let color = colors[mi % colors.len()];
         let (mut f1_pts, mut q_pts) = (vec![], vec![]);
         for &b in &r.budgets {
-            let cell: Vec<&EvalRow> = r.evaluation.iter().filter(|e| &e.method == m && e.budget == b).collect();
-            let score: Vec<f64> = cell.iter().filter_map(|e| if r.has_truth { e.f1 } else { e.cv_f1 }).collect();
+            let cell: Vec<&EvalRow> = r
+                .evaluation
+                .iter()
+                .filter(|e| &e.method == m && e.budget == b)
+                .collect();
+            let score: Vec<f64> = cell
+                .iter()
+                .filter_map(|e| if r.has_truth { e.f1 } else { e.cv_f1 })
+                .collect();
             let q: Vec<f64> = cell.iter().map(|e| e.query_rate).collect();
             let share: Vec<f64> = cell.iter().map(|e| e.predicted_share).collect();
             let (s, q, share) = (est(&score), est(&q), est(&share));
@@ -202,7 +230,13 @@ pub fn build(r: &FeedbackReport) -> Report {
         });
     }
     md.push_str(&table(
-        &["Method", "Budget", score_name, "Query rate", "Predicted blind share"],
+        &[
+            "Method",
+            "Budget",
+            score_name,
+            "Query rate",
+            "Predicted blind share",
+        ],
         &rows,
     ));
     let chart = Chart {
@@ -296,7 +330,9 @@ pub fn build(r: &FeedbackReport) -> Report {
         columns,
         rows: data,
     });
-    md.push_str("`blind` in `top_states.parquet` is 1 or 0, and -1 where the states table has no `blind` column.\n");
+    md.push_str(
+        "`blind` in `top_states.parquet` is 1 or 0, and -1 where the states table has no `blind` column.\n",
+    );
 
     let figures = match fig.render() {
         Ok(f) => vec![f],

@@ -14,8 +14,8 @@
 
 mod checks;
 mod coverage;
-mod figures;
 pub mod feedback;
+mod figures;
 mod md;
 mod paper;
 mod plot;

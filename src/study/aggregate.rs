@@ -346,13 +346,18 @@ pub(crate) fn ds_params_frame(
             rows.extend((0..observers.len()).map(|ob| (k, r, v, ob)));
         }
     }
-    let f64s = |f: &dyn Fn(&agg::DsResult, usize) -> f64| Column::F64(rows.iter().map(|(_, r, _, o)| f(r, *o)).collect());
+    let f64s = |f: &dyn Fn(&agg::DsResult, usize) -> f64| {
+        Column::F64(rows.iter().map(|(_, r, _, o)| f(r, *o)).collect())
+    };
     let pi = |j: usize, l: usize| f64s(&move |r, o| r.pi(o, j, l));
     Ok(Frame::new(
         &tables::DS_PARAMS,
         vec![
             ("run", Column::I32(rows.iter().map(|(k, ..)| k.run).collect())),
-            ("budget", Column::I32(rows.iter().map(|(k, ..)| k.budget).collect())),
+            (
+                "budget",
+                Column::I32(rows.iter().map(|(k, ..)| k.budget).collect()),
+            ),
             (
                 "observer",
                 Column::Str(rows.iter().map(|(.., o)| observers[*o].clone()).collect()),

@@ -97,7 +97,9 @@ impl ModelStudy for StudyConfig {
     }
     fn space(ctx: &Ctx<'_, Self>) -> anyhow::Result<Space> {
         let d = ctx.partition.get("domain").parse::<DomainName>()?;
-        Ok(crate::with_domain!(d, |source, _target| Space::of_domain(&source)))
+        Ok(crate::with_domain!(d, |source, _target| Space::of_domain(
+            &source
+        )))
     }
     fn visit_weights(ctx: &Ctx<'_, Self>, _: &Space) -> anyhow::Result<Vec<f64>> {
         let d = ctx.partition.get("domain").parse::<DomainName>()?;

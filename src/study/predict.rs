@@ -12,9 +12,9 @@ use super::store::models_from_frames;
 use super::{CellKey, StudyConfig, tables};
 use crate::cli::{Exit, PredictArgs};
 use crate::domain::Domain;
+use crate::model::Model;
 use crate::pipeline::{Partition, table_path};
 use crate::table::{self, Column, DType, Frame};
-use crate::model::Model;
 use crate::ui::Ui;
 
 const KEYS: [&str; 4] = ["domain", "oracle", "type", "method"];
@@ -163,7 +163,12 @@ pub(crate) fn check_model_partition(
 
 /// The calibrated model of run `a.run`, budget `a.budget` of the model
 /// partition `part`, read from its tables under `data`.
-pub(crate) fn load_model(data: &Path, part: &Partition, n_features: usize, a: &PredictArgs) -> anyhow::Result<Model> {
+pub(crate) fn load_model(
+    data: &Path,
+    part: &Partition,
+    n_features: usize,
+    a: &PredictArgs,
+) -> anyhow::Result<Model> {
     let read = |spec: &'static crate::table::TableSpec| -> anyhow::Result<Frame> {
         let p = table_path(data, spec, part);
         if !p.exists() {

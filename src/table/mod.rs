@@ -125,7 +125,12 @@ impl TableSpec {
     /// column per name. The result is built once per (table, names) and
     /// lives for the whole process, like the static specs.
     pub fn with_components(&'static self, names: &[&'static str]) -> &'static TableSpec {
-        self.with_placeholder(COMPONENTS, DType::I32, "state component (docs/METHOD.md §2)", names)
+        self.with_placeholder(
+            COMPONENTS,
+            DType::I32,
+            "state component (docs/METHOD.md §2)",
+            names,
+        )
     }
 
     /// This spec with its column `placeholder` replaced by one column of

@@ -104,9 +104,7 @@ impl UserTable {
 /// else Parquet. Columns named twice are refused.
 pub fn read_user_table(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
     let origin = path.display().to_string();
-    let is_csv = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
     let t = if is_csv {
         read_csv(&origin, bytes)?
     } else if bytes.starts_with(b"PAR1") {
@@ -136,8 +134,9 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
     // Without the embedded Arrow schema, strings read as Utf8 whichever
     // writer (Polars' views, pandas' large strings) made the file.
     let options = ArrowReaderOptions::new().with_skip_arrow_metadata(true);
-    let builder = ParquetRecordBatchReaderBuilder::try_new_with_options(bytes::Bytes::copy_from_slice(bytes), options)
-        .map_err(|e| corrupt(&e))?;
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new_with_options(bytes::Bytes::copy_from_slice(bytes), options)
+            .map_err(|e| corrupt(&e))?;
     let schema = builder.schema().clone();
     let mut columns: Vec<(String, UserColumn)> = schema
         .fields()
@@ -152,7 +151,9 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
                 UserColumn::Bool(Vec::new())
             } else if matches!(
                 t,
-                arrow_schema::DataType::Utf8 | arrow_schema::DataType::LargeUtf8 | arrow_schema::DataType::Utf8View
+                arrow_schema::DataType::Utf8
+                    | arrow_schema::DataType::LargeUtf8
+                    | arrow_schema::DataType::Utf8View
             ) {
                 UserColumn::Str(Vec::new())
             } else {
@@ -187,7 +188,11 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
 /// Appends an Arrow array to a column of its kind; an unsigned value above
 /// `i64::MAX` is returned.
 fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), u64> {
-    fn prim<T: arrow_array::ArrowPrimitiveType, U>(a: &dyn Array, out: &mut Vec<Option<U>>, f: impl Fn(T::Native) -> U) -> bool {
+    fn prim<T: arrow_array::ArrowPrimitiveType, U>(
+        a: &dyn Array,
+        out: &mut Vec<Option<U>>,
+        f: impl Fn(T::Native) -> U,
+    ) -> bool {
         match a.as_any().downcast_ref::<PrimitiveArray<T>>() {
             Some(v) => {
                 out.extend((0..v.len()).map(|i| (!v.is_null(i)).then(|| f(v.value(i)))));
@@ -258,7 +263,10 @@ fn read_csv(origin: &str, bytes: &[u8]) -> Result<UserTable, TableError> {
         return Err(err("empty; expected a header line naming the columns".into()));
     };
     if let Some(i) = header.iter().position(|h| h.trim().is_empty()) {
-        return Err(err(format!("line 1: column {} has no name; name every column", i + 1)));
+        return Err(err(format!(
+            "line 1: column {} has no name; name every column",
+            i + 1
+        )));
     }
     let mut fields: Vec<Vec<String>> = vec![Vec::new(); header.len()];
     let mut lines = Vec::new();
@@ -291,8 +299,11 @@ fn read_csv(origin: &str, bytes: &[u8]) -> Result<UserTable, TableError> {
     })
 }
 
-/// The records of a CSV text with the line each starts on (1-based).
-fn split_records(text: &str) -> Result<Vec<(usize, Vec<String>)>, (usize, String)> {
+/// A CSV text's records: each with the line it starts on (1-based).
+type Records = Vec<(usize, Vec<String>)>;
+
+/// The records of a CSV text, or the line and what is wrong there.
+fn split_records(text: &str) -> Result<Records, (usize, String)> {
     let mut out = Vec::new();
     let mut chars = text.chars().peekable();
     let mut line = 1;
@@ -344,11 +355,26 @@ fn infer(fields: Vec<String>) -> UserColumn {
     let present = || fields.iter().filter(|f| !f.trim().is_empty()).map(|f| f.trim());
     let opt = |f: &String| (!f.trim().is_empty()).then(|| f.trim().to_string());
     if present().all(|f| f.parse::<i64>().is_ok()) {
-        UserColumn::Int(fields.iter().map(|f| opt(f).map(|v| v.parse().expect("checked"))).collect())
+        UserColumn::Int(
+            fields
+                .iter()
+                .map(|f| opt(f).map(|v| v.parse().expect("checked")))
+                .collect(),
+        )
     } else if present().all(|f| f.parse::<f64>().is_ok()) {
-        UserColumn::Float(fields.iter().map(|f| opt(f).map(|v| v.parse().expect("checked"))).collect())
+        UserColumn::Float(
+            fields
+                .iter()
+                .map(|f| opt(f).map(|v| v.parse().expect("checked")))
+                .collect(),
+        )
     } else if present().all(|f| f.eq_ignore_ascii_case("true") || f.eq_ignore_ascii_case("false")) {
-        UserColumn::Bool(fields.iter().map(|f| opt(f).map(|v| v.eq_ignore_ascii_case("true"))).collect())
+        UserColumn::Bool(
+            fields
+                .iter()
+                .map(|f| opt(f).map(|v| v.eq_ignore_ascii_case("true")))
+                .collect(),
+        )
     } else {
         UserColumn::Str(fields.iter().map(opt).collect())
     }
@@ -366,14 +392,22 @@ mod tests {
     fn csv_columns_are_typed_by_their_values_and_rows_named_by_line() {
         let t = csv("key,x,ok,name\r\n1,0.5,true,\"a, b\"\n2,,False,\"say \"\"hi\"\"\"\n\n3,2,true,\"two\nlines\"\n4,1e3,false,z\n").unwrap();
         assert_eq!(t.n_rows, 4);
-        assert_eq!(t.column("key"), Some(&UserColumn::Int(vec![Some(1), Some(2), Some(3), Some(4)])));
+        assert_eq!(
+            t.column("key"),
+            Some(&UserColumn::Int(vec![Some(1), Some(2), Some(3), Some(4)]))
+        );
         assert_eq!(
             t.column("x"),
             Some(&UserColumn::Float(vec![Some(0.5), None, Some(2.0), Some(1000.0)]))
         );
         assert_eq!(
             t.column("ok"),
-            Some(&UserColumn::Bool(vec![Some(true), Some(false), Some(true), Some(false)]))
+            Some(&UserColumn::Bool(vec![
+                Some(true),
+                Some(false),
+                Some(true),
+                Some(false)
+            ]))
         );
         let UserColumn::Str(names) = t.column("name").unwrap() else {
             panic!("strings")
@@ -396,7 +430,9 @@ mod tests {
         assert!(e.contains("column `a` appears twice"), "{e}");
         let e = csv("").unwrap_err().to_string();
         assert!(e.contains("expected a header line"), "{e}");
-        let e = read_user_table(Path::new("t.txt"), b"a,b\n").unwrap_err().to_string();
+        let e = read_user_table(Path::new("t.txt"), b"a,b\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("neither a Parquet file nor named *.csv"), "{e}");
     }
 }

@@ -1,0 +1,360 @@
+//! The feedback study (`study = "feedback"`) through the real binary, on
+//! the shipped icy-gridworld example: it runs from the repository alone,
+//! recovers the observers' reliabilities and the blind spots the generator
+//! planted, reads crowd-kit's columns as its own, predicts, and refuses bad
+//! input naming the file, line and column.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use blindspots::byo::tables as byo_tables;
+use blindspots::study::tables;
+use blindspots::table::{self, TableSpec};
+
+fn example() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/icy-gridworld")
+}
+
+struct Dir(PathBuf);
+
+impl Dir {
+    fn new(name: &str) -> Dir {
+        let d = std::env::temp_dir().join(format!("blindspots-feedback-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        fs::create_dir_all(&d).unwrap();
+        Dir(d)
+    }
+}
+
+impl Drop for Dir {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.0);
+    }
+}
+
+fn blindspots(config: &Path, data: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_blindspots"))
+        .arg("--config")
+        .arg(config)
+        .arg("--data")
+        .arg(data)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn run_ok(config: &Path, data: &Path, args: &[&str]) {
+    let mut all = vec!["-q"];
+    all.extend(args);
+    all.push("run");
+    let out = blindspots(config, data, &all);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+fn read(data: &Path, spec: &'static TableSpec, part: &str) -> table::Frame {
+    let dir = data.join(spec.name);
+    let dir = if part.is_empty() { dir } else { dir.join(part) };
+    table::read(&dir.join("part-0.parquet"), spec).unwrap()
+}
+
+fn labels_spec() -> &'static TableSpec {
+    tables::LABELS.with_components(&[])
+}
+
+/// observers.csv: name -> (sensitivity, specificity) the generator used.
+fn planted_observers() -> BTreeMap<String, (f64, f64)> {
+    let text = fs::read_to_string(example().join("observers.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_string(), (f[1].parse().unwrap(), f[2].parse().unwrap()))
+        })
+        .collect()
+}
+
+fn mean(xs: &[f64]) -> f64 {
+    xs.iter().sum::<f64>() / xs.len() as f64
+}
+
+#[test]
+fn the_example_recovers_its_observers_and_blind_spots() {
+    let dir = Dir::new("example");
+    let config = example().join("study.toml");
+    let data = dir.0.join("data");
+    run_ok(&config, &data, &[]);
+    assert!(data.join("report/REPORT.md").is_file());
+    assert!(data.join("report/learning_curve.png").is_file());
+
+    // DS's confusion per observer at the full budget: within 0.05 of the
+    // reliability the generator planted (3000 labels, 439 to 1043 per
+    // observer, so the sampling error alone is up to about 0.03).
+    let params = read(&data, &tables::DS_PARAMS, "method=ds");
+    let planted = planted_observers();
+    assert_eq!(planted.len(), 4);
+    for (name, (sens, spec)) in &planted {
+        let rows: Vec<usize> = (0..params.len())
+            .filter(|&i| &params.str("observer")[i] == name && params.i32("budget")[i] == 3000)
+            .collect();
+        assert_eq!(rows.len(), 5, "{name}: one row per run");
+        let got_sens = mean(&rows.iter().map(|&i| params.f64("pi_1_1")[i]).collect::<Vec<_>>());
+        let got_spec = mean(&rows.iter().map(|&i| params.f64("pi_0_0")[i]).collect::<Vec<_>>());
+        assert!(
+            (got_sens - sens).abs() < 0.05 && (got_spec - spec).abs() < 0.05,
+            "{name}: estimated sensitivity {got_sens:.3}, specificity {got_spec:.3}; planted {sens}, {spec}"
+        );
+    }
+
+    // The model finds the planted blind spots: visit-weighted F1 against
+    // `blind` at the full budget (0.91 when measured), and DS at least as
+    // good as all-labels, which trusts the guesser as much as the expert.
+    let f1 = |m: &str| {
+        let e = read(&data, &byo_tables::EVALUATION, &format!("method={m}"));
+        let v: Vec<f64> = (0..e.len())
+            .filter(|&i| e.i32("budget")[i] == 3000)
+            .map(|i| e.opt_f64("f1")[i].unwrap())
+            .collect();
+        assert_eq!(v.len(), 5);
+        mean(&v)
+    };
+    let (ds, al) = (f1("ds"), f1("al"));
+    assert!(ds > 0.85, "DS F1 {ds:.3}");
+    assert!(ds > al, "DS F1 {ds:.3} against AL {al:.3}");
+
+    // A rerun has nothing to do.
+    let out = blindspots(&config, &data, &["run"]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("0 partitions ran, 17 fresh"));
+
+    // crowd-kit's `task, worker, label` in time order are the same labels.
+    let ck = dir.0.join("data-crowdkit");
+    run_ok(
+        &config,
+        &ck,
+        &["--set", "input.feedback=\"feedback_crowdkit.csv\""],
+    );
+    for m in ["ds", "mv", "al"] {
+        let part = format!("labels/method={m}/part-0.parquet");
+        assert_eq!(
+            fs::read(data.join(&part)).unwrap(),
+            fs::read(ck.join(&part)).unwrap(),
+            "{part} differs between our columns and crowd-kit's"
+        );
+    }
+    let part = "ds_params/method=ds/part-0.parquet";
+    assert_eq!(
+        fs::read(data.join(part)).unwrap(),
+        fs::read(ck.join(part)).unwrap()
+    );
+
+    check_predict(&config, &data, &dir.0);
+}
+
+fn check_predict(config: &Path, data: &Path, dir: &Path) {
+    let out_file = dir.join("predictions.parquet");
+    let states = example().join("states.csv");
+    let out = blindspots(
+        config,
+        data,
+        &[
+            "predict",
+            "--model",
+            "method=ds",
+            "--run",
+            "0",
+            "--budget",
+            "3000",
+            "--states",
+            states.to_str().unwrap(),
+            "--out",
+            out_file.to_str().unwrap(),
+        ],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bytes = fs::read(&out_file).unwrap();
+    let t = table::read_user_table(&out_file, &bytes).unwrap();
+    assert_eq!(t.n_rows, 432);
+    // Every state's P equals the one evaluate computed for run 0 (the
+    // state scores average over runs, so compare asks against the truth).
+    let Some(table::UserColumn::Str(keys)) = t.column("key") else {
+        panic!("a key column")
+    };
+    assert_eq!(keys[0].as_deref(), Some("x0-y0-s0"));
+    let Some(table::UserColumn::Bool(ask)) = t.column("blind_spot") else {
+        panic!("blind_spot")
+    };
+    let truth = read(data, &byo_tables::TRUTH, "");
+    let hits = (0..432)
+        .filter(|&s| ask[s] == Some(truth.bool("blind")[s]))
+        .count();
+    assert!(hits > 400, "{hits} of 432 states decided as the truth says");
+    // The same states without a key column, by their features only.
+    let no_key = dir.join("features.csv");
+    let text = fs::read_to_string(&states).unwrap();
+    let stripped: String = text
+        .lines()
+        .map(|l| l.split(',').skip(1).take(3).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    fs::write(&no_key, stripped).unwrap();
+    let out2 = dir.join("predictions2.parquet");
+    let out = blindspots(
+        config,
+        data,
+        &[
+            "predict",
+            "--model",
+            "method=ds",
+            "--run",
+            "0",
+            "--budget",
+            "3000",
+            "--states",
+            no_key.to_str().unwrap(),
+            "--out",
+            out2.to_str().unwrap(),
+        ],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let t2 = table::read_user_table(&out2, &fs::read(&out2).unwrap()).unwrap();
+    assert_eq!(t2.column("p_blind"), t.column("p_blind"));
+}
+
+/// Writes `name` in `dir` and returns its path.
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    fs::write(&p, text).unwrap();
+    p
+}
+
+/// A small study over `states` and `feedback` text in `dir`.
+fn small_study(dir: &Path, states: &str, feedback: &str, extra: &str) -> PathBuf {
+    write(dir, "states.csv", states);
+    write(dir, "feedback.csv", feedback);
+    let example = fs::read_to_string(example().join("study.toml")).unwrap();
+    let text = example
+        .replace("budgets = [250, 500, 1000, 2000, 3000]", "budgets = [2, 4]")
+        .replace("runs = 5", "runs = 2")
+        + extra;
+    write(dir, "study.toml", &text)
+}
+
+fn refused(config: &Path, data: &Path, needles: &[&str]) {
+    let out = blindspots(config, data, &["-q", "run"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "expected {n:?} in: {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+    // Nothing of ingest was written.
+    assert!(!data.join("states").exists(), "{err}");
+}
+
+#[test]
+fn bad_input_files_are_refused_naming_the_file_and_line() {
+    let dir = Dir::new("bad");
+    let data = dir.0.join("data");
+    let states = "key,x,y,speed\na,0,0,0\nb,1,0,0\nc,2,0,1\n";
+    let fb = "key,label,observer\na,1,ann\nb,0,ann\nc,1,bob\na,0,bob\n";
+
+    let c = small_study(&dir.0, states, "key,label\na,1\nb,2\nc,0\na,1\n", "");
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: line 3: column `label` is 2; expected 0 or 1"],
+    );
+
+    let c = small_study(&dir.0, states, "key,label\na,1\nzz,0\nc,0\na,1\n", "");
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: line 3: column `key` is \"zz\", which is no state's key"],
+    );
+
+    let c = small_study(&dir.0, "key,x,y,speed\na,0,0,0\nb,one,0,0\n", fb, "");
+    refused(
+        &c,
+        &data,
+        &["states.csv: line 3: column `x` is \"one\"", "expected a number"],
+    );
+
+    let c = small_study(&dir.0, "key,x,y,speed\na,0,0,0\na,1,0,0\n", fb, "");
+    refused(
+        &c,
+        &data,
+        &["states.csv: line 3: key \"a\" again (first at line 2)"],
+    );
+
+    let c = small_study(&dir.0, "key,x,y\na,0,0\n", fb, "");
+    refused(&c, &data, &["states.csv: no column `speed` (input.features.2)"]);
+
+    let c = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,1\n", "");
+    refused(&c, &data, &["feedback.csv: 3 labels, fewer than the budget of 4"]);
+
+    let c = small_study(&dir.0, states, "key,verdict\na,1\n", "");
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: no label column", "input.columns.label"],
+    );
+
+    // A wrong key in the config is named with its line.
+    let c = small_study(&dir.0, states, fb, "\n[input.colums]\nkey = \"k\"\n");
+    let out = blindspots(&c, &data, &["run"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("study.toml:") && err.contains("colums"), "{err}");
+
+    // A Parquet file with a string column where a label is expected.
+    let pq = dir.0.join("feedback.parquet");
+    let spec = table::dynamic_spec(
+        "fb",
+        &[
+            ("key".into(), table::DType::Str, false),
+            ("label".into(), table::DType::Str, false),
+        ],
+    );
+    let frame = table::Frame::new(
+        spec,
+        vec![
+            (
+                "key",
+                table::Column::Str(vec!["a".into(), "b".into(), "c".into(), "a".into()]),
+            ),
+            (
+                "label",
+                table::Column::Str(vec!["1".into(), "0".into(), "yes".into(), "1".into()]),
+            ),
+        ],
+    )
+    .unwrap();
+    fs::write(&pq, table::encode(&frame)).unwrap();
+    let c = small_study(&dir.0, states, fb, "");
+    let text = fs::read_to_string(&c)
+        .unwrap()
+        .replace("feedback = \"feedback.csv\"", "feedback = \"feedback.parquet\"");
+    fs::write(&c, text).unwrap();
+    refused(
+        &c,
+        &data,
+        &["feedback.parquet: row 0: column `label` is \"1\"; expected 0 or 1"],
+    );
+
+    // And the good small study runs, with observers and without truth.
+    let c = small_study(&dir.0, states, fb, "");
+    run_ok(&c, &data, &[]);
+    let obs = read(&data, &byo_tables::OBSERVERS, "");
+    assert_eq!(obs.str("name"), ["ann", "bob"]);
+    assert_eq!(obs.i64("n_labels"), [2, 2]);
+    let e = read(&data, &byo_tables::EVALUATION, "method=ds");
+    assert!(e.opt_f64("f1").iter().all(Option::is_none), "no truth, no F1");
+    let labels = read(&data, labels_spec(), "method=ds");
+    // Budget 4 holds all four labels, on states a, b and c: one DS row each.
+    let rows: Vec<i32> = (0..labels.len())
+        .filter(|&i| labels.i32("budget")[i] == 4 && labels.i32("run")[i] == 0)
+        .map(|i| labels.i32("sim_state_id")[i])
+        .collect();
+    assert_eq!(rows, [0, 1, 2]);
+}

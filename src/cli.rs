@@ -59,7 +59,9 @@ struct Global {
     /// The study's configuration file
     #[arg(long, global = true, value_name = "PATH", default_value = "pipeline.toml")]
     config: PathBuf,
-    /// The folder all tables and manifest records are written to
+    /// The folder all tables and manifest records are written to (one study's: a folder
+    /// another kind of study wrote is refused); a feedback study's default is
+    /// data-<its config's folder name>
     #[arg(long, global = true, value_name = "DIR", default_value = "data")]
     data: PathBuf,
     /// Override a setting of the config file, e.g. --set model.n_configs=5 or
@@ -300,7 +302,8 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
             .version(env!("CARGO_PKG_VERSION"))
             .subcommand_required(true)
             .arg_required_else_help(true),
-    );
+    )
+    .mut_arg("data", |a| a.default_value(pipeline.default_data()));
     cmd = cmd
         .subcommand(RunArgs::augment_args(Command::new("run").about(
             "Run every stale partition in data-flow order (or one stage with --stage)",
@@ -631,6 +634,7 @@ fn dispatch<C: PipelineConfig>(
         }
         "gc" => {
             let args = GcArgs::from_arg_matches(sub)?;
+            session.claim_data(false)?;
             return gc(&session, &ui, args.dry_run, global.verbose);
         }
         "status" => {

@@ -17,7 +17,7 @@ fn main() -> ExitCode {
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     match blindspots::byo::kind_of_args(&args) {
         blindspots::byo::StudyKind::Feedback => run(
-            blindspots::byo::pipeline(),
+            blindspots::byo::pipeline_with_data(blindspots::byo::default_data(&args)),
             blindspots::byo::ABOUT,
             &blindspots::byo::extras(),
             args,

@@ -114,6 +114,9 @@ pub fn current_hash(path: &Path, known: Option<&FileEntry>) -> Option<(String, S
 
 /// The folder of a data folder's records, `<data>/_manifest`.
 pub const FOLDER: &str = "_manifest";
+/// The file under [`FOLDER`] naming the kind of study whose tables the data
+/// folder holds (`Session::claim_data`).
+pub const STUDY_MARKER: &str = "study";
 
 /// Where the records of a data folder live.
 pub fn record_dir(data: &Path, stage: &str, partition: &str) -> PathBuf {

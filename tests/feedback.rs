@@ -351,6 +351,25 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     let e = read(&data, &byo_tables::EVALUATION, "method=ds");
     assert!(e.opt_f64("f1").iter().all(Option::is_none), "no truth, no F1");
     let labels = read(&data, labels_spec(), "method=ds");
+    // The folder is the feedback study's: the paper's study refuses to run
+    // or collect garbage in it, and the feedback study refuses a folder of
+    // the paper's (records of stages it does not have, from before the
+    // marker).
+    let paper = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/small.toml");
+    for cmd in ["run", "gc"] {
+        let out = blindspots(&paper, &data, &[cmd]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains("holds the tables of a feedback study"), "{err}");
+    }
+    let legacy = dir.0.join("legacy");
+    fs::create_dir_all(legacy.join("_manifest/train")).unwrap();
+    let out = blindspots(&c, &legacy, &["run"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("holds records of stage `train`"), "{err}");
+    assert!(!legacy.join("states").exists());
+
     // Budget 4 holds all four labels, on states a, b and c: one DS row each.
     let rows: Vec<i32> = (0..labels.len())
         .filter(|&i| labels.i32("budget")[i] == 4 && labels.i32("run")[i] == 0)

@@ -295,8 +295,13 @@ impl ModelStudy for FeedbackConfig {
 
 /// The feedback study's stages in data-flow order.
 pub fn pipeline() -> anyhow::Result<Pipeline<FeedbackConfig>> {
+    pipeline_with_data("data-feedback")
+}
+
+/// The pipeline with `data` as the default data folder.
+pub fn pipeline_with_data(data: &'static str) -> anyhow::Result<Pipeline<FeedbackConfig>> {
     use crate::study::model;
-    Pipeline::new(
+    Ok(Pipeline::new(
         "blindspots",
         vec![
             Box::new(ingest::Ingest),
@@ -307,7 +312,8 @@ pub fn pipeline() -> anyhow::Result<Pipeline<FeedbackConfig>> {
             Box::new(evaluate::Evaluate),
             Box::new(report::Report),
         ],
-    )
+    )?
+    .with_study("feedback", data))
 }
 
 /// The status of every partition of the study `cfg` under `data` (for
@@ -336,11 +342,8 @@ pub fn extras() -> Extras<FeedbackConfig> {
     }
 }
 
-/// The study kind of the config file the command line names (`--config`,
-/// else pipeline.toml): `Feedback` when the file says `study = "feedback"`.
-/// Anything else (no file, a file that does not parse, no `study` key) is
-/// the paper's study, whose loading then reports the problem in full.
-pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
+/// The config file the command line names: `--config`, else pipeline.toml.
+fn config_path(args: &[std::ffi::OsString]) -> PathBuf {
     let mut path = PathBuf::from("pipeline.toml");
     let mut it = args.iter().skip(1);
     while let Some(a) = it.next() {
@@ -356,6 +359,15 @@ pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
             path = PathBuf::from(p);
         }
     }
+    path
+}
+
+/// The study kind of the config file the command line names: `Feedback`
+/// when the file says `study = "feedback"`. Anything else (no file, a file
+/// that does not parse, no `study` key) is the paper's study, whose loading
+/// then reports the problem in full.
+pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
+    let path = config_path(args);
     let Ok(meta) = std::fs::metadata(&path) else {
         return StudyKind::Paper;
     };
@@ -371,4 +383,30 @@ pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
     } else {
         StudyKind::Paper
     }
+}
+
+/// A feedback study's data folder when `--data` is not given:
+/// `data-<the config's folder name>` (`data-icy-gridworld` for
+/// examples/icy-gridworld/study.toml), or `data-<its file stem>` for a
+/// config in the working folder, so that it never mixes with the paper
+/// study's `data`.
+pub fn default_data(args: &[std::ffi::OsString]) -> &'static str {
+    let path = config_path(args);
+    let folder = std::path::absolute(&path).ok().and_then(|p| {
+        p.parent()
+            .and_then(|d| d.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+    });
+    let cwd = std::env::current_dir().ok();
+    let in_cwd = std::path::absolute(&path)
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.to_path_buf()))
+        == cwd;
+    let name = match folder {
+        Some(f) if !in_cwd => f,
+        _ => path
+            .file_stem()
+            .map_or("feedback".into(), |s| s.to_string_lossy().into_owned()),
+    };
+    Box::leak(format!("data-{name}").into_boxed_str())
 }

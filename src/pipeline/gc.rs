@@ -56,9 +56,10 @@ impl<C: PipelineConfig> Session<'_, C> {
                 }
             }
         }
+        let marker = self.data.join(manifest::FOLDER).join(manifest::STUDY_MARKER);
         for f in walk(&self.data.join(manifest::FOLDER)) {
             let dir = f.parent().map(Path::to_path_buf).unwrap_or_default();
-            if records.contains(&dir) {
+            if records.contains(&dir) || f == marker {
                 continue;
             }
             // A record of a partition the config no longer has: its outputs

@@ -481,6 +481,12 @@ pub struct Pipeline<C> {
     /// The program's name, as messages print it ("run `NAME fit` first").
     program: &'static str,
     stages: Vec<Box<dyn Stage<C>>>,
+    /// The kind of study, written to `<data>/_manifest/study` by the first
+    /// run so that another kind's run or `gc` in the same folder is refused
+    /// (empty: no check).
+    study: &'static str,
+    /// `--data` when not given.
+    default_data: &'static str,
 }
 
 impl<C: PipelineConfig> Pipeline<C> {
@@ -530,11 +536,33 @@ impl<C: PipelineConfig> Pipeline<C> {
                 manifest::FOLDER
             );
         }
-        Ok(Pipeline { program, stages })
+        Ok(Pipeline {
+            program,
+            stages,
+            study: "",
+            default_data: "data",
+        })
+    }
+
+    /// Names the kind of study (see [`Pipeline::study`]) and the data folder
+    /// used when `--data` is not given.
+    pub fn with_study(mut self, study: &'static str, default_data: &'static str) -> Self {
+        self.study = study;
+        self.default_data = default_data;
+        self
     }
 
     pub fn program(&self) -> &'static str {
         self.program
+    }
+
+    /// The kind of study; a data folder holds one kind's tables.
+    pub fn study(&self) -> &'static str {
+        self.study
+    }
+
+    pub fn default_data(&self) -> &'static str {
+        self.default_data
     }
 
     pub fn stages(&self) -> &[Box<dyn Stage<C>>] {

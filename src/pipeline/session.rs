@@ -184,9 +184,56 @@ impl<C: PipelineConfig> Session<'_, C> {
         })
     }
 
+    /// Checks that the data folder holds this kind of study's tables (its
+    /// `_manifest/study` names it) or none yet; with `write`, a folder that
+    /// names no study is claimed for this one. So the paper's study and a
+    /// feedback study never write, or collect garbage, in one folder.
+    pub fn claim_data(&self, write: bool) -> anyhow::Result<()> {
+        let name = self.pipeline.study();
+        if name.is_empty() {
+            return Ok(());
+        }
+        let marker = self.data.join(manifest::FOLDER).join(manifest::STUDY_MARKER);
+        match std::fs::read_to_string(&marker) {
+            Ok(text) if text.trim() == name => Ok(()),
+            Ok(text) => bail!(
+                "{}: holds the tables of a {} study ({} says so), not of this {name} study; give this one its own folder with --data",
+                self.data.display(),
+                text.trim(),
+                marker.display()
+            ),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                // A folder without the marker may still hold records (of a
+                // version before it): it is this study's only when every
+                // stage recorded there is one of its stages.
+                let root = self.data.join(manifest::FOLDER);
+                if let Ok(entries) = std::fs::read_dir(&root) {
+                    for e in entries.flatten() {
+                        let stage = e.file_name().to_string_lossy().into_owned();
+                        if e.path().is_dir() && self.pipeline.index(&stage).is_none() {
+                            bail!(
+                                "{}: holds records of stage `{stage}`, which this {name} study does not have: it is another study's folder; give this one its own folder with --data",
+                                self.data.display()
+                            );
+                        }
+                    }
+                }
+                if write {
+                    std::fs::create_dir_all(&root)
+                        .with_context(|| format!("cannot create {}", root.display()))?;
+                    crate::table::write_atomic(&marker, format!("{name}\n").as_bytes())
+                        .with_context(|| format!("cannot write {}", marker.display()))?;
+                }
+                Ok(())
+            }
+            Err(e) => Err(e).with_context(|| format!("cannot read {}", marker.display())),
+        }
+    }
+
     /// Runs the selected stale partitions in data-flow order, after
     /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
+        self.claim_data(true)?;
         let would = self.dry_run(sel)?;
         if let Some(max) = sel.max_memory
             && let Some(peak) = self.peak_of(&would)

@@ -511,7 +511,7 @@ impl std::fmt::Display for CellKey {
 
 /// The study's stages in data-flow order.
 pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
-    Pipeline::new(
+    Ok(Pipeline::new(
         "blindspots",
         vec![
             Box::new(train::Train),
@@ -527,7 +527,8 @@ pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
             Box::new(evaluate::Evaluate),
             Box::new(report::Report),
         ],
-    )
+    )?
+    .with_study("paper", "data"))
 }
 
 /// The status of every partition of the study `cfg` under `data`, for the

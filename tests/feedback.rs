@@ -149,7 +149,71 @@ fn the_example_recovers_its_observers_and_blind_spots() {
         fs::read(ck.join(part)).unwrap()
     );
 
+    check_random_order(&config, &dir.0);
     check_predict(&config, &data, &dir.0);
+}
+
+/// `sample.order = "random"`: each run draws its own labels, a run's
+/// budgets are nested, every method sees the same labels, and the tables do
+/// not depend on the thread count.
+fn check_random_order(config: &Path, dir: &Path) {
+    let set = ["--set", "sample.order=\"random\""];
+    let (one, two) = (dir.join("random-1"), dir.join("random-2"));
+    for (data, threads) in [(&one, "1"), (&two, "2")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_blindspots"))
+            .arg("--config")
+            .arg(config)
+            .arg("--data")
+            .arg(data)
+            .args(set)
+            .args(["-q", "run"])
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    for t in ["labels", "roles", "forest", "thresholds", "evaluation"] {
+        for m in ["ds", "mv", "al"] {
+            let part = format!("{t}/method={m}/part-0.parquet");
+            assert_eq!(
+                fs::read(one.join(&part)).unwrap(),
+                fs::read(two.join(&part)).unwrap(),
+                "{part}"
+            );
+        }
+    }
+    // Which states each (budget, run) cell's labels touch, from mv's labels
+    // (one row per labelled state).
+    let labels = read(&one, labels_spec(), "method=mv");
+    let mut touched: BTreeMap<(i32, i32), Vec<i32>> = BTreeMap::new();
+    for i in 0..labels.len() {
+        touched
+            .entry((labels.i32("budget")[i], labels.i32("run")[i]))
+            .or_default()
+            .push(labels.i32("sim_state_id")[i]);
+    }
+    assert_ne!(
+        touched[&(250, 0)],
+        touched[&(250, 1)],
+        "runs draw their own labels"
+    );
+    for run in 0..5 {
+        let small = &touched[&(250, run)];
+        let big = &touched[&(500, run)];
+        assert!(
+            small.iter().all(|s| big.contains(s)),
+            "run {run}: budget 250's states within 500's"
+        );
+    }
+    let n_labels = |m: &str| -> i64 {
+        let l = read(&one, labels_spec(), &format!("method={m}"));
+        (0..l.len())
+            .filter(|&i| l.i32("budget")[i] == 250 && l.i32("run")[i] == 3)
+            .map(|i| i64::from(l.i32("n_labels")[i]))
+            .sum()
+    };
+    assert_eq!(n_labels("ds"), 250);
+    assert_eq!(n_labels("mv"), 250);
 }
 
 fn check_predict(config: &Path, data: &Path, dir: &Path) {

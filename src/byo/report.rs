@@ -62,7 +62,7 @@ impl Stage<FeedbackConfig> for Report {
         vec![Partition::root()]
     }
     fn settings(&self, cfg: &FeedbackConfig, _: &Partition) -> serde_json::Value {
-        serde_json::json!({ "top": cfg.report.top.0 })
+        serde_json::json!({ "top": cfg.report.top.0, "order": cfg.sample.order })
     }
     fn run(&self, ctx: &Ctx<'_, FeedbackConfig>) -> anyhow::Result<Outputs> {
         let cfg = ctx.cfg;
@@ -160,6 +160,7 @@ impl Stage<FeedbackConfig> for Report {
                 .iter()
                 .map(|m| m.name().to_string())
                 .collect(),
+            same_labels: cfg.sample.order == super::Order::Time,
             has_truth: truth.is_some(),
             observers,
             ds,

@@ -53,6 +53,8 @@ pub struct FeedbackReport {
     pub runs: u64,
     pub budgets: Vec<i32>,
     pub methods: Vec<String>,
+    /// Every run holds the same labels (`sample.order = "time"`).
+    pub same_labels: bool,
     pub has_truth: bool,
     pub observers: Vec<ObserverRow>,
     pub ds: Vec<DsRow>,
@@ -108,9 +110,14 @@ pub fn build(r: &FeedbackReport) -> Report {
         sensitivity P(label 1 | blind spot) and specificity P(label 0 | safe)"
     ));
     md.push_str(if r.has_truth {
-        ", beside the rates their labels show against `blind`.\n\n"
+        ", beside the rates their labels show against `blind`."
     } else {
-        ".\n\n"
+        "."
+    });
+    md.push_str(if r.same_labels {
+        " In time order every run holds the same labels, so these estimates do not vary over runs.\n\n"
+    } else {
+        "\n\n"
     });
     let mut rows = Vec::new();
     let mut data = Vec::new();

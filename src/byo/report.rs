@@ -29,7 +29,8 @@ impl Stage<FeedbackConfig> for Report {
         "Write REPORT.md: the observers' estimated reliabilities, the learning curve, and where to ask for help"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: says when runs share their labels.
+        2
     }
     fn headline(&self) -> Option<&'static str> {
         Some("REPORT.md")

@@ -11,7 +11,6 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use anyhow::Context;
 use rayon::prelude::*;
 
 use super::FeedbackConfig;
@@ -116,9 +115,7 @@ impl Stage<FeedbackConfig> for Evaluate {
         let rows: Vec<(Row, Vec<f64>)> = keys
             .par_iter()
             .map(|key| {
-                let m = models
-                    .get(key)
-                    .with_context(|| format!("no model for {key}; rerun `blindspots fit`"))?;
+                let m = models.model(*key)?;
                 let p: Vec<f64> = (0..space.n_states)
                     .map(|s| m.predict_proba(space.features(s)))
                     .collect();

@@ -264,8 +264,19 @@ pub fn learn<R: Rng + ?Sized>(
 /// What kind of cell this is, decided by its labels alone (docs/METHOD.md §6's
 /// degenerate cases).
 pub fn cell_kind(y: &[bool]) -> ModelKind {
-    let n_pos = y.iter().filter(|&&b| b).count();
-    if n_pos == 0 || n_pos == y.len() {
+    cell_kind_of_copies(y, &vec![1; y.len()])
+}
+
+/// [`cell_kind`] of rows that stand for `copies[i]` identical copies each.
+pub fn cell_kind_of_copies(y: &[bool], copies: &[u32]) -> ModelKind {
+    let n: u64 = copies.iter().map(|&c| u64::from(c)).sum();
+    let n_pos: u64 = y
+        .iter()
+        .zip(copies)
+        .filter(|(b, _)| **b)
+        .map(|(_, &c)| u64::from(c))
+        .sum();
+    if n_pos == 0 || n_pos == n {
         ModelKind::Constant(n_pos > 0)
     } else if n_pos == 1 {
         ModelKind::SingleBlindSpot
@@ -276,15 +287,58 @@ pub fn cell_kind(y: &[bool]) -> ModelKind {
 
 /// The `oversample` step of one cell: row roles and the multiplicity of
 /// every row in every training set (each CV fold's, and the final fit's).
+///
+/// A row may stand for several identical copies (al labels of one state):
+/// `copies` of them, `holdout` of which are held out for calibration, and
+/// its multiplicities are its copies' sums ([`Prepared::pooled`]). What the
+/// learner reads (multiplicities of identical rows) is the same either way.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Prepared {
     pub kind: ModelKind,
-    /// `None` unless `kind` is `Forest`.
+    /// Each copy's roles (`None` unless `kind` is `Forest`, and for pooled
+    /// rows, whose copies may differ in their roles).
     pub roles: Option<Roles>,
     /// Per CV fold: training multiplicities and score multiplicities.
     pub folds: Vec<FoldWeights>,
     /// Multiplicities of the final fit (0 for held-out rows).
     pub final_mult: Vec<u32>,
+    /// Copies each row stands for (1 unless pooled).
+    pub copies: Vec<u32>,
+    /// Of those, the copies held out for calibration.
+    pub holdout: Vec<u32>,
+}
+
+impl Prepared {
+    /// This cell's rows pooled: consecutive runs of `sizes[k]` rows (copies
+    /// of one row) become row `k`, with their multiplicities summed.
+    pub fn pooled(&self, sizes: &[u32]) -> Prepared {
+        let mut at = 0usize;
+        let spans: Vec<(usize, usize)> = sizes
+            .iter()
+            .map(|&n| {
+                let s = (at, at + n as usize);
+                at += n as usize;
+                s
+            })
+            .collect();
+        assert_eq!(at, self.final_mult.len(), "the sizes cover every row");
+        let sum = |v: &[u32]| -> Vec<u32> { spans.iter().map(|&(a, b)| v[a..b].iter().sum()).collect() };
+        Prepared {
+            kind: self.kind,
+            roles: None,
+            folds: self
+                .folds
+                .iter()
+                .map(|f| FoldWeights {
+                    train: sum(&f.train),
+                    score: sum(&f.score),
+                })
+                .collect(),
+            final_mult: sum(&self.final_mult),
+            copies: sum(&self.copies),
+            holdout: sum(&self.holdout),
+        }
+    }
 }
 
 /// Assigns roles and oversamples (rows must all have positive weight).
@@ -301,6 +355,8 @@ pub fn prepare<R: Rng + ?Sized>(rows: &Rows, mode: OversampleMode, rng: &mut R) 
             roles: None,
             folds: Vec::new(),
             final_mult: vec![0; rows.len()],
+            copies: vec![1; rows.len()],
+            holdout: vec![0; rows.len()],
         },
         ModelKind::SingleBlindSpot => {
             let all = oversample_weights(
@@ -315,6 +371,8 @@ pub fn prepare<R: Rng + ?Sized>(rows: &Rows, mode: OversampleMode, rng: &mut R) 
                 roles: None,
                 folds: Vec::new(),
                 final_mult: all,
+                copies: vec![1; rows.len()],
+                holdout: vec![0; rows.len()],
             }
         }
         ModelKind::Forest => {
@@ -328,6 +386,8 @@ pub fn prepare<R: Rng + ?Sized>(rows: &Rows, mode: OversampleMode, rng: &mut R) 
             let final_mult = oversample_weights(&rows.y, &rows.w, &train, OversampleMode::Ours, rng);
             Prepared {
                 kind,
+                copies: vec![1; rows.len()],
+                holdout: roles.calibration.iter().map(|&c| u32::from(c)).collect(),
                 roles: Some(roles),
                 folds,
                 final_mult,
@@ -408,17 +468,22 @@ pub fn calibrate_prepared(
     model: &Fitted,
     rule: CalibrationRule,
 ) -> Calibration {
-    let Some(roles) = prep.roles.as_ref().filter(|_| prep.kind == ModelKind::Forest) else {
+    if prep.kind != ModelKind::Forest {
         return Calibration::fixed(0.5);
-    };
-    let train: Vec<bool> = roles.calibration.iter().map(|&c| !c).collect();
-    let n_train = train.iter().filter(|&&t| t).count();
-    let n_train_pos = (0..rows.len()).filter(|&i| train[i] && rows.y[i]).count();
+    }
+    // Copies trained on, and of those the blind spots.
+    let (mut n_train, mut n_train_pos) = (0u64, 0u64);
+    let mut holdout: Vec<f64> = Vec::new();
+    for i in 0..rows.len() {
+        let (c, h) = (prep.copies[i], prep.holdout[i]);
+        n_train += u64::from(c - h);
+        n_train_pos += if rows.y[i] { u64::from(c - h) } else { 0 };
+        if h > 0 {
+            let p = model.predict_proba(rows.row(i));
+            holdout.extend(std::iter::repeat_n(p, h as usize));
+        }
+    }
     let prior = n_train_pos as f64 / n_train as f64;
-    let holdout: Vec<f64> = (0..rows.len())
-        .filter(|&i| roles.calibration[i])
-        .map(|i| model.predict_proba(rows.row(i)))
-        .collect();
     let threshold = calibrate_with(&holdout, prior, rule);
     Calibration {
         threshold,

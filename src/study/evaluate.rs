@@ -127,7 +127,7 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
     let cells: Vec<CellEval> = keys
         .par_iter()
         .map(|key| {
-            let m = &models[key];
+            let m = models.model(*key)?;
             let p: Vec<f64> = features.iter().map(|x| m.predict_proba(x)).collect();
             let pred: Vec<bool> = p.iter().map(|&p| p >= m.threshold).collect();
             let none = vec![false; n_sim];
@@ -157,9 +157,9 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
             } else {
                 Vec::new()
             };
-            CellEval { metrics, oil }
+            Ok(CellEval { metrics, oil })
         })
-        .collect();
+        .collect::<anyhow::Result<_>>()?;
 
     let rows = || {
         keys.iter()

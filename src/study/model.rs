@@ -17,7 +17,7 @@ use super::domains::{DomainName, spec_for};
 use super::store::{self, ParamCols, read_models};
 use super::{CellKey, ModelConfig, StudyConfig, tables};
 use crate::domain::Domain;
-use crate::model::{self, Fitted, FoldWeights, ModelKind, Prepared, Roles, Rows};
+use crate::model::{self, Fitted, FoldWeights, Prepared, Rows};
 use crate::pipeline::{Ctx, Outputs, Partition, PipelineConfig, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
@@ -107,10 +107,33 @@ impl ModelStudy for StudyConfig {
     }
 }
 
-/// One (budget, run) cell's training rows, al copies expanded.
+/// One (budget, run) cell's training rows: one per `labels` row, its al
+/// copies pooled (`copies`).
 pub struct Cell {
     pub key: CellKey,
     pub rows: Rows,
+    /// Per row, the identical copies it stands for.
+    pub copies: Vec<u32>,
+}
+
+impl Cell {
+    /// The rows with every copy its own row (what `prepare` draws roles
+    /// for: copies of one row may land in different folds).
+    fn expanded(&self) -> Rows {
+        let mut rows = Rows {
+            n_features: self.rows.n_features,
+            ..Rows::default()
+        };
+        for (i, &c) in self.copies.iter().enumerate() {
+            for _ in 0..c {
+                rows.x.extend_from_slice(self.rows.row(i));
+                rows.y.push(self.rows.y[i]);
+                rows.w.push(self.rows.w[i]);
+                rows.state.push(self.rows.state[i]);
+            }
+        }
+        rows
+    }
 }
 
 /// The cells of a `labels` frame, in table order, each row's features
@@ -129,6 +152,7 @@ fn cells_from_labels(space: &Space, labels: &Frame, origin: &str) -> anyhow::Res
             n_features: space.n_features,
             ..Rows::default()
         };
+        let mut n_copies = Vec::with_capacity(idx.len());
         for &i in &idx {
             let i = i as usize;
             if state[i] < 0 || state[i] as usize >= space.n_states {
@@ -145,14 +169,17 @@ fn cells_from_labels(space: &Space, labels: &Frame, origin: &str) -> anyhow::Res
                     copies[i]
                 );
             }
-            for _ in 0..copies[i] {
-                rows.x.extend_from_slice(space.features(state[i] as usize));
-                rows.y.push(label[i] == 1);
-                rows.w.push(weight[i]);
-                rows.state.push(state[i] as u32);
-            }
+            rows.x.extend_from_slice(space.features(state[i] as usize));
+            rows.y.push(label[i] == 1);
+            rows.w.push(weight[i]);
+            rows.state.push(state[i] as u32);
+            n_copies.push(copies[i] as u32);
         }
-        cells.push(Cell { key, rows });
+        cells.push(Cell {
+            key,
+            rows,
+            copies: n_copies,
+        });
     }
     Ok(cells)
 }
@@ -198,7 +225,8 @@ impl<C: ModelStudy> Stage<C> for Oversample {
         super::costs::OVERSAMPLE.work_of(cfg.observation_rows())
     }
     fn version(&self) -> u32 {
-        1
+        // 2: one row per `labels` row, its copies' roles summed.
+        2
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         C::KEYS
@@ -220,22 +248,48 @@ impl<C: ModelStudy> Stage<C> for Oversample {
     fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs> {
         let mode = ctx.cfg.model().oversample;
         let cells = read_cells(ctx, &C::space(ctx)?)?;
-        let preps: Vec<Prepared> = cells
+        // Roles are drawn per copy, then summed per row: only one cell's
+        // copies per thread are ever expanded.
+        let preps: Vec<(Prepared, Prepared)> = cells
             .par_iter()
-            .map(|c| model::prepare(&c.rows, mode, &mut cell_seed(ctx, c.key)))
+            .map(|c| {
+                let each = model::prepare(&c.expanded(), mode, &mut cell_seed(ctx, c.key));
+                (each.pooled(&c.copies), fold_counts(&each).pooled(&c.copies))
+            })
             .collect();
         Ok(vec![roles_frame(&cells, &preps)?].into())
     }
 }
 
-fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
+/// Per copy, its CV fold as a `Prepared` whose `folds[f].train` is 1 for
+/// the copies in fold `f`: pooled, it counts each row's copies per fold.
+fn fold_counts(each: &Prepared) -> Prepared {
+    let n = each.final_mult.len();
+    let folds = (0..each.folds.len().min(3))
+        .map(|f| FoldWeights {
+            train: (0..n)
+                .map(|i| u32::from(each.roles.as_ref().is_some_and(|r| usize::from(r.fold[i]) == f)))
+                .collect(),
+            score: vec![0; n],
+        })
+        .collect();
+    Prepared {
+        kind: each.kind,
+        roles: None,
+        folds,
+        final_mult: vec![0; n],
+        copies: vec![1; n],
+        holdout: vec![0; n],
+    }
+}
+
+fn roles_frame(cells: &[Cell], preps: &[(Prepared, Prepared)]) -> anyhow::Result<Frame> {
     let n_rows: usize = cells.iter().map(|c| c.rows.len()).sum();
-    // The 14 integer columns, in the order of `values` below.
-    let mut ints: Vec<Vec<i32>> = (0..14).map(|_| Vec::with_capacity(n_rows)).collect();
-    let mut calibration = Vec::with_capacity(n_rows);
+    // The 18 integer columns, in the order of `values` below.
+    let mut ints: Vec<Vec<i32>> = (0..18).map(|_| Vec::with_capacity(n_rows)).collect();
     // One kind per cell, repeated over its rows.
     let mut kind: Vec<(String, usize)> = Vec::new();
-    for (cell, p) in cells.iter().zip(preps) {
+    for (cell, (p, per_fold)) in cells.iter().zip(preps) {
         let n = cell.rows.len();
         let name = store::kind_name(p.kind);
         match kind.last_mut() {
@@ -244,11 +298,8 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
         }
         let n_folds = p.folds.len();
         for i in 0..n {
-            let fold = p
-                .roles
-                .as_ref()
-                .filter(|_| n_folds > 0)
-                .map_or(-1, |r| i32::from(r.fold[i]));
+            // Copies of the row in each fold.
+            let in_fold = |f: usize| per_fold.folds.get(f).map_or(0, |w| w.train[i] as i32);
             let cv = |f: usize, train: bool| {
                 p.folds.get(f).map_or(0, |w| {
                     if train {
@@ -264,8 +315,12 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
                 i as i32,
                 cell.rows.state[i] as i32,
                 cell.rows.y[i] as i32,
+                p.copies[i] as i32,
                 n_folds as i32,
-                fold,
+                in_fold(0),
+                in_fold(1),
+                in_fold(2),
+                p.holdout[i] as i32,
                 p.final_mult[i] as i32,
                 cv(0, true),
                 cv(0, false),
@@ -277,13 +332,13 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
             for (c, v) in ints.iter_mut().zip(values) {
                 c.push(v);
             }
-            calibration.push(p.roles.as_ref().is_some_and(|r| r.calibration[i]));
         }
     }
     let mut ints = ints.into_iter().map(Column::I32);
     let mut next = || ints.next().expect("one column per name");
-    let (run, budget, row, state, label, n_folds, fold, final_mult) =
-        (next(), next(), next(), next(), next(), next(), next(), next());
+    let (run, budget, row, state, label, copies, n_folds) =
+        (next(), next(), next(), next(), next(), next(), next());
+    let (fold0, fold1, fold2, calibration, final_mult) = (next(), next(), next(), next(), next());
     let (cv0t, cv0s, cv1t, cv1s, cv2t, cv2s) = (next(), next(), next(), next(), next(), next());
     Ok(Frame::new(
         &tables::ROLES,
@@ -293,10 +348,13 @@ fn roles_frame(cells: &[Cell], preps: &[Prepared]) -> anyhow::Result<Frame> {
             ("row", row),
             ("sim_state_id", state),
             ("label", label),
+            ("copies", copies),
             ("kind", Column::StrRuns(kind)),
             ("n_folds", n_folds),
-            ("fold", fold),
-            ("calibration", Column::Bool(calibration)),
+            ("fold0", fold0),
+            ("fold1", fold1),
+            ("fold2", fold2),
+            ("calibration", calibration),
             ("final_mult", final_mult),
             ("cv0_train", cv0t),
             ("cv0_score", cv0s),
@@ -334,13 +392,16 @@ fn prepared_from_roles(cells: &[Cell], roles: &Frame, origin: &str) -> anyhow::R
             }
             for (i, &r) in idx.iter().enumerate() {
                 let r = r as usize;
-                if col("row")[r] != i as i32 || col("sim_state_id")[r] != cell.rows.state[i] as i32 {
+                if col("row")[r] != i as i32
+                    || col("sim_state_id")[r] != cell.rows.state[i] as i32
+                    || col("copies")[r] != cell.copies[i] as i32
+                {
                     bail!("{origin}: row {r} does not match the labels table; rerun `blindspots oversample`");
                 }
             }
             let get = |n: &str| idx.iter().map(|&r| col(n)[r as usize]).collect::<Vec<i32>>();
             let to_u32 = |v: Vec<i32>| v.into_iter().map(|x| x.max(0) as u32).collect::<Vec<u32>>();
-            let kind = model::cell_kind(&cell.rows.y);
+            let kind = model::cell_kind_of_copies(&cell.rows.y, &cell.copies);
             let n_folds = col("n_folds")[idx[0] as usize].max(0) as usize;
             let folds: Vec<FoldWeights> = (0..n_folds.min(3))
                 .map(|f| FoldWeights {
@@ -348,35 +409,37 @@ fn prepared_from_roles(cells: &[Cell], roles: &Frame, origin: &str) -> anyhow::R
                     score: to_u32(get(&format!("cv{f}_score"))),
                 })
                 .collect();
-            let roles = (kind == ModelKind::Forest).then(|| Roles {
-                fold: get("fold").into_iter().map(|f| f.max(0) as u8).collect(),
-                n_folds: n_folds.max(1),
-                calibration: idx
-                    .iter()
-                    .map(|&r| roles.bool("calibration")[r as usize])
-                    .collect(),
-            });
+            let holdout = to_u32(get("calibration"));
+            if let Some(i) = (0..n).find(|&i| holdout[i] > cell.copies[i]) {
+                bail!(
+                    "{origin}: row {}: {} copies held out of {}; rerun `blindspots oversample`",
+                    idx[i],
+                    holdout[i],
+                    cell.copies[i]
+                );
+            }
             Ok(Prepared {
                 kind,
-                roles,
+                roles: None,
                 folds,
                 final_mult: to_u32(get("final_mult")),
+                copies: cell.copies.clone(),
+                holdout,
             })
         })
         .collect()
 }
 
-/// The `roles` columns `prepared_from_roles` reads: all but `kind`, a
-/// string per row (a cell's kind follows from its labels), which would
-/// cost tens of bytes a row in memory.
+/// The `roles` columns `prepared_from_roles` reads: not `kind`, a string
+/// per row (a cell's kind follows from its labels), nor the copies per fold.
 const ROLES_READ: [&str; 15] = [
     "run",
     "budget",
     "row",
     "sim_state_id",
     "label",
+    "copies",
     "n_folds",
-    "fold",
     "calibration",
     "final_mult",
     "cv0_train",
@@ -423,7 +486,9 @@ impl<C: ModelStudy> Stage<C> for Fit {
         //    nodes), so float ties between splits may fall the other way.
         // 5: bootstrap draws from 16- or 21-bit lanes (four or three per
         //    random output) below 2^16 copies.
-        5
+        // 6: al copies stay pooled (roles summed per row): a scored row's
+        //    weight is visit × its summed multiplicity.
+        6
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         C::KEYS
@@ -481,35 +546,47 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Frame>> {
         max_features: m.max_features,
     };
     let bar = ctx.cells(cells.len());
-    let fitted: Vec<(Fitted, Option<model::SearchResult>)> = cells
-        .par_iter()
-        .zip(&preps)
-        .map(|(c, p)| {
-            let visit: Vec<f64> = c.rows.state.iter().map(|&s| visits[s as usize]).collect();
-            let out = model::fit_prepared(
-                &c.rows,
-                p,
-                &visit,
-                n_configs,
-                &learner,
-                &mut cell_seed(ctx, c.key),
-            )
-            .with_context(|| format!("budget {} run {}", c.key.budget, c.key.run));
-            bar.inc();
-            out
-        })
-        .collect::<anyhow::Result<_>>()?;
-    // The frames need only each cell's key and row count: the rows (al
-    // copies expanded) and their roles go before the largest frames are
-    // built.
+    // Cells are fitted a batch at a time, their forests moved into the
+    // table's columns before the next batch (see `ForestColumns`).
+    const BATCH: usize = 64;
+    let mut forest = store::ForestColumns::default();
+    let mut fitted: Vec<(Fitted, Option<model::SearchResult>)> = Vec::with_capacity(cells.len());
+    for (batch, preps) in cells.chunks(BATCH).zip(preps.chunks(BATCH)) {
+        let done: Vec<(Fitted, Option<model::SearchResult>)> = batch
+            .par_iter()
+            .zip(preps)
+            .map(|(c, p)| {
+                let visit: Vec<f64> = c.rows.state.iter().map(|&s| visits[s as usize]).collect();
+                let out = model::fit_prepared(
+                    &c.rows,
+                    p,
+                    &visit,
+                    n_configs,
+                    &learner,
+                    &mut cell_seed(ctx, c.key),
+                )
+                .with_context(|| format!("budget {} run {}", c.key.budget, c.key.run));
+                bar.inc();
+                out
+            })
+            .collect::<anyhow::Result<_>>()?;
+        for (c, (mut m, s)) in batch.iter().zip(done) {
+            forest.push(c.key, &mut m);
+            fitted.push((m, s));
+        }
+    }
+    // The frames need only each cell's key and row count: the rows and
+    // their roles go before the largest frames are built.
     let keys: Vec<CellKey> = cells.iter().map(|c| c.key).collect();
-    let n_rows: Vec<i32> = cells.iter().map(|c| c.rows.len() as i32).collect();
+    let n_rows: Vec<i32> = cells
+        .iter()
+        .map(|c| c.copies.iter().sum::<u32>() as i32)
+        .collect();
     drop((cells, preps));
-    Ok(vec![
-        search_log_frame(&keys, &fitted)?,
-        store::models_frame(&keys, &n_rows, &fitted)?,
-        store::forest_frame(&keys, &fitted)?,
-    ])
+    let search_log = search_log_frame(&keys, &fitted)?;
+    let models = store::models_frame(&keys, &n_rows, &fitted)?;
+    drop(fitted);
+    Ok(vec![search_log, models, forest.frame()?])
 }
 
 fn search_log_frame(
@@ -571,7 +648,8 @@ impl<C: ModelStudy> Stage<C> for Calibrate {
     }
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.
-        2
+        // 3: al copies stay pooled (held-out copies counted per row).
+        3
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         C::KEYS
@@ -605,13 +683,8 @@ impl<C: ModelStudy> Stage<C> for Calibrate {
         let models = read_models(ctx, ctx.partition, n_features)?;
         let mut cals = Vec::with_capacity(cells.len());
         for (c, p) in cells.iter().zip(&preps) {
-            let m = models.get(&c.key).with_context(|| {
-                format!(
-                    "no model for budget {} run {}; rerun `blindspots fit`",
-                    c.key.budget, c.key.run
-                )
-            })?;
-            cals.push(model::calibrate_prepared(&c.rows, p, m, rule));
+            let m = models.fitted(c.key)?;
+            cals.push(model::calibrate_prepared(&c.rows, p, &m, rule));
         }
         let keys: Vec<CellKey> = cells.iter().map(|c| c.key).collect();
         Ok(vec![store::thresholds_frame(&keys, &cals)?].into())

@@ -183,12 +183,12 @@ pub(crate) fn load_model(
     let forest = read(&tables::FOREST)?;
     let thresholds = read(&tables::THRESHOLDS)?;
     let origin = table_path(data, &tables::FOREST, part).display().to_string();
-    let mut all = models_from_frames(n_features, &models, &forest, &origin)?;
+    let all = models_from_frames(n_features, &models, forest, &origin)?;
     let key = CellKey {
         budget: a.budget,
         run: a.run,
     };
-    let Some(fitted) = all.remove(&key) else {
+    if !all.keys().any(|k| *k == key) {
         let mut budgets: Vec<i32> = all.keys().map(|k| k.budget).collect();
         budgets.dedup();
         bail!(
@@ -198,7 +198,8 @@ pub(crate) fn load_model(
             budgets,
             all.keys().map(|k| k.run).max().map_or(0, |r| r + 1)
         );
-    };
+    }
+    let fitted = all.fitted(key)?;
     let row = (0..thresholds.len())
         .find(|&i| thresholds.i32("budget")[i] == a.budget && thresholds.i32("run")[i] == a.run)
         .with_context(|| {

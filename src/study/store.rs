@@ -108,61 +108,141 @@ pub fn models_frame(
     Ok(Frame::new(&tables::MODELS, cols)?)
 }
 
-pub fn forest_frame(
-    keys: &[CellKey],
-    fitted: &[(Fitted, Option<model::SearchResult>)],
-) -> anyhow::Result<Frame> {
-    // Columns sized exactly (the al partitions hold ten million nodes and
-    // more), filled in one pass.
-    let n: usize = fitted
-        .iter()
-        .flat_map(|(m, _)| &m.forest.trees)
-        .map(|t| t.nodes.len())
-        .sum();
-    let i32s = || Vec::<i32>::with_capacity(n);
-    let (mut run, mut budget, mut tree, mut node) = (i32s(), i32s(), i32s(), i32s());
-    let (mut feature, mut left, mut right) = (i32s(), i32s(), i32s());
-    let (mut threshold, mut value) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for (key, (m, _)) in keys.iter().zip(fitted) {
-        for (t, tr) in m.forest.trees.iter().enumerate() {
+/// The `forest` table being built, a cell's forest at a time. A fitted
+/// forest is many small node vectors; moved into these few large columns as
+/// soon as its cell is fitted and freed, its memory serves the next cells'
+/// forests, so a partition's forests and their table are never both whole
+/// in memory.
+#[derive(Default)]
+pub struct ForestColumns {
+    run: Vec<i32>,
+    budget: Vec<i32>,
+    tree: Vec<i32>,
+    node: Vec<i32>,
+    feature: Vec<i32>,
+    threshold: Vec<f64>,
+    left: Vec<i32>,
+    right: Vec<i32>,
+    value: Vec<f64>,
+}
+
+impl ForestColumns {
+    /// Appends cell `key`'s forest, taking it out of `m` (which keeps its
+    /// kind and parameters).
+    pub fn push(&mut self, key: CellKey, m: &mut Fitted) {
+        let forest = std::mem::take(&mut m.forest);
+        for (t, tr) in forest.trees.into_iter().enumerate() {
             for (k, nd) in tr.nodes.iter().enumerate() {
-                run.push(key.run);
-                budget.push(key.budget);
-                tree.push(t as i32);
-                node.push(k as i32);
-                feature.push(nd.feature);
-                threshold.push(nd.threshold);
-                left.push(nd.left);
-                right.push(nd.right);
-                value.push(nd.value);
+                self.run.push(key.run);
+                self.budget.push(key.budget);
+                self.tree.push(t as i32);
+                self.node.push(k as i32);
+                self.feature.push(nd.feature);
+                self.threshold.push(nd.threshold);
+                self.left.push(nd.left);
+                self.right.push(nd.right);
+                self.value.push(nd.value);
             }
         }
     }
-    Ok(Frame::new(
-        &tables::FOREST,
-        vec![
-            ("run", Column::I32(run)),
-            ("budget", Column::I32(budget)),
-            ("tree", Column::I32(tree)),
-            ("node", Column::I32(node)),
-            ("feature", Column::I32(feature)),
-            ("threshold", Column::F64(threshold)),
-            ("left", Column::I32(left)),
-            ("right", Column::I32(right)),
-            ("value", Column::F64(value)),
-        ],
-    )?)
+
+    pub fn frame(self) -> anyhow::Result<Frame> {
+        Ok(Frame::new(
+            &tables::FOREST,
+            vec![
+                ("run", Column::I32(self.run)),
+                ("budget", Column::I32(self.budget)),
+                ("tree", Column::I32(self.tree)),
+                ("node", Column::I32(self.node)),
+                ("feature", Column::I32(self.feature)),
+                ("threshold", Column::F64(self.threshold)),
+                ("left", Column::I32(self.left)),
+                ("right", Column::I32(self.right)),
+                ("value", Column::F64(self.value)),
+            ],
+        )?)
+    }
+}
+
+/// A partition's models as their tables hold them, each cell's forest
+/// built only when asked for ([`Models::fitted`]): the node table of an al
+/// partition holds ten million nodes and more, and as separate trees of
+/// every cell at once it would take as much memory again.
+pub struct Models {
+    n_features: usize,
+    origin: String,
+    forest: Frame,
+    /// Per cell: its kind, its rows of `forest`, its threshold once read.
+    cells: BTreeMap<CellKey, (ModelKind, std::ops::Range<usize>, Option<f64>)>,
+}
+
+impl Models {
+    pub fn keys(&self) -> impl Iterator<Item = &CellKey> {
+        self.cells.keys()
+    }
+
+    /// The fitted model of cell `key`, its trees checked.
+    pub fn fitted(&self, key: CellKey) -> anyhow::Result<Fitted> {
+        let (kind, rows, _) = self
+            .cells
+            .get(&key)
+            .with_context(|| format!("{}: no model for {key}", self.origin))?;
+        let f = &self.forest;
+        let (tree, node) = (f.i32("tree"), f.i32("node"));
+        let mut forest = Forest::default();
+        for i in rows.clone() {
+            let t = tree[i] as usize;
+            if tree[i] < 0 || t > forest.trees.len() {
+                bail!("{}: forest row {i}: tree {} out of order", self.origin, tree[i]);
+            }
+            if t == forest.trees.len() {
+                forest.trees.push(Tree { nodes: Vec::new() });
+            }
+            let nodes = &mut forest.trees[t].nodes;
+            if node[i] as usize != nodes.len() {
+                bail!("{}: forest row {i}: node {} out of order", self.origin, node[i]);
+            }
+            nodes.push(Node {
+                feature: f.i32("feature")[i],
+                threshold: f.f64("threshold")[i],
+                left: f.i32("left")[i],
+                right: f.i32("right")[i],
+                value: f.f64("value")[i],
+            });
+        }
+        for (t, tree) in forest.trees.iter_mut().enumerate() {
+            *tree = Tree::from_nodes(std::mem::take(&mut tree.nodes), self.n_features)
+                .with_context(|| format!("{}: {key} tree {t}", self.origin))?;
+        }
+        Ok(Fitted {
+            forest,
+            kind: *kind,
+            params: None,
+        })
+    }
+
+    /// The calibrated model of cell `key` (from [`read_calibrated`]).
+    pub fn model(&self, key: CellKey) -> anyhow::Result<Model> {
+        let t = self.cells.get(&key).and_then(|c| c.2).with_context(|| {
+            format!(
+                "{}: no calibrated model for {key}; rerun `blindspots calibrate`",
+                self.origin
+            )
+        })?;
+        Ok(self.fitted(key)?.with_threshold(t))
+    }
 }
 
 /// The fitted (not yet calibrated) models of a partition, by cell, from
-/// its `models` and `forest` tables.
+/// its `models` and `forest` tables: each cell's forest rows must be
+/// contiguous, and belong to a model.
 pub fn models_from_frames(
     n_features: usize,
     models: &Frame,
-    forest: &Frame,
+    forest: Frame,
     origin: &str,
-) -> anyhow::Result<BTreeMap<CellKey, Fitted>> {
-    let mut out: BTreeMap<CellKey, Fitted> = BTreeMap::new();
+) -> anyhow::Result<Models> {
+    let mut cells = BTreeMap::new();
     for i in 0..models.len() {
         let kind = match models.str("kind")[i].as_str() {
             "forest" => ModelKind::Forest,
@@ -176,71 +256,51 @@ pub fn models_from_frames(
             budget: models.i32("budget")[i],
             run: models.i32("run")[i],
         };
-        out.insert(
-            key,
-            Fitted {
-                forest: Forest::default(),
-                kind,
-                params: None,
-            },
-        );
+        cells.insert(key, (kind, 0..0, None));
     }
-    let (budget, run, tree, node) = (
-        forest.i32("budget"),
-        forest.i32("run"),
-        forest.i32("tree"),
-        forest.i32("node"),
-    );
-    for i in 0..forest.len() {
+    let (budget, run) = (forest.i32("budget"), forest.i32("run"));
+    let mut i = 0;
+    while i < forest.len() {
         let key = CellKey {
             budget: budget[i],
             run: run[i],
         };
-        let m = out.get_mut(&key).with_context(|| {
+        let start = i;
+        while i < forest.len() && budget[i] == key.budget && run[i] == key.run {
+            i += 1;
+        }
+        let cell = cells.get_mut(&key).with_context(|| {
             format!(
                 "{origin}: forest rows for budget {} run {} without a model",
                 key.budget, key.run
             )
         })?;
-        let t = tree[i] as usize;
-        if tree[i] < 0 || t > m.forest.trees.len() {
-            bail!("{origin}: forest row {i}: tree {} out of order", tree[i]);
+        if !cell.1.is_empty() {
+            bail!(
+                "{origin}: forest row {start}: {key} again after other cells' rows; a cell's rows are together"
+            );
         }
-        if t == m.forest.trees.len() {
-            m.forest.trees.push(Tree { nodes: Vec::new() });
-        }
-        let nodes = &mut m.forest.trees[t].nodes;
-        if node[i] as usize != nodes.len() {
-            bail!("{origin}: forest row {i}: node {} out of order", node[i]);
-        }
-        nodes.push(Node {
-            feature: forest.i32("feature")[i],
-            threshold: forest.f64("threshold")[i],
-            left: forest.i32("left")[i],
-            right: forest.i32("right")[i],
-            value: forest.f64("value")[i],
-        });
+        cell.1 = start..i;
     }
-    for (key, m) in out.iter_mut() {
-        for (t, tree) in m.forest.trees.iter_mut().enumerate() {
-            *tree = Tree::from_nodes(std::mem::take(&mut tree.nodes), n_features)
-                .with_context(|| format!("{origin}: {key} tree {t}"))?;
-        }
-    }
-    Ok(out)
+    Ok(Models {
+        n_features,
+        origin: origin.to_string(),
+        forest,
+        cells,
+    })
 }
 
 pub fn read_models<C: crate::pipeline::PipelineConfig>(
     ctx: &Ctx<'_, C>,
     part: &Partition,
     n_features: usize,
-) -> anyhow::Result<BTreeMap<CellKey, Fitted>> {
+) -> anyhow::Result<Models> {
     let models = ctx.read(&tables::MODELS, part)?;
     let forest = ctx.read(&tables::FOREST, part)?;
     models_from_frames(
         n_features,
         &models,
-        &forest,
+        forest,
         &ctx.path_of(&tables::FOREST, part).display().to_string(),
     )
 }
@@ -279,23 +339,22 @@ pub fn read_calibrated<C: crate::pipeline::PipelineConfig>(
     ctx: &Ctx<'_, C>,
     part: &Partition,
     n_features: usize,
-) -> anyhow::Result<BTreeMap<CellKey, Model>> {
-    let mut fitted = read_models(ctx, part, n_features)?;
+) -> anyhow::Result<Models> {
+    let mut models = read_models(ctx, part, n_features)?;
     let t = ctx.read(&tables::THRESHOLDS, part)?;
     let origin = ctx.path_of(&tables::THRESHOLDS, part).display().to_string();
-    let mut out = BTreeMap::new();
     for i in 0..t.len() {
         let key = CellKey {
             budget: t.i32("budget")[i],
             run: t.i32("run")[i],
         };
-        let m = fitted.remove(&key).with_context(|| {
-            format!("{origin}: row {i}: a threshold for {key} without a model (or a second one)")
-        })?;
-        out.insert(key, m.with_threshold(t.f64("threshold")[i]));
+        match models.cells.get_mut(&key) {
+            Some(c) if c.2.is_none() => c.2 = Some(t.f64("threshold")[i]),
+            _ => bail!("{origin}: row {i}: a threshold for {key} without a model (or a second one)"),
+        }
     }
-    if let Some(key) = fitted.keys().next() {
+    if let Some(key) = models.cells.iter().find(|(_, c)| c.2.is_none()).map(|(k, _)| k) {
         bail!("{origin}: no threshold for {key}; rerun `blindspots calibrate`");
     }
-    Ok(out)
+    Ok(models)
 }

@@ -427,13 +427,22 @@ pub static AGGREGATE_QUALITY: TableSpec = TableSpec {
 
 pub static ROLES: TableSpec = TableSpec {
     name: "roles",
-    doc: "Row roles and oversampling (stage `oversample`, partition domain × oracle × type × method; docs/METHOD.md §6): one row per training row of each (run, budget) cell, in the order of `labels` with al copies expanded. Multiplicities say how often a row is trained on (oversampled blind spots > 1, rows not trained on 0) and how much it weighs when scored; under the default `oversample = \"ours\"` a scored row is never oversampled.",
+    doc: "Row roles and oversampling (stage `oversample`, partition domain × oracle × type × method; docs/METHOD.md §6): one row per training row of each (run, budget) cell, in the order of `labels`. An al row stands for its `copies` identical labels: roles are drawn per copy (copies of one row may fall in different folds, or some in the hold-out) and summed here. Multiplicities say how often a row's copies are trained on (oversampled blind spots > 1 each, copies not trained on 0) and how much they weigh when scored; under the default `oversample = \"ours\"` a scored copy is never oversampled, so `cv<f>_score` equals `fold<f>`.",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),
-        col("row", DType::I32, "row index within the cell"),
+        col(
+            "row",
+            DType::I32,
+            "row index within the cell (the cell's `labels` rows in order)",
+        ),
         col("sim_state_id", DType::I32, "the row's simulator state"),
         col("label", DType::I32, "the row's label (1 = blind spot)"),
+        col(
+            "copies",
+            DType::I32,
+            "identical copies the row stands for (al; 1 otherwise)",
+        ),
         col(
             "kind",
             DType::Str,
@@ -445,25 +454,31 @@ pub static ROLES: TableSpec = TableSpec {
             "cross-validation folds of the cell (0 when there is no search)",
         ),
         col(
-            "fold",
+            "fold0",
             DType::I32,
-            "the row's CV fold (-1 when there is no search)",
+            "copies in CV fold 0 (0 when there is no search)",
         ),
+        col("fold1", DType::I32, "copies in CV fold 1"),
+        col("fold2", DType::I32, "copies in CV fold 2"),
         col(
             "calibration",
-            DType::Bool,
-            "the row is held out to calibrate the threshold",
+            DType::I32,
+            "copies held out to calibrate the threshold",
         ),
         col(
             "final_mult",
             DType::I32,
-            "times the row is trained on in the final fit",
+            "times the row's copies are trained on in the final fit, summed",
         ),
-        col("cv0_train", DType::I32, "times trained on when fold 0 is scored"),
+        col(
+            "cv0_train",
+            DType::I32,
+            "times trained on when fold 0 is scored, summed over copies",
+        ),
         col(
             "cv0_score",
             DType::I32,
-            "score multiplicity when fold 0 is scored (0 outside fold 0)",
+            "score multiplicity when fold 0 is scored, summed over copies (0 outside fold 0)",
         ),
         col("cv1_train", DType::I32, "as cv0_train, fold 1"),
         col("cv1_score", DType::I32, "as cv0_score, fold 1"),

@@ -584,7 +584,7 @@ pub fn read_columns(
         path: path.to_path_buf(),
         source,
     })?;
-    decode_columns(path, &bytes, spec, columns)
+    decode_bytes(path, bytes::Bytes::from(bytes), spec, columns)
 }
 
 /// The number of rows of a Parquet file, from its footer alone.
@@ -611,14 +611,23 @@ fn decode_columns(
     spec: &'static TableSpec,
     columns: Option<&[&str]>,
 ) -> Result<Frame, TableError> {
+    decode_bytes(path, bytes::Bytes::copy_from_slice(bytes), spec, columns)
+}
+
+fn decode_bytes(
+    path: &Path,
+    bytes: bytes::Bytes,
+    spec: &'static TableSpec,
+    columns: Option<&[&str]>,
+) -> Result<Frame, TableError> {
     let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let builder =
-        ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::copy_from_slice(bytes)).map_err(corrupt)?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(corrupt)?;
     let schema = builder.schema().clone();
     check_schema(path, &schema, spec)?;
+    let n_rows = builder.metadata().file_metadata().num_rows().max(0) as usize;
     let out_spec = match columns {
         Some(names) => spec.project(names),
         None => spec,
@@ -635,26 +644,63 @@ fn decode_columns(
         .collect();
     let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), indices);
     let reader = builder.with_projection(mask).build().map_err(corrupt)?;
-    let mut batches = Vec::new();
+    // Batch by batch into the output columns, so that the decoded Arrow
+    // batches and the frame are never both whole in memory.
+    let mut out: Vec<Column> = out_spec
+        .columns
+        .iter()
+        .map(|cs| empty_column(cs, n_rows))
+        .collect();
     for b in reader {
-        batches.push(b.map_err(|e| TableError::Corrupt {
+        let b = b.map_err(|e| TableError::Corrupt {
             path: path.to_path_buf(),
             message: e.to_string(),
-        })?);
-    }
-    let mut out = Vec::with_capacity(out_spec.columns.len());
-    for (i, cs) in out_spec.columns.iter().enumerate() {
-        let arrays: Vec<&dyn Array> = batches.iter().map(|b| b.column(i).as_ref()).collect();
-        if !cs.nullable && arrays.iter().any(|a| a.null_count() > 0) {
-            return Err(TableError::UnexpectedNull {
-                path: path.to_path_buf(),
-                table: spec.name,
-                column: cs.name.to_string(),
-            });
+        })?;
+        for (i, cs) in out_spec.columns.iter().enumerate() {
+            let a = b.column(i).as_ref();
+            if !cs.nullable && a.null_count() > 0 {
+                return Err(TableError::UnexpectedNull {
+                    path: path.to_path_buf(),
+                    table: spec.name,
+                    column: cs.name.to_string(),
+                });
+            }
+            append(a, &mut out[i]);
         }
-        out.push((cs.name, gather(cs, &arrays)));
     }
-    Frame::new(out_spec, out)
+    Frame::new(
+        out_spec,
+        out_spec.columns.iter().map(|c| c.name).zip(out).collect(),
+    )
+}
+
+/// An empty column of `cs`'s type, with room for `n` values.
+fn empty_column(cs: &ColumnSpec, n: usize) -> Column {
+    match (cs.dtype, cs.nullable) {
+        (DType::I32, _) => Column::I32(Vec::with_capacity(n)),
+        (DType::I64, _) => Column::I64(Vec::with_capacity(n)),
+        (DType::F64, false) => Column::F64(Vec::with_capacity(n)),
+        (DType::F64, true) => Column::OptF64(Vec::with_capacity(n)),
+        (DType::Bool, _) => Column::Bool(Vec::with_capacity(n)),
+        (DType::Str, _) => Column::Str(Vec::with_capacity(n)),
+    }
+}
+
+/// Appends one decoded array (of the type the schema check found) to its
+/// column.
+fn append(a: &dyn Array, out: &mut Column) {
+    fn cast<T: 'static>(a: &dyn Array) -> &T {
+        a.as_any().downcast_ref::<T>().expect("schema was checked")
+    }
+    match out {
+        Column::I32(v) => v.extend_from_slice(cast::<Int32Array>(a).values()),
+        Column::I64(v) => v.extend_from_slice(cast::<Int64Array>(a).values()),
+        Column::F64(v) => v.extend_from_slice(cast::<Float64Array>(a).values()),
+        Column::OptF64(v) => v.extend(cast::<Float64Array>(a).iter()),
+        Column::Bool(v) => v.extend(cast::<BooleanArray>(a).values().iter()),
+        Column::Str(v) => v.extend(cast::<StringArray>(a).iter().map(|s| s.unwrap_or("").to_string())),
+        Column::StrRuns(_) => unreachable!("decoded strings are Str"),
+    }
 }
 
 /// A numeric column a user brought, as integers or as floats (whatever the
@@ -872,50 +918,6 @@ fn check_schema(path: &Path, schema: &Schema, spec: &'static TableSpec) -> Resul
         }
     }
     Ok(())
-}
-
-fn gather(cs: &ColumnSpec, arrays: &[&dyn Array]) -> Column {
-    fn cast<'a, T: 'static>(a: &'a &dyn Array) -> &'a T {
-        a.as_any().downcast_ref::<T>().expect("schema was checked")
-    }
-    match (cs.dtype, cs.nullable) {
-        (DType::I32, _) => Column::I32(
-            arrays
-                .iter()
-                .flat_map(|a| cast::<Int32Array>(a).values().iter().copied())
-                .collect(),
-        ),
-        (DType::I64, _) => Column::I64(
-            arrays
-                .iter()
-                .flat_map(|a| cast::<Int64Array>(a).values().iter().copied())
-                .collect(),
-        ),
-        (DType::F64, false) => Column::F64(
-            arrays
-                .iter()
-                .flat_map(|a| cast::<Float64Array>(a).values().iter().copied())
-                .collect(),
-        ),
-        (DType::F64, true) => Column::OptF64(
-            arrays
-                .iter()
-                .flat_map(|a| cast::<Float64Array>(a).iter())
-                .collect(),
-        ),
-        (DType::Bool, _) => Column::Bool(
-            arrays
-                .iter()
-                .flat_map(|a| cast::<BooleanArray>(a).values().iter())
-                .collect(),
-        ),
-        (DType::Str, _) => Column::Str(
-            arrays
-                .iter()
-                .flat_map(|a| cast::<StringArray>(a).iter().map(|s| s.unwrap_or("").to_string()))
-                .collect(),
-        ),
-    }
 }
 
 #[cfg(test)]

@@ -108,18 +108,29 @@ def test_observations_scan_across_types(data):
 def test_scored_rows_are_never_oversampled(data):
     roles = scan(data, "roles", "domain=catcher/**/*.parquet")
     assert roles.height > 0
+    # A row stands for its copies (al labels of one state); each copy is in
+    # one fold when the cell has folds.
+    searched = roles.filter(pl.col("n_folds") > 0)
+    assert (searched["fold0"] + searched["fold1"] + searched["fold2"] == searched["copies"]).all()
+    assert (roles.filter(pl.col("n_folds") == 0)["fold0"] == 0).all()
+    assert (roles["calibration"] <= roles["copies"]).all()
     for f in range(3):
-        scored = roles.filter(pl.col(f"cv{f}_score") > 0)
-        # Under oversample = "ours" a scored row counts once and is not trained on.
-        assert (scored[f"cv{f}_score"] == 1).all()
-        assert (scored[f"cv{f}_train"] == 0).all()
-    held_out = roles.filter(pl.col("calibration"))
-    assert (held_out["final_mult"] == 0).all()
+        # Under oversample = "ours" a scored copy counts once and is not
+        # trained on: the fold's copies are scored once each, and a row
+        # whose copies are all in the fold is not trained on.
+        assert (roles[f"cv{f}_score"] == roles[f"fold{f}"]).all()
+        whole = roles.filter((pl.col(f"fold{f}") == pl.col("copies")) & (pl.col("copies") > 0))
+        assert whole.height > 0 and (whole[f"cv{f}_train"] == 0).all()
+    held_out = roles.filter(pl.col("calibration") == pl.col("copies"))
+    assert held_out.height > 0 and (held_out["final_mult"] == 0).all()
     # Training sets are balanced: blind-spot copies match safe copies.
     forest = roles.filter(pl.col("kind") == "forest")
     balance = forest.group_by("oracle", "type", "method", "budget", "run", "label").agg(pl.col("final_mult").sum())
     wide = balance.pivot(on="label", index=["oracle", "type", "method", "budget", "run"], values="final_mult")
     assert (wide["0"] == wide["1"]).all()
+    # al rows stand for several copies; ds rows for one each.
+    assert roles.filter(pl.col("method") == "al")["copies"].max() > 1
+    assert (roles.filter(pl.col("method") == "ds")["copies"] == 1).all()
 
 
 def test_metrics_and_oil(data):

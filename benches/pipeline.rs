@@ -398,8 +398,9 @@ fn times(reps: usize, mut f: impl FnMut(usize)) -> Vec<f64> {
 }
 
 /// The training rows of one (budget, run) cell of a `labels` partition,
-/// al copies expanded as the fit stage does.
-fn cell_rows(data: &std::path::Path, partition: &str, budget: i32) -> blindspots::model::Rows {
+/// one per `labels` row (al copies pooled, as the model stages hold them),
+/// with each row's copies.
+fn cell_rows(data: &std::path::Path, partition: &str, budget: i32) -> (blindspots::model::Rows, Vec<u32>) {
     use blindspots::study::tables;
     let comps = ["player_x", "fruit_x", "fruit_y"];
     let spec = tables::LABELS.with_components(&comps);
@@ -408,15 +409,32 @@ fn cell_rows(data: &std::path::Path, partition: &str, budget: i32) -> blindspots
         n_features: 3,
         ..Default::default()
     };
+    let mut copies = Vec::new();
     for i in (0..f.len()).filter(|&i| f.i32("budget")[i] == budget && f.i32("run")[i] == 0) {
-        for _ in 0..f.i32("copies")[i] {
-            rows.x.extend(comps.map(|c| f64::from(f.i32(c)[i])));
-            rows.y.push(f.i32("label")[i] == 1);
-            rows.w.push(f.f64("weight")[i]);
-            rows.state.push(f.i32("sim_state_id")[i] as u32);
+        rows.x.extend(comps.map(|c| f64::from(f.i32(c)[i])));
+        rows.y.push(f.i32("label")[i] == 1);
+        rows.w.push(f.f64("weight")[i]);
+        rows.state.push(f.i32("sim_state_id")[i] as u32);
+        copies.push(f.i32("copies")[i] as u32);
+    }
+    (rows, copies)
+}
+
+/// `rows` with every copy its own row (what `prepare` draws roles for).
+fn expand(rows: &blindspots::model::Rows, copies: &[u32]) -> blindspots::model::Rows {
+    let mut out = blindspots::model::Rows {
+        n_features: rows.n_features,
+        ..Default::default()
+    };
+    for (i, &c) in copies.iter().enumerate() {
+        for _ in 0..c {
+            out.x.extend_from_slice(rows.row(i));
+            out.y.push(rows.y[i]);
+            out.w.push(rows.w[i]);
+            out.state.push(rows.state[i]);
         }
     }
-    rows
+    out
 }
 
 /// One tree and one model cell (oversample + search + refit + calibrate)
@@ -426,7 +444,7 @@ fn model_cells(data: &std::path::Path, budget: i32) {
     use blindspots::model::{
         self, CalibrationRule, Grower, Learner, LearnerSettings, MaxFeatures, OversampleMode, TreeParams, rf,
     };
-    let ds = cell_rows(data, "domain=catcher/oracle=strict/type=R-AM/method=ds", budget);
+    let (ds, _) = cell_rows(data, "domain=catcher/oracle=strict/type=R-AM/method=ds", budget);
     let prep = model::prepare(&ds, OversampleMode::Ours, &mut SeedPath::new(1).rng());
     // Per tree of a 100-tree forest (the search's forests are that size),
     // so that scratch space is reused as in the stage.
@@ -483,14 +501,16 @@ fn model_cells(data: &std::path::Path, budget: i32) {
         .into_iter()
         .filter(|&m| only_cell.as_ref().is_none_or(|c| c == m))
     {
-        let rows = cell_rows(
+        let (rows, copies) = cell_rows(
             data,
             &format!("domain=catcher/oracle=strict/type=R-AM/method={method}"),
             budget,
         );
+        let each = expand(&rows, &copies);
         let visit = vec![1.0 / rows.len() as f64; rows.len()];
         let mut line = format!(
-            "model cell, Catcher R-AM {method} budget {budget}, {} rows:",
+            "model cell, Catcher R-AM {method} budget {budget}, {} rows ({} distinct):",
+            each.len(),
             rows.len()
         );
         let mut medians = Vec::new();
@@ -513,7 +533,8 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             };
             let all = times(reps, |r| {
                 let mut rng = SeedPath::new(r as u64).rng();
-                let prep = model::prepare(&rows, OversampleMode::Ours, &mut rng);
+                // As the stages do: roles per copy, summed per row.
+                let prep = model::prepare(&each, OversampleMode::Ours, &mut rng).pooled(&copies);
                 let (m, _) = model::fit_prepared(&rows, &prep, &visit, 10, &settings, &mut rng).unwrap();
                 std::hint::black_box(model::calibrate_prepared(
                     &rows,

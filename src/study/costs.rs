@@ -4,19 +4,23 @@
 //!
 //! A partition of those stages holds every (budget, run) cell of one
 //! domain × oracle × type (× method): `runs × Σ budgets` observation rows,
-//! and its peak memory grows linearly in them. The bytes per row are the
-//! peak resident memory measured with one thread on `studies/quick.toml`
-//! at `split.runs = 20` (205,000 rows a partition), less the process's
-//! base, taking the larger of the two domains and adding about 15%:
+//! and its peak memory grows linearly in them. collect and aggregate were
+//! measured with one thread on `studies/quick.toml` at `split.runs = 20`
+//! (205,000 rows a partition), less the process's base, taking the larger
+//! of the two domains and adding about 15%. The model stages keep al copies
+//! pooled (one row per `labels` row), so an al partition, the largest of
+//! each, holds its forests' nodes more than its rows: they were measured on
+//! the full protocol's (5,812,500 rows a partition, one partition in the
+//! process), the largest of the al partitions measured, plus about 15%:
 //!
-//! | stage | measured B/row (Catcher, FlappyBird) | used |
+//! | stage | measured B/row | used |
 //! |---|---|---|
-//! | collect | 110, 130 | 150 |
-//! | aggregate | 135, 136 | 160 |
-//! | oversample | 190, 234 | 270 |
-//! | fit | 340, 381 | 440 |
-//! | calibrate | 260, 320 | 370 |
-//! | evaluate | 190, 228 | 260 |
+//! | collect | 110, 130 (quick) | 150 |
+//! | aggregate | 135, 136 (quick) | 160 |
+//! | oversample | 52 (Catcher al), 24 (FlappyBird al) | 60 |
+//! | fit | 68, 160 | 185 |
+//! | calibrate | 52, 144 | 165 |
+//! | evaluate | 29, 128 | 150 |
 //!
 //! `coverage` reads three Int32 columns of `observations` and counts them
 //! into a (budget × real state) grid: 40 B/row is those columns with their
@@ -26,9 +30,11 @@
 //! The stages before collect (train, visits, oracle, split) hold Q tables
 //! and visit counts of a few megabytes, within the runner's base.
 //!
-//! Work is in estimated nanoseconds of one thread, from the same runs
+//! Work is in estimated nanoseconds of one thread, from the quick runs
 //! (Catcher: CPU time over the partitions' rows): collect 490, aggregate
-//! 210, oversample 450, fit 6,800, calibrate 770, evaluate 1,030 per row.
+//! 210, fit 6,800 per row; oversample, calibrate and evaluate took 25%, 29%
+//! and 41% of their earlier time on the full protocol once al copies stayed
+//! pooled, so 450, 770 and 1,030 became 120, 230 and 420.
 //! It only apportions the progress line among partitions; the ETA itself
 //! comes from the rate of the work already done.
 
@@ -52,20 +58,20 @@ pub const AGGREGATE: PerRow = PerRow {
     nanos: 210,
 };
 pub const OVERSAMPLE: PerRow = PerRow {
-    bytes: 270,
-    nanos: 450,
+    bytes: 60,
+    nanos: 120,
 };
 pub const FIT: PerRow = PerRow {
-    bytes: 440,
+    bytes: 185,
     nanos: 6800,
 };
 pub const CALIBRATE: PerRow = PerRow {
-    bytes: 370,
-    nanos: 770,
+    bytes: 165,
+    nanos: 230,
 };
 pub const EVALUATE: PerRow = PerRow {
-    bytes: 260,
-    nanos: 1030,
+    bytes: 150,
+    nanos: 420,
 };
 
 impl PerRow {
@@ -111,7 +117,7 @@ mod tests {
         let cfg: StudyConfig = crate::config::parse(std::path::Path::new("pipeline.toml"), &text).unwrap();
         // 50 runs × (250 + 500 + … + 7500) labels.
         assert_eq!(observation_rows(&cfg), 50 * 250 * (30 * 31 / 2));
-        assert_eq!(OVERSAMPLE.memory(&cfg), 270 * 5_812_500);
+        assert_eq!(OVERSAMPLE.memory(&cfg), 60 * 5_812_500);
         assert_eq!(FIT.work(&cfg), 6800 * 5_812_500);
     }
 }

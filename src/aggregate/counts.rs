@@ -75,6 +75,10 @@ impl std::hash::Hasher for RowHasher {
     }
 }
 
+/// Up to this many dense cells (items × observers × labels), or four per
+/// observation, counts are built through a dense table.
+const DENSE_CELLS: usize = 1 << 20;
+
 impl Counts {
     /// Builds counts from a dense array `dense[(item * n_observers + o) * k + l]`.
     ///
@@ -139,21 +143,84 @@ impl Counts {
     {
         assert!(k >= 1, "need at least one class");
         assert!(n_observers >= 1, "need at least one observer");
-        // A dense scratch table is small in this study (items x observers x
-        // k <= 900 x 5 x 2) and makes the construction order-independent.
-        let mut dense = vec![0u32; n_items * n_observers * k];
+        let obs: Vec<Obs> = obs.into_iter().collect();
         let mut reviewed_positive = vec![false; n_items];
-        for o in obs {
+        for o in &obs {
             let (i, ob, l) = (o.item as usize, o.observer as usize, o.label as usize);
             assert!(i < n_items, "item {i} out of range 0..{n_items}");
             assert!(ob < n_observers, "observer {ob} out of range 0..{n_observers}");
             assert!(l < k, "label {l} out of range 0..{k}");
-            dense[(i * n_observers + ob) * k + l] += 1;
             if o.reviewed && l == 1 {
                 reviewed_positive[i] = true;
             }
         }
-        (Counts::from_dense(k, n_observers, &dense), reviewed_positive)
+        // A dense scratch table (items × observers × k) is small with one
+        // observer or a few, and the fastest; with many observers (a crowd)
+        // it would dwarf the observations, so their sorted cells are
+        // counted instead. Both give the same `Counts`.
+        let width = n_observers * k;
+        let counts = if n_items.saturating_mul(width) <= DENSE_CELLS.max(4 * obs.len()) {
+            let mut dense = vec![0u32; n_items * width];
+            for o in &obs {
+                dense[o.item as usize * width + o.observer as usize * k + o.label as usize] += 1;
+            }
+            Counts::from_dense(k, n_observers, &dense)
+        } else {
+            Counts::from_sorted_cells(n_items, k, n_observers, &obs)
+        };
+        (counts, reviewed_positive)
+    }
+
+    /// [`Counts::from_dense`] of the observations' dense table, without
+    /// making it: each item's non-zero cells from the sorted observations,
+    /// patterns numbered in order of first appearance as there.
+    fn from_sorted_cells(n_items: usize, k: usize, n_observers: usize, obs: &[Obs]) -> Counts {
+        let mut keyed: Vec<(u32, u32)> = obs
+            .iter()
+            .map(|o| (o.item, u32::from(o.observer) * k as u32 + u32::from(o.label)))
+            .collect();
+        keyed.sort_unstable();
+        let mut seen: HashMap<Vec<u32>, u32> = HashMap::new();
+        let mut item_pattern = Vec::with_capacity(n_items);
+        let mut pattern_items = Vec::new();
+        let mut row_start = vec![0];
+        let (mut cells, mut counts) = (Vec::new(), Vec::new());
+        let mut at = 0;
+        let mut row: Vec<u32> = Vec::new();
+        for item in 0..n_items as u32 {
+            // The item's row as (cell, count) pairs, cells ascending.
+            row.clear();
+            while at < keyed.len() && keyed[at].0 == item {
+                let cell = keyed[at].1;
+                let mut n = 0;
+                while at < keyed.len() && keyed[at] == (item, cell) {
+                    n += 1;
+                    at += 1;
+                }
+                row.extend([cell, n]);
+            }
+            let next = pattern_items.len() as u32;
+            let p = *seen.entry(row.clone()).or_insert(next);
+            if p == next {
+                pattern_items.push(0);
+                for pair in row.chunks_exact(2) {
+                    cells.push(pair[0]);
+                    counts.push(pair[1]);
+                }
+                row_start.push(cells.len());
+            }
+            pattern_items[p as usize] += 1;
+            item_pattern.push(p);
+        }
+        Counts {
+            k,
+            n_observers,
+            item_pattern,
+            pattern_items,
+            row_start,
+            cells,
+            counts,
+        }
     }
 
     /// Number of classes (= number of possible labels).
@@ -237,5 +304,40 @@ impl Counts {
         let mut out = vec![0; self.k];
         self.pooled_into(item, &mut out);
         out
+    }
+}
+
+#[cfg(test)]
+mod sparse_tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The sorted-cells build equals the dense one, patterns and all, on
+    /// crowds of many observers, items without labels included.
+    #[test]
+    fn sorted_cells_give_the_dense_counts() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        for (n_items, n_observers, k, n_obs) in
+            [(50, 30, 2, 400), (7, 3, 3, 5), (200, 1000, 2, 3000), (1, 1, 2, 0)]
+        {
+            let obs: Vec<Obs> = (0..n_obs)
+                .map(|_| Obs {
+                    item: rng.random_range(0..n_items as u32),
+                    observer: rng.random_range(0..n_observers as u16),
+                    label: rng.random_range(0..k as u16),
+                    reviewed: false,
+                })
+                .collect();
+            let width = n_observers * k;
+            let mut dense = vec![0u32; n_items * width];
+            for o in &obs {
+                dense[o.item as usize * width + o.observer as usize * k + o.label as usize] += 1;
+            }
+            assert_eq!(
+                Counts::from_sorted_cells(n_items, k, n_observers, &obs),
+                Counts::from_dense(k, n_observers, &dense),
+                "{n_items} items, {n_observers} observers"
+            );
+        }
     }
 }

@@ -216,32 +216,33 @@ fn check_random_order(config: &Path, dir: &Path) {
     assert_eq!(n_labels("mv"), 250);
 }
 
+/// `predict` with run 0's model at budget 3000 on `states`, read back.
+fn predict(config: &Path, data: &Path, states: &Path, out: &Path) -> table::UserTable {
+    let mut args = vec![
+        "predict",
+        "--model",
+        "method=ds",
+        "--run",
+        "0",
+        "--budget",
+        "3000",
+    ];
+    args.extend([
+        "--states",
+        states.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let run = blindspots(config, data, &args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    table::read_user_table(out, &fs::read(out).unwrap()).unwrap()
+}
+
 fn check_predict(config: &Path, data: &Path, dir: &Path) {
-    let out_file = dir.join("predictions.parquet");
     let states = example().join("states.csv");
-    let out = blindspots(
-        config,
-        data,
-        &[
-            "predict",
-            "--model",
-            "method=ds",
-            "--run",
-            "0",
-            "--budget",
-            "3000",
-            "--states",
-            states.to_str().unwrap(),
-            "--out",
-            out_file.to_str().unwrap(),
-        ],
-    );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let bytes = fs::read(&out_file).unwrap();
-    let t = table::read_user_table(&out_file, &bytes).unwrap();
+    let t = predict(config, data, &states, &dir.join("predictions.parquet"));
     assert_eq!(t.n_rows, 432);
-    // Every state's P equals the one evaluate computed for run 0 (the
-    // state scores average over runs, so compare asks against the truth).
+    // The key column is kept, and the decisions are mostly the truth's.
     let Some(table::UserColumn::Str(keys)) = t.column("key") else {
         panic!("a key column")
     };
@@ -262,26 +263,7 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
         .map(|l| l.split(',').skip(1).take(3).collect::<Vec<_>>().join(",") + "\n")
         .collect();
     fs::write(&no_key, stripped).unwrap();
-    let out2 = dir.join("predictions2.parquet");
-    let out = blindspots(
-        config,
-        data,
-        &[
-            "predict",
-            "--model",
-            "method=ds",
-            "--run",
-            "0",
-            "--budget",
-            "3000",
-            "--states",
-            no_key.to_str().unwrap(),
-            "--out",
-            out2.to_str().unwrap(),
-        ],
-    );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let t2 = table::read_user_table(&out2, &fs::read(&out2).unwrap()).unwrap();
+    let t2 = predict(config, data, &no_key, &dir.join("predictions2.parquet"));
     assert_eq!(t2.column("p_blind"), t.column("p_blind"));
 }
 

@@ -150,18 +150,24 @@ pub fn cells(cfg: &FeedbackConfig) -> Vec<CellKey> {
 }
 
 /// The rows of `feedback` (in time order) a cell holds: the first `budget`
-/// of them, or, ordered at random, the first `budget` of the run's
-/// permutation (so a run's budgets are nested, and every method sees the
-/// same labels).
+/// of them, or, ordered at random, `budget` drawn without replacement from
+/// the run's own stream (so a run's budgets are nested, and every method
+/// sees the same labels).
 fn cell_rows(ctx: &Ctx<'_, FeedbackConfig>, n: usize, key: CellKey) -> Vec<u32> {
     let b = key.budget as usize;
     match ctx.cfg.sample.order {
         Order::Time => (0..b as u32).collect(),
         Order::Random => {
-            use rand::seq::SliceRandom;
+            // Fisher-Yates from the front, stopped after `budget` places:
+            // draw `i` depends on `i` and `n` alone, so a run's smaller
+            // budgets hold a prefix of its larger ones' draws.
+            use rand::Rng;
             let mut rng = ctx.global_seed().with("sample").with_u64(key.run as u64).rng();
             let mut all: Vec<u32> = (0..n as u32).collect();
-            all.shuffle(&mut rng);
+            for i in 0..b.min(n) {
+                let j = rng.random_range(i..n);
+                all.swap(i, j);
+            }
             all.truncate(b);
             all.sort_unstable();
             all

@@ -109,6 +109,7 @@ impl Stage<FeedbackConfig> for Evaluate {
             );
         }
         let keys: Vec<CellKey> = super::aggregate::cells(ctx.cfg);
+        let largest = *ctx.cfg.budgets().last().expect("budgets are checked non-empty") as i32;
         let w = &states.weight;
         let all = vec![true; space.n_states];
         // Per cell, every state's P (kept for the largest budget's scores).
@@ -152,8 +153,7 @@ impl Stage<FeedbackConfig> for Evaluate {
                     f1_labelled: scored.as_ref().and_then(|s| s.1),
                     f1_unlabelled: scored.as_ref().and_then(|s| s.2),
                 };
-                let last = key.budget as u64 == *ctx.cfg.budgets().last().expect("budgets");
-                Ok((row, if last { p } else { Vec::new() }))
+                Ok((row, if key.budget == largest { p } else { Vec::new() }))
             })
             .collect::<anyhow::Result<_>>()?;
         let evaluation = evaluation_frame(&rows)?;

@@ -323,15 +323,7 @@ pub(crate) fn status(
     data: &std::path::Path,
     ui: &crate::ui::Ui,
 ) -> anyhow::Result<Vec<crate::pipeline::Status>> {
-    let pipeline = pipeline()?;
-    let session = crate::pipeline::Session {
-        pipeline: &pipeline,
-        cfg,
-        data: data.to_path_buf(),
-        ui,
-        lock_timeout: crate::pipeline::LOCK_TIMEOUT,
-    };
-    Ok(session.status())
+    Ok(pipeline()?.status_of(cfg, data, ui))
 }
 
 /// The feedback study's commands beyond the stages.

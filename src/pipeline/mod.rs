@@ -556,6 +556,19 @@ impl<C: PipelineConfig> Pipeline<C> {
         self.program
     }
 
+    /// Every partition's status for the study `cfg` under `data` (for the
+    /// commands that read stage outputs directly, like `predict`).
+    pub fn status_of(&self, cfg: &C, data: &Path, ui: &crate::ui::Ui) -> Vec<Status> {
+        Session {
+            pipeline: self,
+            cfg,
+            data: data.to_path_buf(),
+            ui,
+            lock_timeout: LOCK_TIMEOUT,
+        }
+        .status()
+    }
+
     /// The kind of study; a data folder holds one kind's tables.
     pub fn study(&self) -> &'static str {
         self.study

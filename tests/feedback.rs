@@ -298,6 +298,55 @@ fn refused(config: &Path, data: &Path, needles: &[&str]) {
     assert!(!data.join("states").exists(), "{err}");
 }
 
+/// The stages that ran, from `run`'s summary lines ("stage  fit: 3 of 3
+/// partitions ran").
+fn stages_that_ran(out: &Output) -> Vec<String> {
+    String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .filter_map(|l| l.strip_prefix("stage "))
+        .filter(|l| !l.contains(": 0 of"))
+        .filter_map(|l| l.trim().split(':').next().map(str::to_string))
+        .collect()
+}
+
+/// Editing a setting or the user's files reruns what depends on it, and
+/// nothing else.
+#[test]
+fn a_change_reruns_only_what_depends_on_it() {
+    let dir = Dir::new("rerun");
+    for f in ["states.csv", "feedback.csv", "study.toml"] {
+        fs::copy(example().join(f), dir.0.join(f)).unwrap();
+    }
+    let config = dir.0.join("study.toml");
+    let data = dir.0.join("data");
+    let run = |args: &[&str]| {
+        let mut all = args.to_vec();
+        all.push("run");
+        let out = blindspots(&config, &data, &all);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        stages_that_ran(&out)
+    };
+    assert_eq!(run(&[]).len(), 7);
+    assert_eq!(run(&["--set", "report.top=5"]), ["report"]);
+    assert_eq!(
+        run(&["--set", "report.top=5", "--set", "model.calibration=\"nearest\""]),
+        ["calibrate", "evaluate", "report"]
+    );
+    // One label flipped in the user's feedback file: everything from
+    // ingest on, as the file is an input of ingest.
+    let text = fs::read_to_string(dir.0.join("feedback.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let last = lines.len() - 1;
+    let flipped = match lines[last].strip_suffix(",1") {
+        Some(head) => format!("{head},0"),
+        None => format!("{},1", lines[last].strip_suffix(",0").unwrap()),
+    };
+    lines[last] = flipped;
+    fs::write(dir.0.join("feedback.csv"), lines.join("\n") + "\n").unwrap();
+    let ran = run(&["--set", "report.top=5", "--set", "model.calibration=\"nearest\""]);
+    assert_eq!(ran[..2], ["ingest", "aggregate"], "{ran:?}");
+}
+
 #[test]
 fn bad_input_files_are_refused_naming_the_file_and_line() {
     let dir = Dir::new("bad");

@@ -101,6 +101,30 @@ struct PartitionArgs {
     dry_run: bool,
 }
 
+/// A shardable stage's sharded runs (one partition as several jobs).
+#[derive(Args, Debug)]
+struct ShardArgs {
+    /// Compute only shard K of N of each selected partition (0-based), into
+    /// <data>/_shards/; implies --single. `--merge N` then makes the tables
+    #[arg(long, value_name = "K/N", value_parser = parse_shard, conflicts_with_all = ["merge", "force"])]
+    shard: Option<(u32, u32)>,
+    /// Make each selected partition's tables from its N shards (each must be
+    /// what the current inputs make), byte-identical to an unsharded run,
+    /// and remove the shards; implies --single
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=10_000))]
+    merge: Option<u32>,
+}
+
+fn parse_shard(s: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("expected K/N with 0 <= K < N <= 10000 (e.g. 3/10), got `{s}`");
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (u32, u32) = (k.parse().map_err(|_| bad())?, n.parse().map_err(|_| bad())?);
+    if k >= n || n > 10_000 {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
+
 #[derive(Args, Debug)]
 struct RunArgs {
     /// Run only this stage
@@ -376,9 +400,12 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
                 reads.join(", ")
             },
         );
-        cmd = cmd.subcommand(PartitionArgs::augment_args(
-            Command::new(stage.name()).about(stage.about()).long_about(long),
-        ));
+        let mut sub =
+            PartitionArgs::augment_args(Command::new(stage.name()).about(stage.about()).long_about(long));
+        if stage.shardable() {
+            sub = ShardArgs::augment_args(sub);
+        }
+        cmd = cmd.subcommand(sub);
     }
     if extras.predict.is_some() {
         // `about` after `augment_args`, which would otherwise put the
@@ -674,18 +701,31 @@ fn dispatch<C: PipelineConfig>(
                 filters: args.partitions.filters,
                 force: args.partitions.force,
                 single: args.partitions.single,
+                shard: None,
                 max_memory: global.max_memory.bytes(),
             };
             (selection, args.partitions.dry_run)
         }
         stage => {
             let args = PartitionArgs::from_arg_matches(sub)?;
+            let shard = match pipeline.index(stage).map(|i| pipeline.stages()[i].shardable()) {
+                Some(true) => {
+                    let s = ShardArgs::from_arg_matches(sub)?;
+                    match (s.shard, s.merge) {
+                        (Some((index, count)), _) => Some(crate::pipeline::ShardMode::Run { index, count }),
+                        (None, Some(count)) => Some(crate::pipeline::ShardMode::Merge { count }),
+                        (None, None) => None,
+                    }
+                }
+                _ => None,
+            };
             let selection = Selection {
                 stage: Some(stage.to_string()),
                 downstream: false,
                 filters: args.filters,
                 force: args.force,
-                single: args.single,
+                single: args.single || shard.is_some(),
+                shard,
                 max_memory: global.max_memory.bytes(),
             };
             (selection, args.dry_run)

@@ -140,8 +140,31 @@ pub enum Loaded {
 }
 
 pub fn load(data: &Path, stage: &str, partition: &str) -> Loaded {
-    let path = record_path(data, stage, partition);
-    let text = match fs::read_to_string(&path) {
+    load_at(&record_path(data, stage, partition), stage, partition)
+}
+
+/// The folder of the shards of a stage partition (`--shard`, `--merge`):
+/// `<data>/_shards/<stage>/<partition>`.
+pub fn shards_dir(data: &Path, stage: &str, partition: &str) -> PathBuf {
+    let mut p = data.join(SHARDS).join(stage);
+    if !partition.is_empty() {
+        p = p.join(partition);
+    }
+    p
+}
+
+/// The folder of shard `index` of `count`: its record and lock, and its
+/// tables under `tables/`.
+pub fn shard_dir(data: &Path, stage: &str, partition: &str, index: u32, count: u32) -> PathBuf {
+    shards_dir(data, stage, partition).join(format!("shard-{index}-of-{count}"))
+}
+
+/// Where the shards' tables and records live until they are merged.
+pub const SHARDS: &str = "_shards";
+
+/// A record at `path` that must belong to `stage` and `partition`.
+pub fn load_at(path: &Path, stage: &str, partition: &str) -> Loaded {
+    let text = match fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Loaded::Missing,
         Err(e) => return Loaded::Corrupt(format!("{}: {e}", path.display())),

@@ -150,6 +150,7 @@ fn the_example_recovers_its_observers_and_blind_spots() {
     );
 
     check_random_order(&config, &dir.0);
+    check_shards(&config, &data, &dir.0);
     check_predict(&config, &data, &dir.0);
 }
 
@@ -214,6 +215,52 @@ fn check_random_order(config: &Path, dir: &Path) {
     };
     assert_eq!(n_labels("ds"), 250);
     assert_eq!(n_labels("mv"), 250);
+}
+
+/// `fit` as three shards and a merge gives the unsharded tables, byte for
+/// byte; a merge before its shards is refused, naming the one missing.
+fn check_shards(config: &Path, data: &Path, dir: &Path) {
+    let sharded = dir.join("data-shards");
+    let part = ["-p", "method=al"];
+    run_ok(config, &sharded, &["--set", "aggregate.methods=[\"al\"]"]);
+    let record = sharded.join("_manifest/fit/method=al/record.json");
+    fs::remove_file(&record).unwrap();
+    let set = ["--set", "aggregate.methods=[\"al\"]"];
+    let fit = |extra: &[&str]| {
+        let mut args = set.to_vec();
+        args.extend(["-q", "fit"]);
+        args.extend(part);
+        args.extend(extra);
+        blindspots(config, &sharded, &args)
+    };
+    let early = fit(&["--merge", "3"]);
+    let err = String::from_utf8_lossy(&early.stderr);
+    assert_eq!(early.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("shard 0 of 3 is not ready") && err.contains("--shard 0/3"),
+        "{err}"
+    );
+    for k in 0..3 {
+        let out = fit(&["--shard", &format!("{k}/3")]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let out = fit(&["--merge", "3"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for t in ["forest", "models", "search_log"] {
+        let p = format!("{t}/method=al/part-0.parquet");
+        assert_eq!(
+            fs::read(data.join(&p)).unwrap(),
+            fs::read(sharded.join(&p)).unwrap(),
+            "{p}"
+        );
+    }
+    assert!(!sharded.join("_shards").exists(), "the merged shards are removed");
+    let status = blindspots(config, &sharded, &[set[0], set[1], "status"]);
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
 }
 
 /// `predict` with run 0's model at budget 3000 on `states`, read back.

@@ -1519,16 +1519,20 @@ fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
         );
     }
     // A stage's folder is another stage's table's folder (its own table's
-    // is fine), or the manifest's.
+    // is fine), or the manifest's or the shards'.
     assert_eq!(
         build(vec![gen_(), Named("values", vec![], vec![&SQUARES])]).as_deref(),
         Some("stage `values` has the name of table `values`, which `gen` writes")
     );
     assert_eq!(build(vec![Named("values", vec![], vec![&VALUES])]), None);
-    assert_eq!(
-        build(vec![Named("_manifest", vec![], vec![&VALUES])]).as_deref(),
-        Some("`_manifest` is the name of the manifest's folder: no stage or table may take it")
-    );
+    for reserved in ["_manifest", "_shards"] {
+        assert_eq!(
+            build(vec![Named(reserved, vec![], vec![&VALUES])]),
+            Some(format!(
+                "`{reserved}` is the name of the tool's own folder: no stage or table may take it"
+            ))
+        );
+    }
     // `predict` is the study's command, not the frame's: the frame accepts
     // the name, and the command line refuses it only when the study adds
     // that command.

@@ -56,6 +56,9 @@ pub struct FeedbackConfig {
     pub aggregate: AggregateConfig,
     pub model: ModelConfig,
     pub report: ReportConfig,
+    /// Optional: how `snakefile` splits `fit`'s partitions.
+    #[serde(default)]
+    pub cluster: crate::study::ClusterConfig,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -133,6 +136,10 @@ impl PipelineConfig for FeedbackConfig {
         self.seed
     }
 
+    fn shards(&self, stage: &str) -> u32 {
+        self.cluster.shards(stage)
+    }
+
     fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
         if self.study != StudyKind::Feedback {
             return Err(src.error_at(
@@ -140,6 +147,7 @@ impl PipelineConfig for FeedbackConfig {
                 "expected study = \"feedback\" in a feedback study".into(),
             ));
         }
+        self.cluster.check(src)?;
         let base = src.base_dir();
         self.input.states = base.join(&self.input.states);
         self.input.feedback = base.join(&self.input.feedback);

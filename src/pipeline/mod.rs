@@ -66,6 +66,12 @@ pub trait PipelineConfig: DeserializeOwned + Send + Sync {
     fn finish(&mut self, _src: &crate::config::Source<'_>) -> Result<(), crate::config::ConfigError> {
         Ok(())
     }
+
+    /// Into how many shard jobs `snakefile` splits each partition of
+    /// `stage` (a shardable stage's; 1: none).
+    fn shards(&self, _stage: &str) -> u32 {
+        1
+    }
 }
 
 /// How a stage's partitioning reads in help texts, `dag` and data/README.md:
@@ -252,6 +258,13 @@ pub trait Stage<C>: Send + Sync {
     fn files(&self, _cfg: &C, _part: &Partition) -> Vec<PathBuf> {
         Vec::new()
     }
+    /// Whether a partition can run as shards (`--shard K/N`, then
+    /// `--merge N`): the stage then computes, under [`Ctx::shard`], only
+    /// shard K's share of its work, and its tables (fixed schemas, no other
+    /// files) are the concatenation of its shards' tables in shard order.
+    fn shardable(&self) -> bool {
+        false
+    }
     /// Whether the stage draws random numbers. If so, the global seed is part
     /// of its settings, so changing the seed reruns it (and only it).
     fn uses_seed(&self) -> bool {
@@ -329,6 +342,8 @@ pub struct Ctx<'a, C> {
     data: &'a Path,
     inputs: &'a [Input],
     progress: &'a Progress,
+    /// Shard `(index, count)` when the run computes only that shard.
+    shard: Option<(u32, u32)>,
 }
 
 /// A partition's share of the run's progress line: its work
@@ -450,6 +465,12 @@ impl<C: PipelineConfig> Ctx<'_, C> {
         fs::read(path).with_context(|| format!("cannot read {}", path.display()))
     }
 
+    /// `(index, count)` when this run computes only shard `index` of
+    /// `count` of the partition ([`Stage::shardable`]).
+    pub fn shard(&self) -> Option<(u32, u32)> {
+        self.shard
+    }
+
     /// The seed path of this stage partition: (global seed, stage, partition).
     pub fn seed(&self) -> SeedPath {
         SeedPath::new(self.cfg.seed())
@@ -530,11 +551,10 @@ impl<C: PipelineConfig> Pipeline<C> {
                 );
             }
         }
-        if producers.contains_key(manifest::FOLDER) || names.contains(&manifest::FOLDER) {
-            bail!(
-                "`{}` is the name of the manifest's folder: no stage or table may take it",
-                manifest::FOLDER
-            );
+        for reserved in [manifest::FOLDER, manifest::SHARDS] {
+            if producers.contains_key(reserved) || names.contains(&reserved) {
+                bail!("`{reserved}` is the name of the tool's own folder: no stage or table may take it");
+            }
         }
         Ok(Pipeline {
             program,
@@ -676,6 +696,15 @@ pub enum DagFormat {
     Dot,
 }
 
+/// A sharded run of one stage's partitions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShardMode {
+    /// Compute shard `index` of `count` into `_shards/`.
+    Run { index: u32, count: u32 },
+    /// Concatenate the `count` shards into the partition's tables.
+    Merge { count: u32 },
+}
+
 /// Which partitions a run covers.
 #[derive(Clone, Debug, Default)]
 pub struct Selection {
@@ -690,6 +719,9 @@ pub struct Selection {
     /// [`UpstreamStale`]) when a partition they read from is stale, rather
     /// than running it first.
     pub single: bool,
+    /// Run shard K of N of each selected partition, or merge its N shards
+    /// (the selected stage must be [`Stage::shardable`]; implies `single`).
+    pub shard: Option<ShardMode>,
     /// Refuse to start (with the estimate) when the run's peak memory, by
     /// the stages' own estimates ([`Stage::memory`]), would exceed this
     /// many bytes; `None` checks nothing.

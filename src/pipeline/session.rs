@@ -16,8 +16,8 @@ use crate::ui::Ui;
 use super::execute::{self, Destination};
 use super::fresh::{self, Check, Expected, StaleReason};
 use super::{
-    BASE_MEMORY, Ctx, Input, Partition, Peak, Pipeline, PipelineConfig, Progress, Selection, Stage, Summary,
-    UpstreamStale, files_dir, human_bytes, inputs_of, lock, table_path,
+    BASE_MEMORY, Ctx, Input, Outputs, Partition, Peak, Pipeline, PipelineConfig, Progress, Selection,
+    ShardMode, Stage, Summary, UpstreamStale, files_dir, human_bytes, inputs_of, lock, table_path,
 };
 
 /// The freshness of one partition and, when stale, why.
@@ -396,7 +396,12 @@ impl<C: PipelineConfig> Session<'_, C> {
             let run = |part: &Partition| {
                 let key = (stage.name().to_string(), part.path());
                 let progress = Progress::new(line.clone(), work.get(&key).copied().unwrap_or(0));
-                let result = self.run_partition(stage, part, force, &progress);
+                let result = match (sel.shard, selected) {
+                    (Some(ShardMode::Run { index, count }), true) => {
+                        self.run_shard(stage, part, index, count, &progress)
+                    }
+                    (mode, _) => self.run_partition(stage, part, force, mode.filter(|_| selected), &progress),
+                };
                 progress.finish();
                 if work.contains_key(&key) {
                     let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
@@ -531,12 +536,14 @@ impl<C: PipelineConfig> Session<'_, C> {
         Ok(())
     }
 
-    /// Runs one partition if it is stale (or `force`). Returns whether it ran.
+    /// Runs one partition if it is stale (or `force`), or with
+    /// `ShardMode::Merge` merges its shards. Returns whether it ran.
     fn run_partition(
         &self,
         stage: &dyn Stage<C>,
         part: &Partition,
         force: bool,
+        mode: Option<ShardMode>,
         progress: &Progress,
     ) -> anyhow::Result<bool> {
         let label = format!("{} {part}", stage.name());
@@ -593,8 +600,12 @@ impl<C: PipelineConfig> Session<'_, C> {
             data: &self.data,
             inputs: &inputs,
             progress,
+            shard: None,
         };
-        let outputs = execute::run_stage(stage, &ctx, &label, self.pipeline.program())?;
+        let outputs = match mode {
+            Some(ShardMode::Merge { count }) => self.merge_shards(stage, part, &inputs, count, &label)?,
+            _ => execute::run_stage(stage, &ctx, &label, self.pipeline.program())?,
+        };
         let to = Destination {
             tables: self.output_paths(stage, part),
             files_dir: files_dir(&self.data, stage.name(), part),
@@ -617,11 +628,185 @@ impl<C: PipelineConfig> Session<'_, C> {
             outputs: output_entries,
         };
         execute::commit(&self.data, &record, &label)?;
+        if matches!(mode, Some(ShardMode::Merge { .. })) {
+            // The shards, and the folders they leave empty.
+            let dir = manifest::shards_dir(&self.data, stage.name(), &part.path());
+            let _ = std::fs::remove_dir_all(&dir);
+            let root = self.data.join(manifest::SHARDS);
+            let mut at = dir.parent();
+            while let Some(d) = at.filter(|d| d.starts_with(&root)) {
+                if std::fs::remove_dir(d).is_err() {
+                    break;
+                }
+                at = d.parent();
+            }
+        }
         self.ui.detail(&format!(
             "ran    {label} ({:.2} s)",
             started.elapsed().as_secs_f64()
         ));
         Ok(true)
+    }
+
+    /// Where shard `index` of `count` of a partition writes: its tables
+    /// (name in the record, path), its folder, its record.
+    fn shard_paths(
+        &self,
+        stage: &dyn Stage<C>,
+        part: &Partition,
+        index: u32,
+        count: u32,
+    ) -> (Vec<(String, PathBuf)>, PathBuf, PathBuf) {
+        let dir = manifest::shard_dir(&self.data, stage.name(), &part.path(), index, count);
+        let tables = stage
+            .writes()
+            .iter()
+            .map(|t| {
+                let p = dir.join("tables").join(format!("{}.parquet", t.name));
+                (self.relative(&p), p)
+            })
+            .collect();
+        (tables, dir.join("tables"), dir.join("record.json"))
+    }
+
+    /// Whether shard `index` of `count` is what the partition's inputs and
+    /// settings now make, by its record (as a partition's freshness).
+    fn shard_check(
+        &self,
+        stage: &dyn Stage<C>,
+        part: &Partition,
+        inputs: &[Input],
+        index: u32,
+        count: u32,
+    ) -> Check {
+        let (tables, files_dir, record) = self.shard_paths(stage, part, index, count);
+        let settings = self.settings(stage, part);
+        let inputs = self.input_paths(inputs);
+        let now = Expected {
+            version: stage.version(),
+            settings: &settings,
+            inputs: &inputs,
+            tables: &tables,
+            files_dir: &files_dir,
+            data: &self.data,
+        };
+        fresh::check(manifest::load_at(&record, stage.name(), &part.path()), &now)
+    }
+
+    /// Runs shard `index` of `count` of a partition into `_shards/`, unless
+    /// the partition is fresh or the shard already is. Returns whether it
+    /// ran.
+    fn run_shard(
+        &self,
+        stage: &dyn Stage<C>,
+        part: &Partition,
+        index: u32,
+        count: u32,
+        progress: &Progress,
+    ) -> anyhow::Result<bool> {
+        let label = format!("{} {part} shard {index}/{count}", stage.name());
+        if !stage.shardable() {
+            bail!("{}: stage `{}` cannot run as shards", label, stage.name());
+        }
+        if index >= count {
+            bail!("{label}: the shard must be 0 to {}", count - 1);
+        }
+        let inputs = inputs_of(stage, self.cfg, part);
+        if matches!(self.check(stage, part, &inputs), Check::Fresh(..)) {
+            self.ui.detail(&format!("fresh  {} {part}", stage.name()));
+            return Ok(false);
+        }
+        let (tables, files_dir, record_path) = self.shard_paths(stage, part, index, count);
+        let dir = record_path.parent().expect("in its folder").to_path_buf();
+        execute::inside_data(&self.data, &files_dir, &label)?;
+        let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.lock_timeout, self.ui)?;
+        table::remove_stale_temporaries(&files_dir);
+        if let Check::Fresh(..) = self.shard_check(stage, part, &inputs, index, count) {
+            self.ui.detail(&format!("fresh  {label}"));
+            return Ok(false);
+        }
+        let previous = match manifest::load_at(&record_path, stage.name(), &part.path()) {
+            Loaded::Found(r) => Some(r),
+            _ => None,
+        };
+        let input_entries = self.hash_inputs(&inputs, previous.as_ref(), &label)?;
+        let ctx = Ctx {
+            cfg: self.cfg,
+            partition: part,
+            ui: self.ui,
+            stage: stage.name(),
+            data: &self.data,
+            inputs: &inputs,
+            progress,
+            shard: Some((index, count)),
+        };
+        let outputs = execute::run_stage(stage, &ctx, &label, self.pipeline.program())?;
+        if !outputs.files.is_empty() {
+            bail!("{label}: a shard writes tables only");
+        }
+        let to = Destination {
+            tables,
+            files_dir,
+            data: &self.data,
+        };
+        let output_entries = execute::write_outputs(outputs, &to, previous.as_ref(), &label)?;
+        let record = Record {
+            format: manifest::FORMAT,
+            stage: stage.name().to_string(),
+            partition: part.path(),
+            version: stage.version(),
+            settings: self.settings(stage, part),
+            inputs: input_entries,
+            outputs: output_entries,
+        };
+        let text = serde_json::to_string_pretty(&record).expect("records always serialise");
+        table::write_atomic(&record_path, text.as_bytes())
+            .with_context(|| format!("cannot write {}", record_path.display()))?;
+        Ok(true)
+    }
+
+    /// The partition's tables from its `count` shards, each of which must be
+    /// fresh (what the current inputs and settings make): every table the
+    /// concatenation of the shards' in shard order.
+    fn merge_shards(
+        &self,
+        stage: &dyn Stage<C>,
+        part: &Partition,
+        inputs: &[Input],
+        count: u32,
+        label: &str,
+    ) -> anyhow::Result<Outputs> {
+        if !stage.shardable() {
+            bail!("{label}: stage `{}` cannot run as shards", stage.name());
+        }
+        for index in 0..count {
+            if let Check::Stale(why) = self.shard_check(stage, part, inputs, index, count) {
+                let why: Vec<String> = why.iter().take(2).map(ToString::to_string).collect();
+                bail!(
+                    "{label}: shard {index} of {count} is not ready ({}); run `{} {} --shard {index}/{count}` for it first",
+                    why.join("; "),
+                    self.pipeline.program(),
+                    stage.name()
+                );
+            }
+        }
+        let mut frames = Vec::new();
+        for t in stage.writes() {
+            let mut parts = Vec::with_capacity(count as usize);
+            for index in 0..count {
+                let (tables, ..) = self.shard_paths(stage, part, index, count);
+                let (_, path) = tables
+                    .iter()
+                    .find(|(n, _)| n.ends_with(&format!("/{}.parquet", t.name)))
+                    .expect("one path per table");
+                parts.push(table::read(path, t)?);
+            }
+            frames.push(table::concat(parts)?);
+        }
+        Ok(Outputs {
+            frames,
+            files: Vec::new(),
+        })
     }
 
     /// The record entries of a partition's inputs, hashed now (trusting the

@@ -152,21 +152,55 @@ impl<C: PipelineConfig> Pipeline<C> {
             } else {
                 "1"
             };
+            let constraints: Vec<String> = keys.iter().map(|k| format!("{k}=r\"[^/]+\"")).collect();
+            let shards = if stage.shardable() { cfg.shards(name) } else { 1 };
             // The description above the rule: Snakemake's parser stumbles
             // over an apostrophe in a comment inside one.
             let _ = writeln!(out, "# {}: {}", name, stage.about());
+            let input = if shards > 1 {
+                // One job per shard, then the merge (the rule named after
+                // the stage). The shards' records are temporary: the merge
+                // removes the shards once their tables are in.
+                let shard = manifest::shard_dir(data, name, &pattern, 0, shards)
+                    .join("record.json")
+                    .to_string_lossy()
+                    .replace("shard-0-of-", "shard-{shard}-of-");
+                let _ = writeln!(out, "SHARDS_{ident} = {}\n", py(&shard));
+                let _ = writeln!(out, "rule {ident}_shard:");
+                let _ = writeln!(out, "    input: lambda wc: INPUTS_{ident}[{key_of}]");
+                let _ = writeln!(out, "    output: temp(SHARDS_{ident})");
+                let mut c = constraints.clone();
+                c.push("shard=r\"[0-9]+\"".into());
+                let _ = writeln!(out, "    wildcard_constraints: {}", c.join(", "));
+                let _ = writeln!(out, "    threads: {threads}");
+                let _ = writeln!(out, "    resources: mem_mb=lambda wc: MEM_MB_{ident}[{key_of}]");
+                let _ = writeln!(
+                    out,
+                    "    shell: \"RAYON_NUM_THREADS={{threads}} {{BLINDSPOTS}} -q {} --shard {{wildcards.shard}}/{shards}{} && mkdir -p \\\"$(dirname {{output:q}})\\\" && touch {{output:q}}\"\n",
+                    template(name),
+                    filters
+                );
+                let _ = writeln!(out, "# {name}: the merge of each partition's {shards} shards");
+                format!("lambda wc: [SHARDS_{ident}.format(**wc, shard=k) for k in range({shards})]")
+            } else {
+                format!("lambda wc: INPUTS_{ident}[{key_of}]")
+            };
+            let run = if shards > 1 {
+                format!("--merge {shards}")
+            } else {
+                "--single".into()
+            };
             let _ = writeln!(out, "rule {ident}:");
-            let _ = writeln!(out, "    input: lambda wc: INPUTS_{ident}[{key_of}]");
+            let _ = writeln!(out, "    input: {input}");
             let _ = writeln!(out, "    output: {}", py_path(&output));
             if !keys.is_empty() {
-                let c: Vec<String> = keys.iter().map(|k| format!("{k}=r\"[^/]+\"")).collect();
-                let _ = writeln!(out, "    wildcard_constraints: {}", c.join(", "));
+                let _ = writeln!(out, "    wildcard_constraints: {}", constraints.join(", "));
             }
             let _ = writeln!(out, "    threads: {threads}");
             let _ = writeln!(out, "    resources: mem_mb=lambda wc: MEM_MB_{ident}[{key_of}]");
             let _ = writeln!(
                 out,
-                "    shell: \"RAYON_NUM_THREADS={{threads}} {{BLINDSPOTS}} -q {} --single{} && touch {{output:q}}\"\n",
+                "    shell: \"RAYON_NUM_THREADS={{threads}} {{BLINDSPOTS}} -q {} {run}{} && touch {{output:q}}\"\n",
                 template(name),
                 filters
             );

@@ -57,6 +57,44 @@ pub struct StudyConfig {
     pub model: ModelConfig,
     pub evaluate: EvaluateConfig,
     pub report: ReportConfig,
+    /// Optional: how `snakefile` splits the heavy stages' partitions.
+    #[serde(default)]
+    pub cluster: ClusterConfig,
+}
+
+/// `[cluster]`: how a cluster run splits the work. It changes no table:
+/// only the jobs `snakefile` writes.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClusterConfig {
+    /// Shard jobs per partition of a stage (`fit` only), e.g. `{ fit = 10 }`.
+    #[serde(default)]
+    pub shards: BTreeMap<String, Positive>,
+}
+
+impl ClusterConfig {
+    pub fn shards(&self, stage: &str) -> u32 {
+        self.shards.get(stage).map_or(1, |p| p.0 as u32)
+    }
+
+    /// Only `fit` shards; at most 10,000 shards.
+    pub fn check(&self, src: &Source<'_>) -> Result<(), ConfigError> {
+        for (stage, n) in &self.shards {
+            if stage != "fit" {
+                return Err(src.error_at(
+                    &format!("cluster.shards.{stage}"),
+                    format!("cluster.shards.{stage}: only `fit` runs as shards"),
+                ));
+            }
+            if n.0 > 10_000 {
+                return Err(src.error_at(
+                    &format!("cluster.shards.{stage}"),
+                    format!("cluster.shards.{stage} = {}: at most 10000", n.0),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -272,6 +310,10 @@ impl PipelineConfig for StudyConfig {
         self.seed
     }
 
+    fn shards(&self, stage: &str) -> u32 {
+        self.cluster.shards(stage)
+    }
+
     fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
         let base = src.base_dir();
         if self.study == Some(crate::byo::StudyKind::Feedback) {
@@ -280,6 +322,7 @@ impl PipelineConfig for StudyConfig {
                 "study = \"feedback\" cannot be set with --set; write it in the config file (see examples/icy-gridworld/study.toml)".into(),
             ));
         }
+        self.cluster.check(src)?;
         if self.domains.is_empty() {
             return Err(src.error_at(
                 "domains",

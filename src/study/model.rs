@@ -513,6 +513,9 @@ impl<C: ModelStudy> Stage<C> for Fit {
             "max_features": m.max_features,
         })
     }
+    fn shardable(&self) -> bool {
+        true
+    }
     fn run(&self, ctx: &Ctx<'_, C>) -> anyhow::Result<Outputs> {
         fit(ctx).map(Outputs::from)
     }
@@ -535,7 +538,18 @@ pub fn read_visit_weights<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> 
 
 fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Frame>> {
     let space = C::space(ctx)?;
-    let cells = read_cells(ctx, &space)?;
+    let mut cells = read_cells(ctx, &space)?;
+    // A shard fits a contiguous share of the cells in table order, so the
+    // shards' tables one after another are the partition's.
+    if let Some((index, count)) = ctx.shard() {
+        let n = cells.len();
+        let (from, to) = (
+            n * index as usize / count as usize,
+            n * (index as usize + 1) / count as usize,
+        );
+        cells.truncate(to);
+        cells.drain(..from);
+    }
     let preps = read_prepared(ctx, &cells)?;
     let visits = C::visit_weights(ctx, &space)?;
     drop(space);

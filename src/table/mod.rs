@@ -456,6 +456,40 @@ impl Frame {
     }
 }
 
+/// The rows of `frames` (of one spec, at least one frame) one after
+/// another, each frame freed once its rows are in.
+pub fn concat(frames: Vec<Frame>) -> Result<Frame, TableError> {
+    let mut frames = frames.into_iter();
+    let first = frames.next().expect("at least one frame");
+    let spec = first.spec;
+    let mut cols: Vec<Column> = first.columns;
+    for f in frames {
+        if f.spec.name != spec.name {
+            return Err(TableError::Shape {
+                table: spec.name,
+                message: format!("cannot append rows of table `{}`", f.spec.name),
+            });
+        }
+        for (into, from) in cols.iter_mut().zip(f.columns) {
+            match (into, from) {
+                (Column::I32(a), Column::I32(b)) => a.extend(b),
+                (Column::I64(a), Column::I64(b)) => a.extend(b),
+                (Column::F64(a), Column::F64(b)) => a.extend(b),
+                (Column::OptF64(a), Column::OptF64(b)) => a.extend(b),
+                (Column::Bool(a), Column::Bool(b)) => a.extend(b),
+                (Column::Str(a), Column::Str(b)) => a.extend(b),
+                _ => {
+                    return Err(TableError::Shape {
+                        table: spec.name,
+                        message: "frames of one table differ in a column's type".into(),
+                    });
+                }
+            }
+        }
+    }
+    Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(cols).collect())
+}
+
 /// A spec made at run time (for tables whose columns depend on the data,
 /// like the report's summaries). Leaked like the cached specs: a process
 /// makes a handful.

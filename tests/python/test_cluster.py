@@ -27,9 +27,9 @@ SETS = [
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 
 
-def blindspots(data, *args, check=True):
+def blindspots(data, *args, check=True, sets=()):
     return subprocess.run(
-        [str(BIN), "--config", str(CONFIG), "--data", str(data), *SETS, *args],
+        [str(BIN), "--config", str(CONFIG), "--data", str(data), *SETS, *sets, *args],
         check=check,
         capture_output=True,
         text=True,
@@ -93,3 +93,28 @@ def test_snakemake_on_a_fake_cluster_gives_the_tables_of_a_local_run(tmp_path):
     again = snakemake(tmp_path, snakefile, "--dry-run")
     assert again.returncode == 0, again.stderr[-4000:]
     assert "Nothing to be done" in again.stdout + again.stderr
+
+
+def test_fit_as_shards_gives_the_same_tables(tmp_path):
+    """`[cluster] shards = { fit = 2 }`: each fit partition runs as two
+    shard jobs and a merge; the tables are byte-identical to a local run,
+    and the shards are gone once merged."""
+    shards = ("--set", "cluster.shards={ fit = 2 }")
+    local = tmp_path / "local"
+    blindspots(local, "-q", "run")
+
+    cluster = tmp_path / "cluster-data"
+    snakefile = tmp_path / "Snakefile"
+    blindspots(cluster, "snakefile", "--out", str(snakefile), sets=shards)
+    text = snakefile.read_text()
+    assert "rule fit_shard:" in text and "--merge 2" in text
+
+    done = snakemake(tmp_path, snakefile)
+    assert done.returncode == 0, done.stderr[-4000:]
+    jobs = sorted((tmp_path / "cluster").glob("*.rc"))
+    # 20 partitions, and two shard jobs for each of the 2 fit partitions.
+    assert len(jobs) == 24, len(jobs)
+    assert tables(cluster) == tables(local)
+    assert not [p for p in (cluster / "_shards").rglob("*") if p.is_file()]
+    status = blindspots(cluster, "status", check=False)
+    assert status.returncode == 0, status.stdout + status.stderr

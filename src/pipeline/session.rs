@@ -592,16 +592,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             _ => None,
         };
         let input_entries = self.hash_inputs(&inputs, previous.as_ref(), &label)?;
-        let ctx = Ctx {
-            cfg: self.cfg,
-            partition: part,
-            ui: self.ui,
-            stage: stage.name(),
-            data: &self.data,
-            inputs: &inputs,
-            progress,
-            shard: None,
-        };
+        let ctx = self.ctx(stage, part, &inputs, progress, None);
         let outputs = match mode {
             Some(ShardMode::Merge { count }) => self.merge_shards(stage, part, &inputs, count, &label)?,
             _ => execute::run_stage(stage, &ctx, &label, self.pipeline.program())?,
@@ -646,6 +637,27 @@ impl<C: PipelineConfig> Session<'_, C> {
             started.elapsed().as_secs_f64()
         ));
         Ok(true)
+    }
+
+    /// What a stage's run of `part` (or of one of its shards) sees.
+    fn ctx<'s>(
+        &'s self,
+        stage: &dyn Stage<C>,
+        part: &'s Partition,
+        inputs: &'s [Input],
+        progress: &'s Progress,
+        shard: Option<(u32, u32)>,
+    ) -> Ctx<'s, C> {
+        Ctx {
+            cfg: self.cfg,
+            partition: part,
+            ui: self.ui,
+            stage: stage.name(),
+            data: &self.data,
+            inputs,
+            progress,
+            shard,
+        }
     }
 
     /// Where shard `index` of `count` of a partition writes: its tables
@@ -730,16 +742,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             _ => None,
         };
         let input_entries = self.hash_inputs(&inputs, previous.as_ref(), &label)?;
-        let ctx = Ctx {
-            cfg: self.cfg,
-            partition: part,
-            ui: self.ui,
-            stage: stage.name(),
-            data: &self.data,
-            inputs: &inputs,
-            progress,
-            shard: Some((index, count)),
-        };
+        let ctx = self.ctx(stage, part, &inputs, progress, Some((index, count)));
         let outputs = execute::run_stage(stage, &ctx, &label, self.pipeline.program())?;
         if !outputs.files.is_empty() {
             bail!("{label}: a shard writes tables only");

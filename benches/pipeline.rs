@@ -78,6 +78,7 @@ fn main() {
     if !only_model {
         let mut rows = stages(&cfg_path, &data, runs, &cfg);
         noop(&cfg, &data, runs);
+        largest_partition(&cfg_path, &data, runs);
         if let Some(row) = predict(&cfg_path, &data, runs, &cfg) {
             rows.push(row);
         }
@@ -169,6 +170,44 @@ fn mib(text: &str) -> f64 {
         Some("TiB") => v * 1024.0 * 1024.0,
         _ => v / 1024.0 / 1024.0,
     }
+}
+
+/// The peak memory of one partition per stage, the largest (FlappyBird,
+/// strict, R-AM, all-labels), each rerun alone in its own process: what a
+/// cluster job of that stage needs.
+fn largest_partition(cfg_path: &std::path::Path, data: &std::path::Path, runs: u64) {
+    let filters = ["-p", "domain=flappy", "-p", "oracle=strict", "-p", "type=R-AM"];
+    let mut line =
+        format!("largest partition (FlappyBird strict R-AM al, split.runs = {runs}), peak memory alone:");
+    for stage in [
+        "collect",
+        "aggregate",
+        "oversample",
+        "fit",
+        "calibrate",
+        "evaluate",
+    ] {
+        let method: &[&str] = if stage == "collect" {
+            &[]
+        } else {
+            &["-p", "method=al"]
+        };
+        let out = tool(cfg_path, data, runs)
+            .args([stage, "--single", "--force"])
+            .args(filters)
+            .args(method)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stage} failed: {err}");
+        let peak = err
+            .lines()
+            .last()
+            .and_then(|l| l.split("peak memory ").nth(1))
+            .map_or("?".to_string(), |p| p.trim_end_matches(')').to_string());
+        line += &format!(" {stage} {peak};");
+    }
+    println!("{line}");
 }
 
 /// A no-op run of the whole study (everything fresh): the manifest's fast

@@ -75,6 +75,16 @@ impl std::hash::Hasher for RowHasher {
     }
 }
 
+/// An observation's item, observer and label must be in range. (Inlined:
+/// it runs once per label.)
+#[inline(always)]
+fn check_obs(o: &Obs, n_items: usize, k: usize, n_observers: usize) {
+    let (i, ob, l) = (o.item as usize, o.observer as usize, o.label as usize);
+    assert!(i < n_items, "item {i} out of range 0..{n_items}");
+    assert!(ob < n_observers, "observer {ob} out of range 0..{n_observers}");
+    assert!(l < k, "label {l} out of range 0..{k}");
+}
+
 /// Up to this many dense cells (items × observers × labels), or four per
 /// observation, counts are built through a dense table.
 const DENSE_CELLS: usize = 1 << 20;
@@ -143,32 +153,47 @@ impl Counts {
     {
         assert!(k >= 1, "need at least one class");
         assert!(n_observers >= 1, "need at least one observer");
-        let obs: Vec<Obs> = obs.into_iter().collect();
-        let mut reviewed_positive = vec![false; n_items];
-        for o in &obs {
-            let (i, ob, l) = (o.item as usize, o.observer as usize, o.label as usize);
-            assert!(i < n_items, "item {i} out of range 0..{n_items}");
-            assert!(ob < n_observers, "observer {ob} out of range 0..{n_observers}");
-            assert!(l < k, "label {l} out of range 0..{k}");
-            if o.reviewed && l == 1 {
-                reviewed_positive[i] = true;
-            }
-        }
         // A dense scratch table (items × observers × k) is small with one
         // observer or a few, and the fastest; with many observers (a crowd)
         // it would dwarf the observations, so their sorted cells are
         // counted instead. Both give the same `Counts`.
-        let width = n_observers * k;
-        let counts = if n_items.saturating_mul(width) <= DENSE_CELLS.max(4 * obs.len()) {
-            let mut dense = vec![0u32; n_items * width];
-            for o in &obs {
-                dense[o.item as usize * width + o.observer as usize * k + o.label as usize] += 1;
+        let cells = n_items.saturating_mul(n_observers * k);
+        if cells <= DENSE_CELLS {
+            return Self::through_dense(n_items, k, n_observers, obs);
+        }
+        let obs: Vec<Obs> = obs.into_iter().collect();
+        if cells <= 4 * obs.len() {
+            return Self::through_dense(n_items, k, n_observers, obs);
+        }
+        let mut reviewed_positive = vec![false; n_items];
+        for o in &obs {
+            check_obs(o, n_items, k, n_observers);
+            if o.reviewed && o.label == 1 {
+                reviewed_positive[o.item as usize] = true;
             }
-            Counts::from_dense(k, n_observers, &dense)
-        } else {
-            Counts::from_sorted_cells(n_items, k, n_observers, &obs)
-        };
-        (counts, reviewed_positive)
+        }
+        (
+            Counts::from_sorted_cells(n_items, k, n_observers, &obs),
+            reviewed_positive,
+        )
+    }
+
+    /// [`Counts::from_observations`] through a dense table.
+    fn through_dense<I>(n_items: usize, k: usize, n_observers: usize, obs: I) -> (Counts, Vec<bool>)
+    where
+        I: IntoIterator<Item = Obs>,
+    {
+        let mut dense = vec![0u32; n_items * n_observers * k];
+        let mut reviewed_positive = vec![false; n_items];
+        for o in obs {
+            check_obs(&o, n_items, k, n_observers);
+            let (i, ob, l) = (o.item as usize, o.observer as usize, o.label as usize);
+            dense[(i * n_observers + ob) * k + l] += 1;
+            if o.reviewed && l == 1 {
+                reviewed_positive[i] = true;
+            }
+        }
+        (Counts::from_dense(k, n_observers, &dense), reviewed_positive)
     }
 
     /// [`Counts::from_dense`] of the observations' dense table, without

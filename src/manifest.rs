@@ -183,9 +183,13 @@ pub fn load_at(path: &Path, stage: &str, partition: &str) -> Loaded {
 
 /// Writes a record atomically (temporary file + rename).
 pub fn store(data: &Path, record: &Record) -> std::io::Result<()> {
-    let path = record_path(data, &record.stage, &record.partition);
+    store_at(&record_path(data, &record.stage, &record.partition), record)
+}
+
+/// Writes a record atomically at `path` (a shard's, say).
+pub fn store_at(path: &Path, record: &Record) -> std::io::Result<()> {
     let text = serde_json::to_string_pretty(record).expect("records always serialise");
-    crate::table::write_atomic(&path, text.as_bytes())
+    crate::table::write_atomic(path, text.as_bytes())
 }
 
 /// One setting that differs between a record and the config: its dotted

@@ -9,6 +9,9 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+#[allow(dead_code)] // its Arrow writers are for the study tests
+mod common;
+
 use blindspots::byo::tables as byo_tables;
 use blindspots::study::tables;
 use blindspots::table::{self, TableSpec};
@@ -17,21 +20,9 @@ fn example() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/icy-gridworld")
 }
 
-struct Dir(PathBuf);
-
-impl Dir {
-    fn new(name: &str) -> Dir {
-        let d = std::env::temp_dir().join(format!("blindspots-feedback-{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&d);
-        fs::create_dir_all(&d).unwrap();
-        Dir(d)
-    }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
-    }
+/// A scratch folder for test `name`, removed at the end.
+fn scratch(name: &str) -> common::Dir {
+    common::Dir::new("feedback", name)
 }
 
 fn blindspots(config: &Path, data: &Path, args: &[&str]) -> Output {
@@ -81,7 +72,7 @@ fn mean(xs: &[f64]) -> f64 {
 
 #[test]
 fn the_example_recovers_its_observers_and_blind_spots() {
-    let dir = Dir::new("example");
+    let dir = scratch("example");
     let config = example().join("study.toml");
     let data = dir.0.join("data");
     run_ok(&config, &data, &[]);
@@ -360,7 +351,7 @@ fn stages_that_ran(out: &Output) -> Vec<String> {
 /// nothing else.
 #[test]
 fn a_change_reruns_only_what_depends_on_it() {
-    let dir = Dir::new("rerun");
+    let dir = scratch("rerun");
     for f in ["states.csv", "feedback.csv", "study.toml"] {
         fs::copy(example().join(f), dir.0.join(f)).unwrap();
     }
@@ -396,7 +387,7 @@ fn a_change_reruns_only_what_depends_on_it() {
 
 #[test]
 fn bad_input_files_are_refused_naming_the_file_and_line() {
-    let dir = Dir::new("bad");
+    let dir = scratch("bad");
     let data = dir.0.join("data");
     let states = "key,x,y,speed\na,0,0,0\nb,1,0,0\nc,2,0,1\n";
     let fb = "key,label,observer\na,1,ann\nb,0,ann\nc,1,bob\na,0,bob\n";

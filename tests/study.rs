@@ -23,21 +23,9 @@ fn fixture(name: &str) -> PathBuf {
     repo().join("tests/fixtures").join(name)
 }
 
-struct Dir(PathBuf);
-
-impl Dir {
-    fn new(name: &str) -> Dir {
-        let d = std::env::temp_dir().join(format!("blindspots-study-{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&d);
-        fs::create_dir_all(&d).unwrap();
-        Dir(d)
-    }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
-    }
+/// A scratch folder for test `name`, removed at the end.
+fn scratch(name: &str) -> common::Dir {
+    common::Dir::new("study", name)
 }
 
 fn blindspots(config: &Path, data: &Path, args: &[&str], threads: Option<&str>) -> Output {
@@ -82,7 +70,7 @@ const FLAPPY_SOURCE: &[&str] = &[
 
 #[test]
 fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
-    let dir = Dir::new("authors");
+    let dir = scratch("authors");
     run_ok(&fixture("authors.toml"), &dir.0);
     let counts = blind_counts(&dir.0);
     // docs/METHOD.md §9: 450 strict and 121 lenient simulator blind spots of 900.
@@ -143,7 +131,7 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
     let q = |d: &Path, world: &str| {
         fs::read(d.join(format!("q/domain=catcher/world={world}/part-0.parquet"))).unwrap()
     };
-    let copies = Dir::new("authors-parquet");
+    let copies = scratch("authors-parquet");
     for world in ["source", "target"] {
         fs::write(copies.0.join(format!("{world}.parquet")), q(&dir.0, world)).unwrap();
     }
@@ -171,8 +159,8 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
 
 #[test]
 fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
-    let one = Dir::new("threads1");
-    let two = Dir::new("threads2");
+    let one = scratch("threads1");
+    let two = scratch("threads2");
     for (d, n) in [(&one, "1"), (&two, "2")] {
         let args: &[&str] = if n == "1" { &["-q", "run"] } else { &["run"] };
         let out = blindspots(&fixture("small.toml"), &d.0, args, Some(n));
@@ -821,7 +809,7 @@ fn stderr(out: &Output) -> String {
 
 #[test]
 fn bad_configuration_is_rejected_with_its_position() {
-    let dir = Dir::new("badcfg");
+    let dir = scratch("badcfg");
     let small = fs::read_to_string(fixture("small.toml")).unwrap();
     let data = dir.0.join("data");
 
@@ -995,7 +983,7 @@ fn bad_configuration_is_rejected_with_its_position() {
 
 #[test]
 fn bad_imported_tables_are_named_with_the_line() {
-    let dir = Dir::new("badimport");
+    let dir = scratch("badimport");
     let data = dir.0.join("data");
     let authors = fs::read_to_string(fixture("authors.toml")).unwrap();
     let reference = repo().join("reference/authors");

@@ -89,6 +89,59 @@ fn check_obs(o: &Obs, n_items: usize, k: usize, n_observers: usize) {
 /// observation, counts are built through a dense table.
 const DENSE_CELLS: usize = 1 << 20;
 
+/// `Counts` being built an item at a time, patterns numbered in order of
+/// first appearance (the caller finds whether an item's row is new).
+#[derive(Default)]
+struct Builder {
+    item_pattern: Vec<u32>,
+    pattern_items: Vec<u32>,
+    row_start: Vec<usize>,
+    cells: Vec<u32>,
+    counts: Vec<u32>,
+}
+
+impl Builder {
+    fn new(n_items: usize) -> Builder {
+        Builder {
+            item_pattern: Vec::with_capacity(n_items),
+            row_start: vec![0],
+            ..Builder::default()
+        }
+    }
+
+    /// The number the next new pattern gets.
+    fn next(&self) -> u32 {
+        self.pattern_items.len() as u32
+    }
+
+    /// The next item has pattern `p`; when `p` is new (`p == next()`), its
+    /// row's non-zero (cell, count) pairs, cells ascending.
+    fn push(&mut self, p: u32, row: impl FnOnce() -> Vec<(u32, u32)>) {
+        if p == self.next() {
+            self.pattern_items.push(0);
+            for (cell, n) in row() {
+                self.cells.push(cell);
+                self.counts.push(n);
+            }
+            self.row_start.push(self.cells.len());
+        }
+        self.pattern_items[p as usize] += 1;
+        self.item_pattern.push(p);
+    }
+
+    fn finish(self, k: usize, n_observers: usize) -> Counts {
+        Counts {
+            k,
+            n_observers,
+            item_pattern: self.item_pattern,
+            pattern_items: self.pattern_items,
+            row_start: self.row_start,
+            cells: self.cells,
+            counts: self.counts,
+        }
+    }
+}
+
 impl Counts {
     /// Builds counts from a dense array `dense[(item * n_observers + o) * k + l]`.
     ///
@@ -106,38 +159,20 @@ impl Counts {
         );
         let n_items = dense.len() / width;
         let mut seen: HashMap<&[u32], u32, BuildHasherDefault<RowHasher>> = HashMap::default();
-        let mut item_pattern = Vec::with_capacity(n_items);
-        let mut pattern_items = Vec::new();
-        let mut row_start = vec![0];
-        let mut cells = Vec::new();
-        let mut counts = Vec::new();
+        let mut b = Builder::new(n_items);
         // Patterns are numbered in order of first appearance, so equal
         // dense input always gives an equal (and comparable) `Counts`.
         for row in dense.chunks_exact(width) {
-            let next = pattern_items.len() as u32;
-            let p = *seen.entry(row).or_insert(next);
-            if p == next {
-                pattern_items.push(0);
-                for (cell, &n) in row.iter().enumerate() {
-                    if n > 0 {
-                        cells.push(cell as u32);
-                        counts.push(n);
-                    }
-                }
-                row_start.push(cells.len());
-            }
-            pattern_items[p as usize] += 1;
-            item_pattern.push(p);
+            let p = *seen.entry(row).or_insert(b.next());
+            b.push(p, || {
+                row.iter()
+                    .enumerate()
+                    .filter(|&(_, &n)| n > 0)
+                    .map(|(cell, &n)| (cell as u32, n))
+                    .collect()
+            });
         }
-        Counts {
-            k,
-            n_observers,
-            item_pattern,
-            pattern_items,
-            row_start,
-            cells,
-            counts,
-        }
+        b.finish(k, n_observers)
     }
 
     /// Builds counts from observations and also returns, per item, whether
@@ -205,16 +240,12 @@ impl Counts {
             .map(|o| (o.item, u32::from(o.observer) * k as u32 + u32::from(o.label)))
             .collect();
         keyed.sort_unstable();
-        let mut seen: HashMap<Vec<u32>, u32> = HashMap::new();
-        let mut item_pattern = Vec::with_capacity(n_items);
-        let mut pattern_items = Vec::new();
-        let mut row_start = vec![0];
-        let (mut cells, mut counts) = (Vec::new(), Vec::new());
+        let mut seen: HashMap<Vec<(u32, u32)>, u32> = HashMap::new();
+        let mut b = Builder::new(n_items);
         let mut at = 0;
-        let mut row: Vec<u32> = Vec::new();
         for item in 0..n_items as u32 {
             // The item's row as (cell, count) pairs, cells ascending.
-            row.clear();
+            let mut row = Vec::new();
             while at < keyed.len() && keyed[at].0 == item {
                 let cell = keyed[at].1;
                 let mut n = 0;
@@ -222,30 +253,12 @@ impl Counts {
                     n += 1;
                     at += 1;
                 }
-                row.extend([cell, n]);
+                row.push((cell, n));
             }
-            let next = pattern_items.len() as u32;
-            let p = *seen.entry(row.clone()).or_insert(next);
-            if p == next {
-                pattern_items.push(0);
-                for pair in row.chunks_exact(2) {
-                    cells.push(pair[0]);
-                    counts.push(pair[1]);
-                }
-                row_start.push(cells.len());
-            }
-            pattern_items[p as usize] += 1;
-            item_pattern.push(p);
+            let p = *seen.entry(row.clone()).or_insert(b.next());
+            b.push(p, || row);
         }
-        Counts {
-            k,
-            n_observers,
-            item_pattern,
-            pattern_items,
-            row_start,
-            cells,
-            counts,
-        }
+        b.finish(k, n_observers)
     }
 
     /// Number of classes (= number of possible labels).

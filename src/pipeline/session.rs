@@ -609,15 +609,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                 self.relative(&p)
             ));
         }
-        let record = Record {
-            format: manifest::FORMAT,
-            stage: stage.name().to_string(),
-            partition: part.path(),
-            version: stage.version(),
-            settings: self.settings(stage, part),
-            inputs: input_entries,
-            outputs: output_entries,
-        };
+        let record = self.record(stage, part, input_entries, output_entries);
         execute::commit(&self.data, &record, &label)?;
         if matches!(mode, Some(ShardMode::Merge { .. })) {
             // The shards, and the folders they leave empty.
@@ -637,6 +629,25 @@ impl<C: PipelineConfig> Session<'_, C> {
             started.elapsed().as_secs_f64()
         ));
         Ok(true)
+    }
+
+    /// The record of a run of `part` (or of one of its shards).
+    fn record(
+        &self,
+        stage: &dyn Stage<C>,
+        part: &Partition,
+        inputs: Vec<FileEntry>,
+        outputs: Vec<FileEntry>,
+    ) -> Record {
+        Record {
+            format: manifest::FORMAT,
+            stage: stage.name().to_string(),
+            partition: part.path(),
+            version: stage.version(),
+            settings: self.settings(stage, part),
+            inputs,
+            outputs,
+        }
     }
 
     /// What a stage's run of `part` (or of one of its shards) sees.
@@ -753,17 +764,8 @@ impl<C: PipelineConfig> Session<'_, C> {
             data: &self.data,
         };
         let output_entries = execute::write_outputs(outputs, &to, previous.as_ref(), &label)?;
-        let record = Record {
-            format: manifest::FORMAT,
-            stage: stage.name().to_string(),
-            partition: part.path(),
-            version: stage.version(),
-            settings: self.settings(stage, part),
-            inputs: input_entries,
-            outputs: output_entries,
-        };
-        let text = serde_json::to_string_pretty(&record).expect("records always serialise");
-        table::write_atomic(&record_path, text.as_bytes())
+        let record = self.record(stage, part, input_entries, output_entries);
+        manifest::store_at(&record_path, &record)
             .with_context(|| format!("cannot write {}", record_path.display()))?;
         Ok(true)
     }

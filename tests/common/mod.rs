@@ -33,3 +33,24 @@ pub fn write_arrow_with(
     w.close().unwrap();
     fs::write(path, buf).unwrap();
 }
+
+/// A scratch folder under the system's temporary folder, removed on drop.
+#[allow(dead_code)] // not every test crate uses it
+pub struct Dir(pub std::path::PathBuf);
+
+#[allow(dead_code)]
+impl Dir {
+    /// `blindspots-<prefix>-<name>-<pid>`, empty.
+    pub fn new(prefix: &str, name: &str) -> Dir {
+        let d = std::env::temp_dir().join(format!("blindspots-{prefix}-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        fs::create_dir_all(&d).unwrap();
+        Dir(d)
+    }
+}
+
+impl Drop for Dir {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.0);
+    }
+}

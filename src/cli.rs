@@ -96,6 +96,12 @@ struct PartitionArgs {
     /// read from is stale, instead of running it first
     #[arg(long)]
     single: bool,
+    /// With --single (implied): the data folder holds only what the selection
+    /// reads and their records (a cluster job without a shared filesystem,
+    /// its inputs downloaded), so those are checked against their records
+    /// and settings, but what they read in turn is not looked for
+    #[arg(long)]
+    isolated: bool,
     /// List what would run, per stage (with -v, every partition), and run nothing
     #[arg(long, short = 'n')]
     dry_run: bool,
@@ -160,6 +166,12 @@ struct SnakefileArgs {
     /// The program the jobs call [default: this one, by its absolute path]
     #[arg(long, value_name = "PATH")]
     program: Option<PathBuf>,
+    /// For a cluster without a shared filesystem: the tables travel through
+    /// Snakemake's default storage provider (S3, say; run it with
+    /// --shared-fs-usage none), each job runs --isolated on its downloaded
+    /// inputs, and --data must be a relative path (the objects' names)
+    #[arg(long)]
+    storage: bool,
 }
 
 #[derive(Args, Debug)]
@@ -347,13 +359,16 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
                 .long_about(
                     "Write the pipeline as a Snakemake workflow, for a cluster scheduler: one rule per stage, \
                      one job per partition (its keys are the wildcards), the same graph as `dag`. A job's \
-                     inputs are the manifest records of the partitions it reads (and the files it imports), \
-                     its output its own record; it runs `STAGE --single -p key=value`, so the manifest \
-                     decides whether there is work (a fresh partition returns at once), and then touches \
-                     its record for Snakemake's mtime rule. Each rule declares threads (all cores for \
-                     stages that spread a partition over threads, else 1) and mem_mb from the stage's \
-                     own estimate. The --config, --data and --set given here are passed to every job: \
-                     run Snakemake from this folder.",
+                     inputs are the tables of the partitions it reads, their manifest records and the files \
+                     it imports; its outputs are its tables, its record and (for a report) its folder. It \
+                     runs `STAGE --single -p key=value`, so the manifest decides whether there is work (a \
+                     fresh partition returns at once), and then touches its outputs for Snakemake's mtime \
+                     rule (they are marked update(), so Snakemake keeps them for the job). Each rule \
+                     declares threads (`--config threads=N`, default 4, for the stages that spread a \
+                     partition over threads, else 1) and mem_mb from the stage's own estimate. The --config, \
+                     --data and --set given here are passed to every job: run Snakemake from this folder. \
+                     With --storage (no shared filesystem) the tables travel through Snakemake's default \
+                     storage provider and each job runs --isolated on its downloaded inputs.",
                 ),
         ))
         .subcommand(GcArgs::augment_args(
@@ -627,15 +642,28 @@ fn dispatch<C: PipelineConfig>(
                 Some(p) => p,
                 None => std::env::current_exe().context("the path of this program")?,
             };
+            let filesystem = if args.storage {
+                crate::pipeline::Filesystem::Storage
+            } else {
+                crate::pipeline::Filesystem::Shared
+            };
+            // Under storage a job runs in a folder of its own: it finds the
+            // config by its absolute path.
+            let config = match filesystem {
+                crate::pipeline::Filesystem::Storage => std::path::absolute(&global.config)
+                    .with_context(|| format!("--config {}", global.config.display()))?,
+                crate::pipeline::Filesystem::Shared => global.config.clone(),
+            };
             let text = pipeline.snakefile(
                 &cfg,
                 &crate::pipeline::SnakefileOptions {
                     program,
-                    config: global.config.clone(),
+                    config,
                     data: global.data.clone(),
                     sets: global.sets.clone(),
+                    filesystem,
                 },
-            );
+            )?;
             match &args.out {
                 Some(out) => {
                     if let Ok(d) = global.data.canonicalize()
@@ -692,15 +720,16 @@ fn dispatch<C: PipelineConfig>(
         }
         "run" => {
             let args = RunArgs::from_arg_matches(sub)?;
-            if args.partitions.single && args.stage.is_none() {
-                bail!("--single needs --stage (a whole `run` has nothing upstream)");
+            if (args.partitions.single || args.partitions.isolated) && args.stage.is_none() {
+                bail!("--single and --isolated need --stage (a whole `run` has nothing upstream)");
             }
             let selection = Selection {
                 stage: args.stage,
                 downstream: args.downstream,
                 filters: args.partitions.filters,
                 force: args.partitions.force,
-                single: args.partitions.single,
+                single: args.partitions.single || args.partitions.isolated,
+                isolated: args.partitions.isolated,
                 shard: None,
                 max_memory: global.max_memory.bytes(),
             };
@@ -724,7 +753,8 @@ fn dispatch<C: PipelineConfig>(
                 downstream: false,
                 filters: args.filters,
                 force: args.force,
-                single: args.single || shard.is_some(),
+                single: args.single || args.isolated || shard.is_some(),
+                isolated: args.isolated,
                 shard,
                 max_memory: global.max_memory.bytes(),
             };

@@ -1560,26 +1560,30 @@ fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
 }
 
 /// `snakefile` has the pipeline's graph: a rule per stage, a job per
-/// partition, each job's inputs exactly the records of the partitions it
-/// reads, every record in `rule all`, and each job one `--single` run of
-/// its partition with the global options it was generated with.
+/// partition, each job's inputs exactly the tables of the partitions it
+/// reads and their records, its outputs its own tables and record (kept
+/// in place on a shared filesystem), every record in `rule all`, and each
+/// job one `--single` run of its partition with the global options it was
+/// generated with (`--isolated` under storage, where an absolute data
+/// folder is refused).
 #[test]
 fn the_snakefile_has_the_pipelines_graph_one_job_per_partition() {
+    use blindspots::pipeline::{Filesystem, SnakefileOptions};
     let s = Study::new("snakefile");
     let p = test_pipeline();
-    let data = s.data();
-    let text = p.snakefile(
-        &s.config(),
-        &blindspots::pipeline::SnakefileOptions {
-            program: PathBuf::from("/opt/bin/blindspots"),
-            config: s.config_path(),
-            data: data.clone(),
-            sets: vec![("gen.n".into(), "3".into())],
-        },
-    );
+    let data = PathBuf::from("study-data");
+    let options = |filesystem| SnakefileOptions {
+        program: PathBuf::from("/opt/bin/blindspots"),
+        config: s.config_path(),
+        data: data.clone(),
+        sets: vec![("gen.n".into(), "3".into())],
+        filesystem,
+    };
+    let text = p.snakefile(&s.config(), &options(Filesystem::Shared)).unwrap();
     let rec = |stage: &str, part: &str| manifest::record_path(&data, stage, part).display().to_string();
+    let table = |name: &str, part: &str| format!("study-data/{name}/{part}part-0.parquet");
     // The entries of one dictionary of the Snakefile: key -> its line.
-    let dict = |name: &str| -> BTreeMap<String, String> {
+    let dict = |text: &str, name: &str| -> BTreeMap<String, String> {
         let start = text
             .find(&format!("\n{name} = {{\n"))
             .unwrap_or_else(|| panic!("{name} in:\n{text}"));
@@ -1596,17 +1600,24 @@ fn the_snakefile_has_the_pipelines_graph_one_job_per_partition() {
     for stage in ["gen", "square", "sum"] {
         assert!(text.contains(&format!("\nrule {stage}:\n")), "{text}");
     }
-    let square = dict("INPUTS_square");
+    let square = dict(&text, "INPUTS_square");
     assert_eq!(square.keys().collect::<Vec<_>>(), ["group=a", "group=b"]);
     for g in ["a", "b"] {
-        let want = format!("[{:?}],", rec("gen", &format!("group={g}")));
-        assert_eq!(square[&format!("group={g}")], want);
+        let part = format!("group={g}");
+        let want = format!(
+            "[{:?}, {:?}],",
+            rec("gen", &part),
+            table("values", &format!("{part}/"))
+        );
+        assert_eq!(square[&part], want);
     }
-    let sum = dict("INPUTS_sum");
+    let sum = dict(&text, "INPUTS_sum");
     let want = format!(
-        "[{:?}, {:?}],",
+        "[{:?}, {:?}, {:?}, {:?}],",
         rec("square", "group=a"),
-        rec("square", "group=b")
+        table("squares", "group=a/"),
+        rec("square", "group=b"),
+        table("squares", "group=b/")
     );
     assert_eq!(sum[""], want);
     // Every partition's record is a target, and is some rule's output.
@@ -1620,18 +1631,92 @@ fn the_snakefile_has_the_pipelines_graph_one_job_per_partition() {
         .lines()
         .collect();
     assert_eq!(all.len(), ALL.len(), "{all:?}");
-    assert!(
-        text.contains(&format!("output: {:?}", rec("square", "group={group}"))),
-        "{text}"
+    let outputs = format!(
+        "output: update({:?}), update({:?})",
+        rec("square", "group={group}"),
+        table("squares", "group={group}/")
     );
-    // One --single run of the job's partition, with the given options.
+    assert!(text.contains(&outputs), "{outputs} in:\n{text}");
+    // One --single run of the job's partition, with the given options, on
+    // the data folder its record lies in.
     assert!(text.contains("--set gen.n=3"), "{text}");
     assert!(
-        text.contains("{BLINDSPOTS} -q square --single -p group={wildcards.group} && touch {output:q}"),
+        text.contains(
+            "{BLINDSPOTS} --data {params.data:q} -q square --single -p group={wildcards.group} && "
+        ),
+        "{text}"
+    );
+    assert!(
+        text.contains("params: data=lambda wc, output: data_of(output[0], 4)"),
         "{text}"
     );
     assert!(
         text.contains("BLINDSPOTS = \"/opt/bin/blindspots --config "),
         "{text}"
     );
+
+    // Each job's params fingerprint what its record holds, so Snakemake
+    // reruns the jobs whose settings changed, and only those.
+    s.write_config(&CONFIG.replace("factor = 1.0", "factor = 2.0"));
+    let changed = p.snakefile(&s.config(), &options(Filesystem::Shared)).unwrap();
+    assert_eq!(dict(&changed, "SETTINGS_gen"), dict(&text, "SETTINGS_gen"));
+    assert_eq!(dict(&changed, "SETTINGS_square"), dict(&text, "SETTINGS_square"));
+    assert_ne!(dict(&changed, "SETTINGS_sum"), dict(&text, "SETTINGS_sum"));
+    s.write_config(CONFIG);
+
+    // Under storage: the same graph, plain outputs, isolated jobs.
+    let stored = p.snakefile(&s.config(), &options(Filesystem::Storage)).unwrap();
+    assert_eq!(dict(&stored, "INPUTS_sum"), sum);
+    assert!(!stored.contains("update("), "{stored}");
+    assert!(
+        stored.contains("-q square --single --isolated -p group={wildcards.group} && "),
+        "{stored}"
+    );
+    let mut abs = options(Filesystem::Storage);
+    abs.data = s.data();
+    let err = p.snakefile(&s.config(), &abs).unwrap_err().to_string();
+    assert!(err.contains("relative path"), "{err}");
+}
+
+/// `--isolated` (a cluster job without a shared filesystem): a folder
+/// holding only the tables a partition reads and their records runs it,
+/// with the tables of a full run, where plain `--single` refuses (what
+/// those partitions read is not there); a table read that differs from
+/// its record is still refused.
+#[test]
+fn an_isolated_job_runs_on_what_it_reads_alone() {
+    let full = Study::new("isolated-full");
+    full.run();
+    let job = Study::new("isolated-job");
+    let copy = |rel: &str| {
+        let to = job.data().join(rel);
+        fs::create_dir_all(to.parent().unwrap()).unwrap();
+        fs::copy(full.data().join(rel), to).unwrap();
+    };
+    for g in ["a", "b"] {
+        copy(&format!("_manifest/square/group={g}/record.json"));
+        copy(&format!("squares/group={g}/part-0.parquet"));
+    }
+    let single = job.child(&["sum", "--single"], &[]).output().unwrap();
+    assert_eq!(single.status.code(), Some(1), "{single:?}");
+    let isolated = job.child(&["sum", "--isolated"], &[]).output().unwrap();
+    assert!(isolated.status.success(), "{isolated:?}");
+    let totals = "totals/part-0.parquet";
+    assert_eq!(
+        fs::read(job.data().join(totals)).unwrap(),
+        fs::read(full.data().join(totals)).unwrap()
+    );
+
+    // A read table that is not what its record says: refused, named.
+    let squares = job.data().join("squares/group=b/part-0.parquet");
+    let mut bytes = fs::read(&squares).unwrap();
+    bytes.push(0);
+    fs::write(&squares, bytes).unwrap();
+    let refused = job
+        .child(&["sum", "--isolated", "--force"], &[])
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(1), "{refused:?}");
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("square group=b"), "{err}");
 }

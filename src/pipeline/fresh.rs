@@ -235,6 +235,13 @@ pub(super) fn folders(tables: &[(String, PathBuf)], files_dir: &Path) -> Vec<Pat
 /// The files in `folders` that are not in `expected`, sorted: anything but
 /// a folder (a partition's folder may hold other partitions' folders) or a
 /// temporary file of a write in progress.
+/// A file a scheduler keeps in a partition's folder: Snakemake's marker
+/// of a `directory()` output (the report's folder, in a generated
+/// Snakefile). Neither ours nor a table, it is never stray.
+pub(super) fn is_scheduler_file(name: &str) -> bool {
+    name == ".snakemake_timestamp"
+}
+
 pub(super) fn unexpected(folders: &[PathBuf], expected: &BTreeSet<&Path>) -> Vec<PathBuf> {
     let mut out = Vec::new();
     for dir in folders {
@@ -246,6 +253,7 @@ pub(super) fn unexpected(folders: &[PathBuf], expected: &BTreeSet<&Path>) -> Vec
             let p = e.path();
             if !is_dir
                 && !crate::table::is_temporary(&e.file_name().to_string_lossy())
+                && !is_scheduler_file(&e.file_name().to_string_lossy())
                 && !expected.contains(p.as_path())
             {
                 out.push(p);

@@ -145,7 +145,9 @@ fn walk(root: &Path) -> Vec<PathBuf> {
         for e in entries.flatten() {
             if e.file_type().is_ok_and(|t| t.is_dir()) {
                 stack.push(e.path());
-            } else if !table::is_temporary(&e.file_name().to_string_lossy()) {
+            } else if !table::is_temporary(&e.file_name().to_string_lossy())
+                && !super::fresh::is_scheduler_file(&e.file_name().to_string_lossy())
+            {
                 out.push(e.path());
             }
         }

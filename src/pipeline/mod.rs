@@ -52,7 +52,7 @@ pub use fresh::StaleReason;
 pub const MAX_INPUT_FILE: u64 = 1 << 30;
 pub use gc::Garbage;
 pub use session::{LOCK_TIMEOUT, Session, Status};
-pub use snakefile::SnakefileOptions;
+pub use snakefile::{Filesystem, SnakefileOptions};
 pub use summary::status_lines;
 pub use tables::{ColumnInfo, TableInfo};
 
@@ -494,6 +494,31 @@ pub fn table_path(data: &Path, table: &TableSpec, partition: &Partition) -> Path
     p.join("part-0.parquet")
 }
 
+/// A partition's settings as its record holds them: the stage's own, and
+/// the global seed when the stage draws random numbers.
+pub(crate) fn recorded_settings<C: PipelineConfig>(
+    stage: &dyn Stage<C>,
+    cfg: &C,
+    part: &Partition,
+) -> serde_json::Value {
+    let mut s = stage.settings(cfg, part);
+    if stage.uses_seed() {
+        match &mut s {
+            serde_json::Value::Object(m) => {
+                m.insert("seed".into(), cfg.seed().into());
+            }
+            other => *other = serde_json::json!({"seed": cfg.seed(), "stage": other.clone()}),
+        }
+    }
+    s
+}
+
+/// Where a shard's table lives inside its folder
+/// ([`manifest::shard_dir`]).
+pub fn shard_table_path(shard_dir: &Path, table: &TableSpec) -> PathBuf {
+    shard_dir.join("tables").join(format!("{}.parquet", table.name))
+}
+
 /// The commands of the frame itself; no stage may take their names.
 pub const COMMANDS: [&str; 6] = ["run", "status", "dag", "gc", "tables", "snakefile"];
 
@@ -719,6 +744,12 @@ pub struct Selection {
     /// [`UpstreamStale`]) when a partition they read from is stale, rather
     /// than running it first.
     pub single: bool,
+    /// With `single`: the data folder holds only what the selection reads
+    /// (a cluster job without a shared filesystem, its inputs downloaded),
+    /// so a partition read from is judged by its record, its settings and
+    /// its tables, and the inputs it read itself are not looked for (the
+    /// scheduler ran it, against them, first).
+    pub isolated: bool,
     /// Run shard K of N of each selected partition, or merge its N shards
     /// (the selected stage must be [`Stage::shardable`]; implies `single`).
     pub shard: Option<ShardMode>,

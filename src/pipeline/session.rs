@@ -54,16 +54,7 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// A stage's settings for one partition, with the global seed added for
     /// stages that draw random numbers.
     fn settings(&self, stage: &dyn Stage<C>, part: &Partition) -> serde_json::Value {
-        let mut s = stage.settings(self.cfg, part);
-        if stage.uses_seed() {
-            match &mut s {
-                serde_json::Value::Object(m) => {
-                    m.insert("seed".into(), self.cfg.seed().into());
-                }
-                other => *other = serde_json::json!({"seed": self.cfg.seed(), "stage": other.clone()}),
-            }
-        }
-        s
+        super::recorded_settings(stage, self.cfg, part)
     }
 
     fn stage_partitions(&self, i: usize) -> Vec<Partition> {
@@ -353,8 +344,13 @@ impl<C: PipelineConfig> Session<'_, C> {
         // `single`, make the run refuse), so a stage never reports fresh
         // results computed from stale inputs.
         if sel.stage.is_some() {
-            let upstream = self.upstream_of(&plan);
-            if sel.single {
+            if sel.isolated {
+                let stale = self.isolated_stale(&plan);
+                if !stale.is_empty() {
+                    return Err(UpstreamStale(stale).into());
+                }
+            } else if sel.single {
+                let upstream = self.upstream_of(&plan);
                 let stale: Vec<String> = upstream
                     .iter()
                     .flat_map(|(i, parts)| parts.iter().map(move |p| (*i, p)))
@@ -369,11 +365,47 @@ impl<C: PipelineConfig> Session<'_, C> {
                     return Err(UpstreamStale(stale).into());
                 }
             } else {
+                let upstream = self.upstream_of(&plan);
                 plan.extend(upstream.into_iter().map(|(i, parts)| (i, parts, false)));
                 plan.sort_by_key(|(i, ..)| *i);
             }
         }
         Ok(plan)
+    }
+
+    /// The partitions an isolated selection reads from directly that are
+    /// stale (`stage partition`), judged without what an isolated folder
+    /// lacks: the inputs those partitions read, and the tables of theirs
+    /// the selection does not read.
+    fn isolated_stale(&self, plan: &[(usize, Vec<Partition>, bool)]) -> Vec<String> {
+        let mut direct: BTreeSet<(usize, Partition)> = BTreeSet::new();
+        let mut read: BTreeSet<String> = BTreeSet::new();
+        for (i, parts, _) in plan {
+            for p in parts {
+                let inputs = inputs_of(self.pipeline.stages[*i].as_ref(), self.cfg, p);
+                for (input, (name, _)) in inputs.iter().zip(self.input_paths(&inputs)) {
+                    if let Input::Table { table, partition } = input {
+                        direct.insert((self.pipeline.producer(table), partition.clone()));
+                        read.insert(name);
+                    }
+                }
+            }
+        }
+        direct
+            .into_iter()
+            .filter(|(i, p)| {
+                let stage = self.pipeline.stages[*i].as_ref();
+                match self.check(stage, p, &inputs_of(stage, self.cfg, p)) {
+                    Check::Fresh(..) => false,
+                    Check::Stale(why) => why.iter().any(|r| match r {
+                        StaleReason::InputMissing(_) => false,
+                        StaleReason::OutputMissing(name) => read.contains(name),
+                        _ => true,
+                    }),
+                }
+            })
+            .map(|(i, p)| format!("{} {p}", self.pipeline.stages[i].name()))
+            .collect()
     }
 
     fn execute(
@@ -685,7 +717,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             .writes()
             .iter()
             .map(|t| {
-                let p = dir.join("tables").join(format!("{}.parquet", t.name));
+                let p = super::shard_table_path(&dir, t);
                 (self.relative(&p), p)
             })
             .collect();

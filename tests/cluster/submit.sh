@@ -7,6 +7,13 @@ set -eu
 state=${BLINDSPOTS_FAKE_CLUSTER:?set BLINDSPOTS_FAKE_CLUSTER to a folder}
 for script; do :; done
 id="job$$-$(date +%s%N)"
+# BLINDSPOTS_FAKE_CLUSTER_NODES=1: each job starts in an empty folder of
+# its own, as on a cluster without a shared filesystem.
+if [ "${BLINDSPOTS_FAKE_CLUSTER_NODES:-}" = 1 ]; then
+    script=$(realpath "$script")
+    mkdir -p "$state/nodes/$id"
+    cd "$state/nodes/$id"
+fi
 (
     set +e
     sh "$script" > "$state/$id.log" 2>&1

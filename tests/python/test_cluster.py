@@ -57,24 +57,33 @@ def tables(data):
     return out
 
 
+# Snakemake's cluster-generic executor, submitting to the fake cluster.
+FAKE_CLUSTER = [
+    "--executor", "cluster-generic",
+    "--cluster-generic-submit-cmd", str(REPO / "tests/cluster/submit.sh"),
+    "--cluster-generic-status-cmd", str(REPO / "tests/cluster/status.sh"),
+    "--jobs", "4",
+    "--cores", "2",
+    "--latency-wait", "10",
+    "--max-status-checks-per-second", "20",
+    "--seconds-between-status-checks", "1",
+]
+
+
+def failed_jobs(cluster):
+    """The logs of the fake cluster's failed jobs, for an assertion's message."""
+    return "".join(
+        rc.with_suffix(".log").read_text()[-3000:]
+        for rc in sorted(cluster.glob("*.rc"))
+        if rc.read_text().strip() != "0"
+    )
+
+
 def snakemake(work, snakefile, *args):
     env = dict(os.environ, BLINDSPOTS_FAKE_CLUSTER=str(work / "cluster"))
     (work / "cluster").mkdir(exist_ok=True)
     return subprocess.run(
-        [
-            str(SNAKEMAKE),
-            "-s", str(snakefile),
-            "--directory", str(work),
-            "--executor", "cluster-generic",
-            "--cluster-generic-submit-cmd", str(REPO / "tests/cluster/submit.sh"),
-            "--cluster-generic-status-cmd", str(REPO / "tests/cluster/status.sh"),
-            "--jobs", "4",
-            "--cores", "2",
-            "--latency-wait", "10",
-            "--max-status-checks-per-second", "20",
-            "--seconds-between-status-checks", "1",
-            *args,
-        ],
+        [str(SNAKEMAKE), "-s", str(snakefile), "--directory", str(work), *FAKE_CLUSTER, *args],
         env=env,
         capture_output=True,
         text=True,
@@ -92,7 +101,7 @@ def test_snakemake_on_a_fake_cluster_gives_the_tables_of_a_local_run(tmp_path):
     assert "rule fit:" in text and "rule all:" in text
 
     done = snakemake(tmp_path, snakefile)
-    assert done.returncode == 0, done.stderr[-4000:]
+    assert done.returncode == 0, done.stderr[-4000:] + failed_jobs(tmp_path / "cluster")
     jobs = sorted((tmp_path / "cluster").glob("*.rc"))
     # One job per partition: every record the Snakefile lists.
     assert len(jobs) == text.count("/record.json\",\n") == 20, len(jobs)
@@ -111,7 +120,7 @@ def test_snakemake_on_a_fake_cluster_gives_the_tables_of_a_local_run(tmp_path):
     nearest = ("--set", "model.calibration=nearest")
     blindspots(cluster, "snakefile", "--out", str(snakefile), sets=nearest)
     done = snakemake(tmp_path, snakefile)
-    assert done.returncode == 0, done.stderr[-4000:]
+    assert done.returncode == 0, done.stderr[-4000:] + failed_jobs(tmp_path / "cluster")
     assert len(list((tmp_path / "cluster").glob("*.rc"))) == 20 + 5
     status = blindspots(cluster, "status", check=False, sets=nearest)
     assert status.returncode == 0, status.stdout + status.stderr
@@ -132,7 +141,7 @@ def test_fit_as_shards_gives_the_same_tables(tmp_path):
     assert "rule fit_shard:" in text and "--merge 2" in text
 
     done = snakemake(tmp_path, snakefile)
-    assert done.returncode == 0, done.stderr[-4000:]
+    assert done.returncode == 0, done.stderr[-4000:] + failed_jobs(tmp_path / "cluster")
     jobs = sorted((tmp_path / "cluster").glob("*.rc"))
     # 20 partitions, and two shard jobs for each of the 2 fit partitions.
     assert len(jobs) == 24, len(jobs)
@@ -219,14 +228,7 @@ def test_snakemake_through_s3_without_a_shared_filesystem(tmp_path):
             [
                 str(SNAKEMAKE),
                 "-s", "Snakefile",
-                "--executor", "cluster-generic",
-                "--cluster-generic-submit-cmd", str(REPO / "tests/cluster/submit.sh"),
-                "--cluster-generic-status-cmd", str(REPO / "tests/cluster/status.sh"),
-                "--jobs", "4",
-                "--cores", "2",
-                "--latency-wait", "10",
-                "--max-status-checks-per-second", "20",
-                "--seconds-between-status-checks", "1",
+                *FAKE_CLUSTER,
                 "--default-storage-provider", "s3",
                 "--default-storage-prefix", "s3://blindspots/study",
                 "--shared-fs-usage", "none",
@@ -239,8 +241,7 @@ def test_snakemake_through_s3_without_a_shared_filesystem(tmp_path):
             capture_output=True,
             text=True,
         )
-        logs = "".join(p.read_text() for p in sorted((tmp_path / "cluster").glob("*.log"))[:3])
-        assert done.returncode == 0, done.stderr[-4000:] + logs[-4000:]
+        assert done.returncode == 0, done.stderr[-4000:] + failed_jobs(tmp_path / "cluster")
         nodes = list((tmp_path / "cluster" / "nodes").iterdir())
         assert len(nodes) == 20, len(nodes)
 

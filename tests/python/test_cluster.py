@@ -183,11 +183,11 @@ def s3_server():
 
 
 def test_snakemake_through_s3_without_a_shared_filesystem(tmp_path):
-    """`snakefile --storage` with `--shared-fs-usage none`: every job starts in
-    an empty folder of its own (the fake cluster's nodes), downloads the tables
-    it reads from S3 and uploads what it writes; the tables in the bucket are
-    byte-identical to `blindspots run`'s, and nothing lands in a shared data
-    folder."""
+    """`snakefile --storage` with `--shared-fs-usage none` (and fit as shards):
+    every job starts in an empty folder of its own (the fake cluster's nodes),
+    downloads the tables it reads from S3 and uploads what it writes; the
+    tables in the bucket are byte-identical to `blindspots run`'s, no shard is
+    left there, and nothing lands in a shared data folder."""
     import boto3
 
     local = tmp_path / "local"
@@ -195,8 +195,11 @@ def test_snakemake_through_s3_without_a_shared_filesystem(tmp_path):
 
     work = tmp_path / "submit"
     work.mkdir()
+    # With fit as shards too: the shard jobs' tables travel through the
+    # bucket to the merge job.
+    shards = ["--set", "cluster.shards={ fit = 2 }"]
     made = subprocess.run(
-        [str(BIN), "--config", str(CONFIG), "--data", "data", *SETS, "snakefile", "--storage", "--out", "Snakefile"],
+        [str(BIN), "--config", str(CONFIG), "--data", "data", *SETS, *shards, "snakefile", "--storage", "--out", "Snakefile"],
         cwd=work,
         capture_output=True,
         text=True,
@@ -242,8 +245,9 @@ def test_snakemake_through_s3_without_a_shared_filesystem(tmp_path):
             text=True,
         )
         assert done.returncode == 0, done.stderr[-4000:] + failed_jobs(tmp_path / "cluster")
+        # 20 partitions and two shard jobs for each of the 2 fit partitions.
         nodes = list((tmp_path / "cluster" / "nodes").iterdir())
-        assert len(nodes) == 20, len(nodes)
+        assert len(nodes) == 24, len(nodes)
 
         stored = {}
         for page in s3.get_paginator("list_objects_v2").paginate(Bucket="blindspots", Prefix="study/data/"):
@@ -252,6 +256,8 @@ def test_snakemake_through_s3_without_a_shared_filesystem(tmp_path):
                 if ours(rel):
                     body = s3.get_object(Bucket="blindspots", Key=o["Key"])["Body"].read()
                     stored[rel] = hashlib.sha256(body).hexdigest()
+        left = s3.list_objects_v2(Bucket="blindspots", Prefix="study/data/_shards/").get("KeyCount", 0)
     assert stored == tables(local)
+    assert left == 0, left
     # The submitting host holds no tables: they live in the bucket only.
     assert not (work / "data").exists()

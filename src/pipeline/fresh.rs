@@ -232,16 +232,16 @@ pub(super) fn folders(tables: &[(String, PathBuf)], files_dir: &Path) -> Vec<Pat
     out
 }
 
-/// The files in `folders` that are not in `expected`, sorted: anything but
-/// a folder (a partition's folder may hold other partitions' folders) or a
-/// temporary file of a write in progress.
-/// A file a scheduler keeps in a partition's folder: Snakemake's marker
-/// of a `directory()` output (the report's folder, in a generated
-/// Snakefile). Neither ours nor a table, it is never stray.
-pub(super) fn is_scheduler_file(name: &str) -> bool {
-    name == ".snakemake_timestamp"
+/// A file in a partition's folder that is never stray: a temporary file of
+/// a write in progress, or the marker Snakemake keeps in a `directory()`
+/// output (the report's folder, in a generated Snakefile).
+pub(super) fn never_stray(name: &str) -> bool {
+    crate::table::is_temporary(name) || name == ".snakemake_timestamp"
 }
 
+/// The files in `folders` that are not in `expected`, sorted: anything but
+/// a folder (a partition's folder may hold other partitions' folders) or a
+/// file that is [`never_stray`].
 pub(super) fn unexpected(folders: &[PathBuf], expected: &BTreeSet<&Path>) -> Vec<PathBuf> {
     let mut out = Vec::new();
     for dir in folders {
@@ -251,11 +251,7 @@ pub(super) fn unexpected(folders: &[PathBuf], expected: &BTreeSet<&Path>) -> Vec
         for e in entries.flatten() {
             let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
             let p = e.path();
-            if !is_dir
-                && !crate::table::is_temporary(&e.file_name().to_string_lossy())
-                && !is_scheduler_file(&e.file_name().to_string_lossy())
-                && !expected.contains(p.as_path())
-            {
+            if !is_dir && !never_stray(&e.file_name().to_string_lossy()) && !expected.contains(p.as_path()) {
                 out.push(p);
             }
         }

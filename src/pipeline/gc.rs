@@ -13,7 +13,6 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use crate::manifest::{self, Loaded};
-use crate::table;
 
 use super::{PipelineConfig, Session, table_path};
 
@@ -145,9 +144,7 @@ fn walk(root: &Path) -> Vec<PathBuf> {
         for e in entries.flatten() {
             if e.file_type().is_ok_and(|t| t.is_dir()) {
                 stack.push(e.path());
-            } else if !table::is_temporary(&e.file_name().to_string_lossy())
-                && !super::fresh::is_scheduler_file(&e.file_name().to_string_lossy())
-            {
+            } else if !super::fresh::never_stray(&e.file_name().to_string_lossy()) {
                 out.push(e.path());
             }
         }

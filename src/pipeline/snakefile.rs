@@ -84,6 +84,11 @@ struct JobFiles {
     depth: usize,
 }
 
+/// How many folders `record` lies below `data` (the file's own name counted).
+fn depth_below(data: &Path, record: &Path) -> usize {
+    record.components().count() - data.components().count()
+}
+
 impl<C: PipelineConfig> Pipeline<C> {
     /// The Snakefile of this pipeline under `cfg`.
     pub fn snakefile(&self, cfg: &C, o: &SnakefileOptions) -> anyhow::Result<String> {
@@ -266,7 +271,7 @@ impl<C: PipelineConfig> Pipeline<C> {
                             format!("directory({})", py(&text(&files_dir(data, name, &pattern_part))))
                         }))
                         .collect(),
-                    depth: 3 + keys.len(),
+                    depth: depth_below(data, &record(name, &pattern)),
                 };
             let filters: String = keys
                 .iter()
@@ -323,7 +328,7 @@ impl<C: PipelineConfig> Pipeline<C> {
                         .chain(stage.writes().iter().map(|t| shard(shard_table_path(&dir, t))))
                         .map(|f| py(&f))
                         .collect(),
-                    depth: 4 + keys.len(),
+                    depth: depth_below(data, &dir.join("record.json")),
                 };
                 let _ = writeln!(out, "SHARDS_{ident} = [{}]\n", files.outputs.join(", "));
                 let mut c = constraints.clone();

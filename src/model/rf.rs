@@ -990,39 +990,17 @@ impl<'a> Bagged<'a> {
             rend,
             splits,
         } = ws.ranges[r];
-        // Stable: each side keeps the ascending order of its parent.
-        // Branch-free (the side a row goes to is data, and would
-        // mispredict): every row is written to both places, and only the
-        // right place's end moves on.
-        let side = |idx: &mut Vec<u32>, spill: &mut Vec<u32>, col: &[u32], s: u32, e: u32| {
-            let (s, e) = (s as usize, e as usize);
-            let first = idx.len();
-            idx.resize(first + (e - s), 0);
-            spill.resize(e - s, 0);
-            let (mut l, mut r) = (0, 0);
-            for i in s..e {
-                let k = idx[i];
-                let left = usize::from(col[k as usize] <= bin);
-                idx[first + l] = k;
-                spill[r] = k;
-                l += left;
-                r += 1 - left;
-            }
-            idx.truncate(first + l);
-            idx.extend_from_slice(&spill[..r]);
-            (first as u32, (first + l) as u32, idx.len() as u32)
-        };
         let m = self.bag.rows.len();
-        let (a, b, c) = side(
+        let (a, b, c) = partition(
             &mut ws.idx,
             &mut ws.spill,
             &ws.codes[f * m..(f + 1) * m],
-            start,
-            end,
+            bin,
+            start..end,
         );
         let n_routed = self.routed.len() / self.data.n_features;
         let rcol = &self.routed[f * n_routed..(f + 1) * n_routed];
-        let (ra, rb, rc) = side(&mut ws.ridx, &mut ws.spill, rcol, rstart, rend);
+        let (ra, rb, rc) = partition(&mut ws.ridx, &mut ws.spill, rcol, bin, rstart..rend);
         let left = ws.ranges.len() as u32;
         for (start, end, rstart, rend) in [(a, b, ra, rb), (b, c, rb, rc)] {
             ws.ranges.push(Range {
@@ -1046,6 +1024,40 @@ impl<'a> Bagged<'a> {
         ws.ranges[r].splits = ws.memo.len() as u32 - 1;
         (left, left + 1)
     }
+}
+
+/// Appends the entries `idx[rows]` whose bin in `col` is at most `bin`,
+/// then the others: each side keeps the ascending order of its parent
+/// (stable). Returns where the left side starts, where the right side
+/// starts and where it ends. Branch-free (the side a row goes to is data,
+/// and would mispredict): every row is written to both places, and only
+/// the right place's end moves on.
+fn partition(
+    idx: &mut Vec<u32>,
+    spill: &mut Vec<u32>,
+    col: &[u32],
+    bin: u32,
+    rows: std::ops::Range<u32>,
+) -> (u32, u32, u32) {
+    let (s, e) = (rows.start as usize, rows.end as usize);
+    let n = e - s;
+    let first = idx.len();
+    idx.resize(first + n, 0);
+    if spill.len() < n {
+        spill.resize(n, 0);
+    }
+    let (head, tail) = idx.split_at_mut(first);
+    let (dst, spill) = (&mut tail[..n], &mut spill[..n]);
+    let (mut l, mut r) = (0, 0);
+    for &k in &head[s..e] {
+        let left = usize::from(col[k as usize] <= bin);
+        dst[l] = k;
+        spill[r] = k;
+        l += left;
+        r += 1 - left;
+    }
+    dst[l..].copy_from_slice(&spill[..r]);
+    (first as u32, (first + l) as u32, (first + n) as u32)
 }
 
 /// A tree on one bag, grown on demand: a node's split is searched the

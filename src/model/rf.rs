@@ -1032,7 +1032,7 @@ impl<'a> Bagged<'a> {
 /// starts and where it ends. Branch-free (the side a row goes to is data,
 /// and would mispredict): every row is written to both places, and only
 /// the right place's end moves on.
-fn partition(
+pub(crate) fn partition(
     idx: &mut Vec<u32>,
     spill: &mut Vec<u32>,
     col: &[u32],

@@ -610,3 +610,26 @@ fn lane_draws_are_uniform_and_independent() {
         }
     }
 }
+
+#[test]
+fn a_partition_is_stable_and_appends_both_sides() {
+    // Rows 10..16 of `idx` hold bag positions; bins by position in `col`.
+    // Left = bin <= 1. A spill buffer left larger by an earlier call must
+    // not leak into a later, smaller one.
+    let col = [0u32, 2, 1, 3, 1, 0, 2, 2];
+    let mut idx: Vec<u32> = (0..10).chain([7, 0, 3, 2, 5, 1]).collect();
+    let mut spill = vec![99; 20];
+    let (a, b, c) = partition(&mut idx, &mut spill, &col, 1, 10..16);
+    assert_eq!((a, b, c), (16, 19, 22));
+    assert_eq!(&idx[16..19], [0, 2, 5], "left side, in its old order");
+    assert_eq!(&idx[19..22], [7, 3, 1], "right side, in its old order");
+    // The right side of that split, split again (nothing goes left).
+    let (a, b, c) = partition(&mut idx, &mut spill, &col, 1, 19..22);
+    assert_eq!((a, b, c), (22, 22, 25));
+    assert_eq!(&idx[22..25], [7, 3, 1]);
+    assert_eq!(
+        &idx[..16],
+        (0..10).chain([7, 0, 3, 2, 5, 1]).collect::<Vec<u32>>(),
+        "the parent rows untouched"
+    );
+}

@@ -536,6 +536,8 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             linfa / ours
         );
     }
+    // Per learner, (method, median, fastest) of its cells, for the ratio line.
+    let mut cells: Vec<(Learner, &str, f64, f64)> = Vec::new();
     for method in ["ds", "al"]
         .into_iter()
         .filter(|&m| only_cell.as_ref().is_none_or(|c| c == m))
@@ -585,6 +587,7 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             let fastest = all.iter().copied().fold(f64::INFINITY, f64::min);
             let t = median(all);
             medians.push(t);
+            cells.push((learner, method, t, fastest));
             line += &format!(
                 " {} {:.1} ms (median of {reps}, fastest {:.1});",
                 learner.name(),
@@ -596,5 +599,17 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             line += &format!(" {:.0}x", medians[1] / medians[0]);
         }
         println!("{line}");
+    }
+    // An al cell against a DS cell, per learner (both measured in this run).
+    for learner in [Learner::Forest, Learner::LinfaTrees] {
+        let of = |m: &str| cells.iter().find(|c| c.0 == learner && c.1 == m);
+        if let (Some(ds), Some(al)) = (of("ds"), of("al")) {
+            println!(
+                "al cell / DS cell, {}: {:.1}x by median, {:.1}x by fastest",
+                learner.name(),
+                al.2 / ds.2,
+                al.3 / ds.3
+            );
+        }
     }
 }

@@ -9,7 +9,8 @@
 //! no-op run of the whole study; one table of stage × time × cells/s ×
 //! peak memory, also written to target/bench/pipeline.json; and model
 //! learning per tree and per cell (Catcher R-AM, DS and all-labels, at the
-//! largest budget), ours next to linfa-trees.
+//! largest budget), ours next to linfa-trees, and per learner an
+//! all-labels cell's time against a DS cell's.
 
 use std::time::Instant;
 

@@ -555,7 +555,6 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             each.len(),
             rows.len()
         );
-        let mut medians = Vec::new();
         for learner in [Learner::Forest, Learner::LinfaTrees]
             .into_iter()
             .filter(|&l| l == Learner::Forest || std::env::var_os("BENCH_SKIP_LINFA").is_none())
@@ -587,7 +586,6 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             });
             let fastest = all.iter().copied().fold(f64::INFINITY, f64::min);
             let t = median(all);
-            medians.push(t);
             cells.push((learner, method, t, fastest));
             line += &format!(
                 " {} {:.1} ms (median of {reps}, fastest {:.1});",
@@ -596,8 +594,14 @@ fn model_cells(data: &std::path::Path, budget: i32) {
                 fastest * 1e3
             );
         }
-        if medians.len() == 2 {
-            line += &format!(" {:.0}x", medians[1] / medians[0]);
+        // linfa-trees against ours on this method's rows.
+        if let [
+            ..,
+            (Learner::Forest, _, ours, _),
+            (Learner::LinfaTrees, _, linfa, _),
+        ] = cells[..]
+        {
+            line += &format!(" {:.0}x", linfa / ours);
         }
         println!("{line}");
     }

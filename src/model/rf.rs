@@ -730,6 +730,10 @@ pub struct Workspace {
     /// parent), so a row set's sums do not depend on which tree made it.
     idx: Vec<u32>,
     ridx: Vec<u32>,
+    /// Per bag position, its point's place among the routed points, or
+    /// their count (a slot nothing reads) when it is not routed; empty when
+    /// every routed point goes down `ridx` ([`Bagged::routing`]).
+    bag_routed: Vec<u32>,
     ranges: Vec<Range>,
     /// Per range and feature, its nonempty bins in `bin_store` (offset,
     /// length; offset `u32::MAX` = not computed yet).
@@ -821,6 +825,10 @@ pub struct Bagged<'a> {
     /// then a depth-first cut leaves a node no routed point reaches
     /// unsearched, as nothing read from the tree depends on it.
     routed_only: bool,
+    /// Whether the routed points drawn into the bag are read off the bag's
+    /// own row sets (`ws.bag_routed`), so that only the others go down
+    /// `ridx`.
+    via_bag: bool,
     root: Totals,
     /// The trees' `max_features` (the same for all).
     max_features: Option<usize>,
@@ -829,7 +837,7 @@ pub struct Bagged<'a> {
 impl<'a> Bagged<'a> {
     /// A bag whose trees are grown in full (as far as the cuts reach).
     pub fn new(data: &'a Binned, bag: &'a Bag, ws: &'a mut Workspace) -> Self {
-        Self::with_routed(data, bag, ws, &[], false)
+        Self::with_routed(data, bag, ws, &[], None)
     }
 
     /// A bag whose trees serve only to predict the points `routed`: their
@@ -838,8 +846,22 @@ impl<'a> Bagged<'a> {
     /// each ends. Depth-first cuts grow only the nodes some routed point
     /// reaches (best-first cuts need every frontier node's gain, and grow
     /// them all).
-    pub fn routing(data: &'a Binned, bag: &'a Bag, ws: &'a mut Workspace, routed: &'a [u32]) -> Self {
-        Self::with_routed(data, bag, ws, routed, true)
+    ///
+    /// `points` are the routed points' ids, ascending, when many of them
+    /// may be in the bag (all-labels cells, where a state's labels fall in
+    /// every fold), or empty. Given them, the routed points drawn into the
+    /// bag are read off the bag's own row sets, and only the others are
+    /// partitioned down the splits beside them; every node holding bag rows
+    /// then counts as reached. Either way the routed points end in the
+    /// same leaves.
+    pub fn routing(
+        data: &'a Binned,
+        bag: &'a Bag,
+        ws: &'a mut Workspace,
+        routed: &'a [u32],
+        points: &[u32],
+    ) -> Self {
+        Self::with_routed(data, bag, ws, routed, Some(points))
     }
 
     fn with_routed(
@@ -847,7 +869,7 @@ impl<'a> Bagged<'a> {
         bag: &'a Bag,
         ws: &'a mut Workspace,
         routed: &'a [u32],
-        routed_only: bool,
+        points: Option<&[u32]>,
     ) -> Self {
         let m = bag.points.len();
         let d = data.n_features;
@@ -860,7 +882,27 @@ impl<'a> Bagged<'a> {
         ws.idx.clear();
         ws.idx.extend(0..m as u32);
         ws.ridx.clear();
-        ws.ridx.extend(0..n_routed as u32);
+        ws.bag_routed.clear();
+        let via_bag = points.is_some_and(|p| !p.is_empty());
+        match points {
+            Some(points) if via_bag => {
+                assert_eq!(points.len(), n_routed, "one point id per routed point");
+                // Both lists ascend: one merge.
+                ws.bag_routed.resize(m, n_routed as u32);
+                let mut pos = 0;
+                for (k, &p) in points.iter().enumerate() {
+                    while pos < m && bag.points[pos] < p {
+                        pos += 1;
+                    }
+                    if pos < m && bag.points[pos] == p {
+                        ws.bag_routed[pos] = k as u32;
+                    } else {
+                        ws.ridx.push(k as u32);
+                    }
+                }
+            }
+            _ => ws.ridx.extend(0..n_routed as u32),
+        }
         ws.ranges.clear();
         ws.range_bins.clear();
         ws.bin_store.clear();
@@ -871,7 +913,7 @@ impl<'a> Bagged<'a> {
             start: 0,
             end: m as u32,
             rstart: 0,
-            rend: n_routed as u32,
+            rend: ws.ridx.len() as u32,
             splits: u32::MAX,
         });
         ws.range_bins.resize(d, (u32::MAX, 0));
@@ -886,7 +928,8 @@ impl<'a> Bagged<'a> {
             bag,
             ws,
             routed,
-            routed_only,
+            routed_only: points.is_some(),
+            via_bag,
             root,
             max_features: None,
         }
@@ -1060,6 +1103,49 @@ pub(crate) fn partition(
     (first as u32, (first + l) as u32, (first + n) as u32)
 }
 
+/// A leaf's routed points: bag positions `start..end` (read through
+/// [`RoutedPoints`]) and routed points `rstart..rend` of `ridx`.
+#[derive(Clone, Copy, Debug)]
+struct LeafSpan {
+    node: usize,
+    start: u32,
+    end: u32,
+    rstart: u32,
+    rend: u32,
+}
+
+/// The lists [`LeafSpan`]s index.
+struct RoutedPoints<'w> {
+    idx: &'w [u32],
+    bag_routed: &'w [u32],
+    ridx: &'w [u32],
+    n_routed: u32,
+}
+
+impl RoutedPoints<'_> {
+    /// The routed points of a leaf, as places among the routed points, with
+    /// [`RoutedPoints::dummy`] for each of its bag rows that is not routed.
+    fn of(&self, s: &LeafSpan) -> impl Iterator<Item = u32> + '_ {
+        let (bagged, others) = self.split(s);
+        let bagged = bagged.iter().map(|&pos| self.bag_routed[pos as usize]);
+        bagged.chain(others.iter().copied())
+    }
+
+    /// A leaf's bag positions (their places: `bag_routed`) and its other
+    /// routed points' places.
+    fn split(&self, s: &LeafSpan) -> (&[u32], &[u32]) {
+        (
+            &self.idx[s.start as usize..s.end as usize],
+            &self.ridx[s.rstart as usize..s.rend as usize],
+        )
+    }
+
+    /// The place that stands for "not routed" (one past the last).
+    fn dummy(&self) -> u32 {
+        self.n_routed
+    }
+}
+
 /// A tree on one bag, grown on demand: a node's split is searched the
 /// first time a cut asks whether it is split. A node's split depends only
 /// on its rows and its stream, so the order in which cuts grow the tree
@@ -1084,16 +1170,20 @@ impl Growing<'_, '_> {
     }
 
     /// Per node not split (yet) that some routed point reaches, the
-    /// routed points that end there.
-    pub fn routed_leaves(&self) -> impl Iterator<Item = (usize, &[u32])> {
-        let ws = &*self.bagged.ws;
-        self.routed_leaf_spans()
-            .map(move |(i, a, b)| (i, &ws.ridx[a as usize..b as usize]))
+    /// routed points that end there, ascending.
+    pub fn routed_leaves(&self) -> impl Iterator<Item = (usize, Vec<u32>)> + '_ {
+        let routed = self.routed_points();
+        self.routed_leaf_spans().filter_map(move |s| {
+            let mut ks: Vec<u32> = routed.of(&s).filter(|&k| k < routed.dummy()).collect();
+            ks.sort_unstable();
+            (!ks.is_empty()).then_some((s.node, ks))
+        })
     }
 
-    /// [`Growing::routed_leaves`] as spans of [`Growing::routed_points`].
-    fn routed_leaf_spans(&self) -> impl Iterator<Item = (usize, u32, u32)> {
-        let ws = &*self.bagged.ws;
+    /// Per node not split (yet) that some routed point may reach, where its
+    /// routed points are ([`RoutedPoints::of`]).
+    fn routed_leaf_spans(&self) -> impl Iterator<Item = LeafSpan> + '_ {
+        let (ws, via_bag) = (&*self.bagged.ws, self.bagged.via_bag);
         self.tree
             .nodes
             .iter()
@@ -1101,21 +1191,36 @@ impl Growing<'_, '_> {
             .filter(|(_, g)| g.feature == LEAF)
             .map(move |(i, g)| {
                 let r = ws.ranges[g.range as usize];
-                (i, r.rstart, r.rend)
+                let (start, end) = if via_bag { (r.start, r.end) } else { (0, 0) };
+                LeafSpan {
+                    node: i,
+                    start,
+                    end,
+                    rstart: r.rstart,
+                    rend: r.rend,
+                }
             })
-            .filter(|&(_, a, b)| a < b)
+            .filter(|s| s.start < s.end || s.rstart < s.rend)
     }
 
-    /// The routed points, in the order of the leaves' spans.
-    fn routed_points(&self) -> &[u32] {
-        &self.bagged.ws.ridx
+    /// Where the leaves' spans point into.
+    fn routed_points(&self) -> RoutedPoints<'_> {
+        let ws = &*self.bagged.ws;
+        RoutedPoints {
+            idx: &ws.idx,
+            bag_routed: &ws.bag_routed,
+            ridx: &ws.ridx,
+            n_routed: (self.bagged.routed.len() / self.bagged.data.n_features) as u32,
+        }
     }
 
     /// Whether node `i` matters to what is read off the tree: always, unless
-    /// the tree serves only its routed points and none reaches the node.
+    /// the tree serves only its routed points and none reaches the node
+    /// (when routed points are read off the bag, any node with bag rows
+    /// counts as reached).
     fn reached(&self, i: usize) -> bool {
         let r = &self.bagged.ws.ranges[self.tree.nodes[i].range as usize];
-        !self.bagged.routed_only || r.rstart < r.rend
+        !self.bagged.routed_only || r.rstart < r.rend || (self.bagged.via_bag && r.start < r.end)
     }
 
     /// Whether node `i` is split under `cut`, searching it if needed.
@@ -1360,7 +1465,7 @@ impl Grown {
     /// Per node, the value a row reaching it gets under `expanded`: its own
     /// value where it is reached, its cut-off ancestor's value below a cut.
     /// `expanded` holds only nodes reachable through expanded nodes.
-    fn cut_values(&self, expanded: &[bool], out: &mut Vec<f64>) {
+    pub(crate) fn cut_values(&self, expanded: &[bool], out: &mut Vec<f64>) {
         let n = self.nodes.len();
         out.clear();
         out.resize(n, 0.0);
@@ -1429,7 +1534,7 @@ pub fn cut_of(p: &TreeParams) -> Cut {
     }
 }
 
-fn grow_params(p: &TreeParams, max_features: usize) -> GrowParams {
+pub(crate) fn grow_params(p: &TreeParams, max_features: usize) -> GrowParams {
     GrowParams {
         criterion: p.criterion,
         min_samples_leaf: p.min_samples_leaf as u32,
@@ -1519,7 +1624,21 @@ pub fn cv_probabilities(
     let routed: Vec<u32> = (0..data.n_features)
         .flat_map(|f| distinct.iter().map(move |&p| data.code(f, p)))
         .collect();
-    let mut sums = vec![vec![0.0; distinct.len()]; configs.len()];
+    // All-labels cells hold a state's labels in every fold, so most scored
+    // points are in most bags: read them off the bags' row sets, and route
+    // only the others ([`Bagged::routing`]). (Either way, the same leaves.)
+    let mut is_trained = vec![false; data.n_points()];
+    for (i, &m) in train.iter().enumerate() {
+        is_trained[data.point_of(i)] |= m > 0;
+    }
+    let shared = distinct.iter().filter(|&&p| is_trained[p]).count();
+    let points: Vec<u32> = if 2 * shared >= distinct.len() {
+        distinct.iter().map(|&p| p as u32).collect()
+    } else {
+        Vec::new()
+    };
+    // One slot past the points: where bag rows not routed add up, unread.
+    let mut sums = vec![vec![0.0; distinct.len() + 1]; configs.len()];
     let max_trees = configs.iter().map(|c| c.n_estimators).max().unwrap_or(0);
     let (mut bag, mut ws) = (Bag::default(), Workspace::default());
     let (mut values, mut frontier, mut leaves) = (Vec::new(), Vec::new(), Vec::new());
@@ -1529,7 +1648,7 @@ pub fn cv_probabilities(
         boot.draw(data, derive(tree_seed, 0), &mut bag);
         // One bag for every group, and the same node streams: the groups'
         // trees share the nodes they have in common.
-        let mut bagged = Bagged::routing(data, &bag, &mut ws, &routed);
+        let mut bagged = Bagged::routing(data, &bag, &mut ws, &routed, &points);
         for (gp, members) in &groups {
             let members = || members.iter().copied().filter(|&c| t < configs[c].n_estimators);
             if members().next().is_none() {
@@ -1551,10 +1670,15 @@ pub fn cv_probabilities(
             for c in members() {
                 expanded[c].resize(growing.tree().nodes.len(), false);
                 growing.tree().cut_values(&expanded[c], &mut values);
-                for &(node, a, b) in &leaves {
-                    let v = values[node];
-                    for &k in &routed[a as usize..b as usize] {
-                        sums[c][k as usize] += v;
+                let sums = &mut sums[c];
+                for s in &leaves {
+                    let v = values[s.node];
+                    let (bagged, others) = routed.split(s);
+                    for &pos in bagged {
+                        sums[routed.bag_routed[pos as usize] as usize] += v;
+                    }
+                    for &k in others {
+                        sums[k as usize] += v;
                     }
                 }
             }

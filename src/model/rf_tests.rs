@@ -321,7 +321,7 @@ fn a_tree_grown_for_one_point_searches_only_its_path() {
     };
     let point = data.point_of(17);
     let routed: Vec<u32> = (0..r.n_features).map(|f| data.code(f, point)).collect();
-    let mut bagged = Bagged::routing(&data, &bag, &mut ws, &routed);
+    let mut bagged = Bagged::routing(&data, &bag, &mut ws, &routed, &[]);
     let mut growing = bagged.tree(&gp, 11);
     growing.cut_into(&cut, &mut expanded, &mut frontier);
     let splits = expanded.iter().filter(|&&e| e).count();
@@ -332,10 +332,69 @@ fn a_tree_grown_for_one_point_searches_only_its_path() {
         "{} nodes in full",
         full.nodes.len()
     );
-    let leaves: Vec<(usize, &[u32])> = growing.routed_leaves().collect();
+    let leaves: Vec<(usize, Vec<u32>)> = growing.routed_leaves().collect();
     assert_eq!(leaves.len(), 1);
     let path = growing.tree().to_tree(&expanded);
     assert_eq!(path.predict(r.row(17)), full.predict(r.row(17)));
+}
+
+#[test]
+fn routing_through_the_bag_ends_every_point_where_routing_alone_does() {
+    // All-labels cells read the routed points drawn into the bag off the
+    // bag's own row sets and route only the others. Every point, drawn or
+    // not, must get the value it gets when all are routed alone, under
+    // depth-first and best-first cuts, and that value is the fitted tree's.
+    let r = noisy_diagonal(4);
+    let data = Binned::from_rows(&r).unwrap();
+    // Some points never trained on, the others with copies.
+    let mult: Vec<u32> = (0..r.len()).map(|i| [0, 1, 3][i % 3]).collect();
+    let mut boot = Bootstrap::new(&data, &data.pool_multiplicity(&mult));
+    let (mut bag, mut ws) = (Bag::default(), Workspace::default());
+    let points: Vec<u32> = (0..data.n_points() as u32).collect();
+    let mut routed = Vec::new();
+    for f in 0..r.n_features {
+        routed.extend(points.iter().map(|&p| data.code(f, p as usize)));
+    }
+    let values_of = |growing: &Growing, expanded: &[bool]| {
+        let mut values = Vec::new();
+        growing.tree().cut_values(expanded, &mut values);
+        let mut of_point = vec![f64::NAN; points.len()];
+        for (node, ks) in growing.routed_leaves() {
+            for k in ks {
+                assert!(of_point[k as usize].is_nan(), "point {k} in two leaves");
+                of_point[k as usize] = values[node];
+            }
+        }
+        of_point
+    };
+    let (mut expanded, mut frontier) = (Vec::new(), Vec::new());
+    for seed in 0..6 {
+        boot.draw(&data, seed, &mut bag);
+        for (depth, leaves) in [(None, None), (Some(3), None), (None, Some(6))] {
+            let p = TreeParams {
+                max_depth: depth,
+                max_leaf_nodes: leaves,
+                ..TreeParams::DEFAULT
+            };
+            let gp = grow_params(&p, 1);
+            let alone = {
+                let mut bagged = Bagged::routing(&data, &bag, &mut ws, &routed, &[]);
+                let mut growing = bagged.tree(&gp, seed + 100);
+                growing.cut_into(&cut_of(&p), &mut expanded, &mut frontier);
+                values_of(&growing, &expanded)
+            };
+            let mut bagged = Bagged::routing(&data, &bag, &mut ws, &routed, &points);
+            let mut growing = bagged.tree(&gp, seed + 100);
+            growing.cut_into(&cut_of(&p), &mut expanded, &mut frontier);
+            let via_bag = values_of(&growing, &expanded);
+            let tree = growing.tree().to_tree(&expanded);
+            for (k, (&a, &b)) in alone.iter().zip(&via_bag).enumerate() {
+                assert_eq!(a.to_bits(), b.to_bits(), "point {k}, {p:?}, seed {seed}");
+                let row = (0..r.len()).find(|&i| data.point_of(i) == k).unwrap();
+                assert_eq!(a, tree.predict(r.row(row)), "point {k}, {p:?}, seed {seed}");
+            }
+        }
+    }
 }
 
 #[test]

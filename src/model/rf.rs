@@ -883,9 +883,8 @@ impl<'a> Bagged<'a> {
         ws.idx.extend(0..m as u32);
         ws.ridx.clear();
         ws.bag_routed.clear();
-        let via_bag = points.is_some_and(|p| !p.is_empty());
-        match points {
-            Some(points) if via_bag => {
+        let via_bag = match points {
+            Some(points) if !points.is_empty() => {
                 assert_eq!(points.len(), n_routed, "one point id per routed point");
                 // Both lists ascend: one merge.
                 ws.bag_routed.resize(m, n_routed as u32);
@@ -900,9 +899,13 @@ impl<'a> Bagged<'a> {
                         ws.ridx.push(k as u32);
                     }
                 }
+                true
             }
-            _ => ws.ridx.extend(0..n_routed as u32),
-        }
+            _ => {
+                ws.ridx.extend(0..n_routed as u32);
+                false
+            }
+        };
         ws.ranges.clear();
         ws.range_bins.clear();
         ws.bin_store.clear();

@@ -160,7 +160,8 @@ struct TablesArgs {
 
 #[derive(Args, Debug)]
 struct SnakefileArgs {
-    /// Write the Snakefile here instead of to stdout (never a file under --data)
+    /// Write the Snakefile here instead of to stdout (a new or regular file: never one under --data,
+    /// the config file or a file the study reads)
     #[arg(long, value_name = "PATH")]
     out: Option<PathBuf>,
     /// The program the jobs call [default: this one, by its absolute path]
@@ -284,7 +285,8 @@ pub struct PredictArgs {
     /// Where to write the predictions (Parquet): row, the state components (Int64 for integer
     /// input columns, Float64 for float ones), valid, sim_state_id, p_blind, blind_spot (a
     /// feedback study: row, the key column if any, the features, valid, p_blind, blind_spot).
-    /// A new file or a regular file of yours: never the --states table, a file under --data, or a device
+    /// A new file or a regular file of yours: never the --states table, a file under --data, the
+    /// config file, a file the study reads (a Q table, a feedback log), or a device
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
     /// Accept rows that are no state of the simulator (off its lattice, or not finite; a feedback
@@ -306,7 +308,8 @@ pub struct CompareArgs {
     /// This study's column heading
     #[arg(long, value_name = "NAME", default_value = "ours")]
     pub ours: String,
-    /// Write the Markdown here instead of to stdout (never a file under --data)
+    /// Write the Markdown here instead of to stdout (a new or regular file: never one under --data,
+    /// the config file or a file the study reads)
     #[arg(long, value_name = "PATH")]
     pub out: Option<PathBuf>,
 }
@@ -606,11 +609,22 @@ fn dispatch<C: PipelineConfig>(
         Verbosity::Normal
     });
     let cfg: C = crate::config::load_with_sets(&global.config, &global.sets, C::finish)?;
+    // The commands that write a file of the user's choosing never write
+    // over the study's own inputs.
+    let guard_out = |out: &std::path::Path| {
+        crate::pipeline::check_out(out, &global.config, &pipeline.external_files(&cfg))
+    };
     if let ("predict", Some(predict)) = (name, extras.predict) {
-        return predict(&cfg, &global.data, &ui, &PredictArgs::from_arg_matches(sub)?);
+        let args = PredictArgs::from_arg_matches(sub)?;
+        guard_out(&args.out)?;
+        return predict(&cfg, &global.data, &ui, &args);
     }
     if let ("compare", Some(compare)) = (name, extras.compare) {
-        return compare(&cfg, &global.data, &ui, &CompareArgs::from_arg_matches(sub)?);
+        let args = CompareArgs::from_arg_matches(sub)?;
+        if let Some(out) = &args.out {
+            guard_out(out)?;
+        }
+        return compare(&cfg, &global.data, &ui, &args);
     }
     if global.data.exists() && !global.data.is_dir() {
         bail!("--data {}: not a folder", global.data.display());
@@ -666,6 +680,7 @@ fn dispatch<C: PipelineConfig>(
             )?;
             match &args.out {
                 Some(out) => {
+                    guard_out(out)?;
                     if let Ok(d) = global.data.canonicalize()
                         && out
                             .parent()

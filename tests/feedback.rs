@@ -386,6 +386,41 @@ fn a_change_reruns_only_what_depends_on_it() {
 }
 
 #[test]
+fn predict_and_snakefile_never_write_over_the_studys_inputs() {
+    // The study's own files: its config, its states and its feedback log.
+    // Each command that writes a file of the user's choosing refuses them
+    // before it reads anything, and leaves them as they were.
+    let dir = scratch("out-guard");
+    let data = dir.0.join("data");
+    let states = "key,x,y,speed\na,0,0,0\nb,1,0,0\nc,2,0,1\n";
+    let config = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,1\n", "");
+    let predict = ["predict", "--model", "method=ds", "--run", "0", "--budget", "2"];
+    let states_path = dir.0.join("states.csv");
+    for (name, says) in [
+        ("study.toml", "is the study's config file"),
+        ("states.csv", "a file the study reads"),
+        ("feedback.csv", "a file the study reads"),
+    ] {
+        let target = dir.0.join(name);
+        let before = fs::read(&target).unwrap();
+        let t = target.to_str().unwrap();
+        let mut p: Vec<&str> = predict.to_vec();
+        // --states elsewhere, so that only the new guard can refuse.
+        let other = dir.0.join("other.csv");
+        fs::write(&other, states).unwrap();
+        p.extend(["--states", other.to_str().unwrap(), "--out", t]);
+        for args in [p, vec!["snakefile", "--out", t]] {
+            let out = blindspots(&config, &data, &args);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+            assert!(err.contains(says), "{args:?}: {err}");
+            assert_eq!(fs::read(&target).unwrap(), before, "{args:?} wrote over {name}");
+        }
+    }
+    assert!(states_path.exists());
+}
+
+#[test]
 fn bad_input_files_are_refused_naming_the_file_and_line() {
     let dir = scratch("bad");
     let data = dir.0.join("data");

@@ -461,13 +461,19 @@ fn check_predict(data: &Path) {
         assert!(res.status.success(), "{}", stderr(&res));
         assert_eq!(fs::read(&zout).unwrap(), fs::read(&out).unwrap());
     }
-    // --out never replaces the input, a pipeline table, or a device.
+    // --out never replaces the input, a pipeline table, or a device: a
+    // link to /dev/null, so that a failure replaces the link, not the
+    // machine's device.
+    let device = data.parent().unwrap().join("device-link");
+    let _ = fs::remove_file(&device);
+    std::os::unix::fs::symlink("/dev/null", &device).unwrap();
+    let device_s = device.display().to_string();
     let table = data.join("q/domain=catcher/world=source/part-0.parquet");
     let before = fs::read(&table).unwrap();
     for (target, says) in [
         (input_s.as_str(), "is the --states table"),
         (table.to_str().unwrap(), "is inside the data folder"),
-        ("/dev/null", "is not a regular file"),
+        (device_s.as_str(), "is not a regular file"),
     ] {
         let mut args: Vec<&str> = args.to_vec();
         args.extend(["--states", &input_s, "--out", target]);
@@ -476,6 +482,46 @@ fn check_predict(data: &Path) {
         assert!(stderr(&res).contains(says), "{target}: {}", stderr(&res));
     }
     assert_eq!(fs::read(&table).unwrap(), before);
+    // Nor the config file (a copy, so that a failure cannot touch the
+    // fixture).
+    let own = write(
+        data.parent().unwrap(),
+        "own-config.toml",
+        &fs::read_to_string(fixture("small.toml")).unwrap(),
+    );
+    let own_before = fs::read(&own).unwrap();
+    let own_s = own.display().to_string();
+    let mut onto_config: Vec<&str> = args.to_vec();
+    onto_config.extend(["--states", &input_s, "--out", &own_s]);
+    let data_s = data.display().to_string();
+    for args in [
+        onto_config,
+        vec!["compare", &data_s, "--out", &own_s],
+        vec!["snakefile", "--out", &own_s],
+    ] {
+        let res = blindspots(&own, data, &args, None);
+        assert_eq!(res.status.code(), Some(2), "{args:?}: {}", stderr(&res));
+        assert!(
+            stderr(&res).contains("is the study's config file"),
+            "{args:?}: {}",
+            stderr(&res)
+        );
+        assert_eq!(fs::read(&own).unwrap(), own_before, "{args:?}");
+    }
+    // Nor a device, for compare and snakefile too.
+    for args in [
+        vec!["compare", &data_s, "--out", &device_s],
+        vec!["snakefile", "--out", &device_s],
+    ] {
+        let res = blindspots(&own, data, &args, None);
+        assert_eq!(res.status.code(), Some(2), "{args:?}: {}", stderr(&res));
+        assert!(
+            stderr(&res).contains("is not a regular file"),
+            "{args:?}: {}",
+            stderr(&res)
+        );
+        assert!(fs::symlink_metadata(&device).unwrap().file_type().is_symlink());
+    }
     // A model partition the study does not have is named, with what each
     // key takes.
     let mut misspelt = full.clone();

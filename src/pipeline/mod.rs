@@ -218,6 +218,51 @@ impl<C> Read<C> {
     }
 }
 
+/// Where a file `out` would be written, resolved: its folder must exist
+/// (the file need not).
+pub fn out_target(out: &Path) -> anyhow::Result<PathBuf> {
+    let folder = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let folder = folder
+        .canonicalize()
+        .with_context(|| format!("--out {}: its folder does not exist", out.display()))?;
+    Ok(folder.join(out.file_name().context("--out: a file name")?))
+}
+
+/// Refuses an `--out` that exists and is not a regular file (a device, a
+/// FIFO, a folder: the file is written by renaming a new one onto it), or
+/// that is the study's own config file or one of the files its stages read
+/// (`inputs`): writing there would destroy the study's input.
+pub fn check_out(out: &Path, config: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
+    if let Ok(meta) = fs::metadata(out)
+        && !meta.is_file()
+    {
+        bail!(
+            "--out {}: exists and is not a regular file; give a new file's path",
+            out.display()
+        );
+    }
+    let target = out_target(out)?;
+    let same = |p: &Path| p.canonicalize().is_ok_and(|c| c == target);
+    if same(config) {
+        bail!(
+            "--out {}: is the study's config file {}; write it elsewhere",
+            out.display(),
+            config.display()
+        );
+    }
+    if let Some(f) = inputs.iter().find(|f| same(f)) {
+        bail!(
+            "--out {}: is {}, a file the study reads; write it elsewhere",
+            out.display(),
+            f.display()
+        );
+    }
+    Ok(())
+}
+
 /// Every input of a stage partition: its tables, in declaration order, then
 /// its external files.
 pub fn inputs_of<C>(stage: &dyn Stage<C>, cfg: &C, part: &Partition) -> Vec<Input> {
@@ -625,6 +670,22 @@ impl<C: PipelineConfig> Pipeline<C> {
 
     pub fn stages(&self) -> &[Box<dyn Stage<C>>] {
         &self.stages
+    }
+
+    /// Every file outside the pipeline that some partition of `cfg` reads
+    /// (a user's Q table, a feedback log), each once, in stage order.
+    pub fn external_files(&self, cfg: &C) -> Vec<PathBuf> {
+        let mut files: Vec<PathBuf> = Vec::new();
+        for stage in &self.stages {
+            for part in stage.partitions(cfg) {
+                for f in stage.files(cfg, &part) {
+                    if !files.contains(&f) {
+                        files.push(f);
+                    }
+                }
+            }
+        }
+        files
     }
 
     /// The names of the tables stage `i` reads, in declaration order.

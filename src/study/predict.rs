@@ -47,29 +47,12 @@ pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyh
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
 }
 
-/// `--out` may only be a new file or a regular file of the user's: not the
-/// `--states` table itself, not a file inside the data folder (the
-/// pipeline's tables and records live there), not a device or FIFO.
-/// `--out` must be a new or regular file, outside `data` and never the
-/// `input` table.
+/// `--out` must be outside the data folder `data` (the pipeline's tables
+/// and records live there) and never the `input` table. (That it is a new
+/// or regular file, and none of the study's own files, the command line
+/// checked before: [`crate::pipeline::check_out`].)
 pub(crate) fn check_out(data: &Path, out: &Path, input: Option<&Path>) -> anyhow::Result<()> {
-    if let Ok(meta) = std::fs::metadata(out)
-        && !meta.is_file()
-    {
-        bail!(
-            "--out {}: exists and is not a regular file; give a new file's path",
-            out.display()
-        );
-    }
-    // Where the file would be: its folder, resolved (the file may not exist).
-    let folder = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let folder = folder
-        .canonicalize()
-        .with_context(|| format!("--out {}: its folder does not exist", out.display()))?;
-    let target = folder.join(out.file_name().context("--out: a file name")?);
+    let target = crate::pipeline::out_target(out)?;
     if input.is_some_and(|i| i.canonicalize().is_ok_and(|s| s == target)) {
         bail!(
             "--out {}: is the --states table; write the predictions elsewhere",

@@ -325,6 +325,18 @@ impl Source<'_> {
             _ => PathBuf::from("."),
         }
     }
+
+    /// A path the file names, resolved against its folder to one spelling
+    /// whatever the working directory and however `--config` was written
+    /// (canonical when the file exists, else absolute), so that the
+    /// manifest's records of it do not change with either.
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        let joined = self.base_dir().join(p);
+        joined
+            .canonicalize()
+            .or_else(|_| std::path::absolute(&joined))
+            .unwrap_or(joined)
+    }
 }
 
 fn line_column(text: &str, offset: usize) -> (usize, usize) {

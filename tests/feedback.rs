@@ -421,6 +421,36 @@ fn predict_and_snakefile_never_write_over_the_studys_inputs() {
 }
 
 #[test]
+fn freshness_does_not_depend_on_the_working_directory_or_the_configs_spelling() {
+    // The manifest records the study's input files by one resolved path,
+    // so a run from one folder is fresh seen from any other.
+    let dir = scratch("cwd");
+    let states = "key,x,y,speed\na,0,0,0\nb,1,0,0\nc,2,0,1\nd,3,0,1\n";
+    let feedback = "key,label\na,1\nb,0\nc,1\nd,0\na,1\nc,1\n";
+    let config = small_study(&dir.0, states, feedback, "");
+    run_ok(&config, &dir.0.join("data"), &[]);
+    fs::create_dir_all(dir.0.join("elsewhere")).unwrap();
+    for (cwd, config, data) in [
+        (dir.0.clone(), "study.toml", "data"),
+        (dir.0.join("data"), "../study.toml", "."),
+        (dir.0.join("elsewhere"), "../elsewhere/../study.toml", "../data"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_blindspots"))
+            .current_dir(&cwd)
+            .args(["--config", config, "--data", data, "status"])
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && said.contains("are fresh"),
+            "from {}, --config {config}: {said}{}",
+            cwd.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+#[test]
 fn bad_input_files_are_refused_naming_the_file_and_line() {
     let dir = scratch("bad");
     let data = dir.0.join("data");

@@ -148,9 +148,8 @@ impl PipelineConfig for FeedbackConfig {
             ));
         }
         self.cluster.check(src)?;
-        let base = src.base_dir();
-        self.input.states = base.join(&self.input.states);
-        self.input.feedback = base.join(&self.input.feedback);
+        self.input.states = src.resolve(&self.input.states);
+        self.input.feedback = src.resolve(&self.input.feedback);
         if self.input.features.is_empty() {
             return Err(src.error_at(
                 "input.features",

@@ -315,7 +315,6 @@ impl PipelineConfig for StudyConfig {
     }
 
     fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
-        let base = src.base_dir();
         if self.study == Some(crate::byo::StudyKind::Feedback) {
             return Err(src.error_at(
                 "study",
@@ -350,8 +349,8 @@ impl PipelineConfig for StudyConfig {
                     ));
                 }
                 (PolicySource::Import, Some(imp)) => {
-                    imp.source = base.join(&imp.source);
-                    imp.target = base.join(&imp.target);
+                    imp.source = src.resolve(&imp.source);
+                    imp.target = src.resolve(&imp.target);
                 }
                 (policy, Some(_)) => {
                     let policy = serde_json::to_value(policy).expect("plain data");
@@ -374,7 +373,7 @@ impl PipelineConfig for StudyConfig {
             }
         }
         for p in self.visits.import.values_mut() {
-            *p = base.join(&*p);
+            *p = src.resolve(p);
         }
         if self.collect.types.is_empty() {
             return Err(src.error_at(

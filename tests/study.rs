@@ -890,6 +890,41 @@ fn bad_configuration_is_rejected_with_its_position() {
         stderr(&out)
     );
 
+    // Budgets in either form: the value at fault, and what is accepted.
+    let budgets = small.lines().find(|l| l.starts_with("budgets = ")).unwrap();
+    for (value, says) in [
+        (
+            "[250, 0]",
+            "0 is not allowed here: expected a whole number of at least 1",
+        ),
+        (
+            "[250, 2.5]",
+            "floating point `2.5`, expected a whole number of at least 1",
+        ),
+        (
+            "\"lots\"",
+            "expected a list of budgets, e.g. [250, 500, 1000], or a range",
+        ),
+        (
+            "{ start = 250, stop = 500, stp = 5 }",
+            "unknown field `stp`, expected one of `start`, `stop`, `step`",
+        ),
+        ("{ start = 250, stop = 500 }", "missing field `step`"),
+    ] {
+        let cfg = write(
+            &dir.0,
+            "b.toml",
+            &small.replace(budgets, &format!("budgets = {value}")),
+        );
+        let out = blindspots(&cfg, &data, &["run"], None);
+        assert_eq!(out.status.code(), Some(2), "{value}");
+        assert!(
+            stderr(&out).contains("b.toml:") && stderr(&out).contains(says),
+            "{value}: {}",
+            stderr(&out)
+        );
+    }
+
     let cfg = write(&dir.0, "p.toml", &small.replace("catcher = 0.95", "catcher = 95"));
     let out = blindspots(&cfg, &data, &["run"], None);
     assert_eq!(out.status.code(), Some(2));

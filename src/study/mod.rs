@@ -188,8 +188,7 @@ pub struct CollectConfig {
 }
 
 /// Budgets: an explicit list, or `{ start, stop, step }` (inclusive).
-#[derive(Clone, Debug, Deserialize)]
-#[serde(untagged, deny_unknown_fields)]
+#[derive(Clone, Debug)]
 pub enum Budgets {
     List(Vec<Positive>),
     Range {
@@ -197,6 +196,50 @@ pub enum Budgets {
         stop: Positive,
         step: Positive,
     },
+}
+
+/// By hand rather than `untagged`, so that a bad value is named: the
+/// element or key at fault and the two forms accepted.
+impl<'de> Deserialize<'de> for Budgets {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::{Error, MapAccess, SeqAccess, Visitor};
+        struct Form;
+        impl<'de> Visitor<'de> for Form {
+            type Value = Budgets;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    "a list of budgets, e.g. [250, 500, 1000], or a range, e.g. { start = 250, stop = 7500, step = 250 }",
+                )
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Budgets, A::Error> {
+                let mut v = Vec::new();
+                while let Some(b) = seq.next_element::<Positive>()? {
+                    v.push(b);
+                }
+                Ok(Budgets::List(v))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Budgets, A::Error> {
+                const KEYS: [&str; 3] = ["start", "stop", "step"];
+                let mut got: [Option<Positive>; 3] = [None, None, None];
+                while let Some(key) = map.next_key::<String>()? {
+                    let Some(i) = KEYS.iter().position(|k| *k == key) else {
+                        return Err(A::Error::unknown_field(&key, &KEYS));
+                    };
+                    if got[i].is_some() {
+                        return Err(A::Error::duplicate_field(KEYS[i]));
+                    }
+                    got[i] = Some(map.next_value()?);
+                }
+                let [start, stop, step] = got;
+                Ok(Budgets::Range {
+                    start: start.ok_or_else(|| A::Error::missing_field("start"))?,
+                    stop: stop.ok_or_else(|| A::Error::missing_field("stop"))?,
+                    step: step.ok_or_else(|| A::Error::missing_field("step"))?,
+                })
+            }
+        }
+        d.deserialize_any(Form)
+    }
 }
 
 impl Budgets {

@@ -303,6 +303,30 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
     fs::write(&no_key, stripped).unwrap();
     let t2 = predict(config, data, &no_key, &dir.join("predictions2.parquet"));
     assert_eq!(t2.column("p_blind"), t.column("p_blind"));
+    // A value that is no number is named with its line.
+    let bad = write(dir, "bad.csv", "x,y,speed\n0,0,0\n1,zz,0\n");
+    let out_path = dir.join("predictions3.parquet");
+    let args = [
+        "predict",
+        "--model",
+        "method=ds",
+        "--run",
+        "0",
+        "--budget",
+        "3000",
+        "--states",
+        bad.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ];
+    let run = blindspots(config, data, &args);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("bad.csv: line 3: column `y` is \"zz\" (a string column)"),
+        "{err}"
+    );
+    assert!(!out_path.exists());
 }
 
 /// Writes `name` in `dir` and returns its path.

@@ -105,6 +105,24 @@ fn null(t: &UserTable, name: &str, i: usize, expected: &str) -> anyhow::Error {
     )
 }
 
+/// The error for a column that is not numeric: its first value that is no
+/// number, with its line or row.
+pub(crate) fn not_numeric(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Error {
+    let i = (0..c.len())
+        .find(|&i| {
+            !c.is_null(i)
+                && !matches!(c, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok()))
+        })
+        .unwrap_or(0);
+    anyhow::anyhow!(
+        "{}: {}: column `{name}` is {} (a {} column); expected {expected}",
+        t.origin,
+        t.place(i),
+        c.show(i),
+        c.type_name()
+    )
+}
+
 /// A numeric column as finite floats.
 fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Result<Vec<f64>> {
     let v: Vec<f64> = match c {
@@ -118,18 +136,7 @@ fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow:
             .enumerate()
             .map(|(i, x)| x.ok_or_else(|| null(t, name, i, expected)))
             .collect::<anyhow::Result<_>>()?,
-        other => {
-            let i = (0..other.len())
-                .find(|&i| !other.is_null(i) && !matches!(other, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok())))
-                .unwrap_or(0);
-            bail!(
-                "{}: {}: column `{name}` is {} (a {} column); expected {expected}",
-                t.origin,
-                t.place(i),
-                other.show(i),
-                other.type_name()
-            );
-        }
+        other => return Err(not_numeric(t, name, other, expected)),
     };
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         bail!(

@@ -34,11 +34,14 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         cols.push(match c {
             UserColumn::Int(v) => v.iter().map(|x| x.map(|x| x as f64)).collect(),
             UserColumn::Float(v) => v.clone(),
-            other => bail!(
-                "{}: column `{n}` is a {} column; expected numbers (a feature of input.features)",
-                t.origin,
-                other.type_name()
-            ),
+            other => {
+                return Err(super::ingest::not_numeric(
+                    &t,
+                    n,
+                    other,
+                    "numbers (a feature of input.features)",
+                ));
+            }
         });
     }
     let n = t.n_rows;

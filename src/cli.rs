@@ -709,6 +709,8 @@ fn dispatch<C: PipelineConfig>(
         }
         "status" => {
             let args = StatusArgs::from_arg_matches(sub)?;
+            // Another study's folder is refused here as `run` refuses it.
+            session.claim_data(false)?;
             let rows = session.status();
             if args.json {
                 outln!(
@@ -777,6 +779,7 @@ fn dispatch<C: PipelineConfig>(
         }
     };
     if dry_run {
+        session.claim_data(false)?;
         let plan = session.dry_run(&selection)?;
         let total: usize = plan.iter().map(|(_, would, _)| would.len()).sum();
         for (stage, would, of) in plan.iter().filter(|(_, would, _)| !would.is_empty()) {

@@ -578,11 +578,14 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     // the paper's (records of stages it does not have, from before the
     // marker).
     let paper = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/small.toml");
-    for cmd in ["run", "gc"] {
-        let out = blindspots(&paper, &data, &[cmd]);
+    for cmd in [&["run"][..], &["gc"], &["status"], &["run", "--dry-run"]] {
+        let out = blindspots(&paper, &data, cmd);
         let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{err}");
-        assert!(err.contains("holds the tables of a feedback study"), "{err}");
+        assert_eq!(out.status.code(), Some(2), "{cmd:?}: {err}");
+        assert!(
+            err.contains("holds the tables of a feedback study"),
+            "{cmd:?}: {err}"
+        );
     }
     let legacy = dir.0.join("legacy");
     fs::create_dir_all(legacy.join("_manifest/train")).unwrap();

@@ -418,12 +418,13 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
                 reads.join(", ")
             },
         );
-        let mut sub =
-            PartitionArgs::augment_args(Command::new(stage.name()).about(stage.about()).long_about(long));
+        let mut sub = PartitionArgs::augment_args(Command::new(stage.name()));
         if stage.shardable() {
             sub = ShardArgs::augment_args(sub);
         }
-        cmd = cmd.subcommand(sub);
+        // `about` after `augment_args`, which would otherwise put the
+        // structs' doc comments in its place.
+        cmd = cmd.subcommand(sub.about(stage.about()).long_about(long));
     }
     if extras.predict.is_some() {
         // `about` after `augment_args`, which would otherwise put the

@@ -735,6 +735,41 @@ fn check_predict(data: &Path) {
     );
 }
 
+#[test]
+fn every_stages_help_says_what_the_stage_does() {
+    // The summary of each stage in the top-level help is its own `--help`'s
+    // first line (not an argument group's doc comment), and the page gives
+    // its partitions.
+    let dir = scratch("help");
+    let top = blindspots(&fixture("small.toml"), &dir.0, &["--help"], None);
+    let top = String::from_utf8_lossy(&top.stdout).into_owned();
+    let stages = [
+        "train",
+        "visits",
+        "oracle",
+        "split",
+        "collect",
+        "coverage",
+        "aggregate",
+        "oversample",
+        "fit",
+        "calibrate",
+        "evaluate",
+        "report",
+    ];
+    for stage in stages {
+        let summary = top
+            .lines()
+            .find_map(|l| l.trim_start().strip_prefix(stage).filter(|r| r.starts_with(' ')))
+            .unwrap_or_else(|| panic!("{stage} in the help: {top}"))
+            .trim();
+        let page = blindspots(&fixture("small.toml"), &dir.0, &[stage, "--help"], None);
+        let page = String::from_utf8_lossy(&page.stdout).into_owned();
+        assert_eq!(page.lines().next(), Some(summary), "{stage}");
+        assert!(page.contains("\nPartitions: "), "{stage}: {page}");
+    }
+}
+
 /// `report --help` says what the stage writes: every file of a real
 /// report folder is named, or matches a pattern it names.
 fn check_report_help(data: &Path) {

@@ -152,7 +152,7 @@ struct StatusArgs {
 
 #[derive(Args, Debug)]
 struct TablesArgs {
-    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, glob,
+    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, unreadable_files, glob,
     /// columns: [{name, type, nullable}]}
     #[arg(long)]
     json: bool,
@@ -521,21 +521,34 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
         "size"
     );
     for r in rows {
-        let mut size = crate::pipeline::human_bytes(r.bytes);
-        if r.unreadable > 0 {
-            size = format!("{size} ({} unreadable)", r.unreadable);
-        }
+        let unreadable = match r.unreadable {
+            0 => String::new(),
+            n => format!(
+                "  ({n} unreadable{})",
+                if verbose { "" } else { ": -v names them" }
+            ),
+        };
         outln!(
-            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}",
+            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}{unreadable}",
             r.table,
             r.stage,
             format!("{}/{}", r.written, r.partitions),
             r.rows,
-            size,
+            crate::pipeline::human_bytes(r.bytes),
             data.join(&r.glob).display()
         );
         if verbose {
             outln!("{:name_w$}  {}", "", r.doc);
+            for (file, why) in &r.unreadable_files {
+                let path = data.join(file).display().to_string();
+                // The reason names the file already, mostly.
+                let said = if why.contains(&path) {
+                    why.clone()
+                } else {
+                    format!("{path}: {why}")
+                };
+                outln!("{:name_w$}  unreadable: {said}", "");
+            }
         }
     }
     let total: u64 = rows.iter().map(|r| r.bytes).sum();

@@ -1317,6 +1317,13 @@ fn tables_lists_each_table_with_its_partitions_rows_and_size() {
     let damaged = json(&s);
     assert_eq!(damaged[0]["rows"], 2000);
     assert_eq!(damaged[0]["unreadable"], 1);
+    // And named, with why.
+    let named = &damaged[0]["unreadable_files"][0];
+    assert_eq!(named[0], "values/group=a/part-0.parquet", "{named}");
+    assert!(
+        named[1].as_str().unwrap().contains("not a readable Parquet file"),
+        "{named}"
+    );
 }
 
 #[test]

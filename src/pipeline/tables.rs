@@ -24,6 +24,9 @@ pub struct TableInfo {
     pub rows: u64,
     pub bytes: u64,
     pub unreadable: usize,
+    /// Those files (relative to the data folder), each with why it cannot
+    /// be read.
+    pub unreadable_files: Vec<(String, String)>,
     /// A glob of its files, relative to the data folder.
     pub glob: String,
     /// Its columns as its spec declares them (the same source as
@@ -63,6 +66,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                     rows: 0,
                     bytes: 0,
                     unreadable: 0,
+                    unreadable_files: Vec::new(),
                     glob: if stage.partition_keys().is_empty() {
                         format!("{}/part-0.parquet", t.name)
                     } else {
@@ -82,7 +86,12 @@ impl<C: PipelineConfig> Session<'_, C> {
                     info.bytes += f.metadata().map_or(0, |m| m.len());
                     match table::row_count(f) {
                         Ok(n) => info.rows += n,
-                        Err(_) => info.unreadable += 1,
+                        Err(e) => {
+                            info.unreadable += 1;
+                            let at = f.strip_prefix(&self.data).unwrap_or(f);
+                            info.unreadable_files
+                                .push((at.display().to_string(), e.to_string()));
+                        }
                     }
                 }
                 out.push(info);

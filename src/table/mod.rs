@@ -302,8 +302,10 @@ fn runs_array(runs: &[(String, usize)]) -> StringArray {
 /// Errors about tables, each naming the file (and column) concerned.
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
-    #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    /// The reason is in the message, not a source (so an error chain does
+    /// not say it twice).
+    #[error("{path}: cannot read: {reason}")]
+    Io { path: PathBuf, reason: std::io::Error },
     #[error("{path}: not a readable Parquet file ({message})")]
     Corrupt { path: PathBuf, message: String },
     #[error("{path}: column `{column}` is missing; table `{table}` expects it as {expected}")]
@@ -614,18 +616,18 @@ pub fn read_columns(
     spec: &'static TableSpec,
     columns: Option<&[&str]>,
 ) -> Result<Frame, TableError> {
-    let bytes = fs::read(path).map_err(|source| TableError::Io {
+    let bytes = fs::read(path).map_err(|reason| TableError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })?;
     decode_bytes(path, bytes::Bytes::from(bytes), spec, columns)
 }
 
 /// The number of rows of a Parquet file, from its footer alone.
 pub fn row_count(path: &Path) -> Result<u64, TableError> {
-    let file = fs::File::open(path).map_err(|source| TableError::Io {
+    let file = fs::File::open(path).map_err(|reason| TableError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })?;
     let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| TableError::Corrupt {
         path: path.to_path_buf(),
@@ -787,9 +789,9 @@ impl Numbers {
 /// that appears twice in the file is refused, as it is ambiguous.
 /// `expected` says in errors what the columns are for.
 pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<Numbers>, TableError> {
-    let bytes = fs::read(path).map_err(|source| TableError::Io {
+    let bytes = fs::read(path).map_err(|reason| TableError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })?;
     let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
         path: path.to_path_buf(),

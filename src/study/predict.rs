@@ -31,10 +31,13 @@ pub(crate) fn parse_partition(s: &str, keys_expected: &[&str]) -> anyhow::Result
     }
     let keys: Vec<&str> = pairs.iter().map(|(k, _)| *k).collect();
     if keys != keys_expected {
-        bail!(
-            "--model {s}: expected the keys {} in that order",
-            keys_expected.join(", ")
-        );
+        match keys_expected {
+            [one] => bail!("--model {s}: expected one part, {one}=VALUE"),
+            _ => bail!(
+                "--model {s}: expected the keys {} in that order",
+                keys_expected.join(", ")
+            ),
+        }
     }
     Ok(Partition::new(&pairs))
 }

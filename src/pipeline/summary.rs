@@ -14,7 +14,17 @@ const WIDTH: usize = 90;
 /// input or output rather than its file, the stage of a stale upstream
 /// partition rather than the partition.
 fn kind(r: &StaleReason) -> String {
-    let table = |name: &str| name.split('/').next().unwrap_or(name).to_string();
+    // A table input is named by its path under the data folder; a file of
+    // the user's by its resolved path, shown by its file name.
+    let table = |name: &str| {
+        let path = std::path::Path::new(name);
+        if path.is_absolute() {
+            path.file_name()
+                .map_or(name.into(), |f| f.to_string_lossy().into_owned())
+        } else {
+            name.split('/').next().unwrap_or(name).to_string()
+        }
+    };
     match r {
         StaleReason::RecordDamaged(_) => "manifest record damaged".to_string(),
         StaleReason::InputMissing(n) => format!("input {} missing", table(n)),
@@ -133,7 +143,11 @@ mod tests {
             partition: Partition(vec![("k".into(), p.into())]),
         };
         let rows = vec![
-            row("train", "k=1", vec![]),
+            row(
+                "train",
+                "k=1",
+                vec![StaleReason::InputChanged("/home/me/study/states.csv".into())],
+            ),
             row("fit", "k=1", vec![changed("model.calibration")]),
             row("fit", "k=2", vec![changed("model.calibration")]),
             row("fit", "k=3", vec![]),
@@ -165,6 +179,8 @@ mod tests {
         assert_eq!(
             status_lines(&rows),
             [
+                "stale  train      1 of 1 partitions",
+                "         input states.csv changed  (k=1)",
                 "stale  fit        2 of 3 partitions",
                 "         2 × settings changed: model.calibration: \"not_exceeding\" → \"nearest\"  (e.g. k=1)",
                 "stale  evaluate   2 of 2 partitions",
@@ -174,8 +190,7 @@ mod tests {
                 "         output report missing  (all)",
                 "stale  gen        2 of 2 partitions",
                 "         2 × unexpected file in values (a rerun or gc removes it; -v names it)  (e.g. k=1)",
-                "fresh  train",
-                "7 of 9 partitions stale (`status -v` lists each, `status --json` gives everything)",
+                "8 of 9 partitions stale (`status -v` lists each, `status --json` gives everything)",
             ]
         );
     }

@@ -148,6 +148,7 @@ mod tests {
                 "k=1",
                 vec![StaleReason::InputChanged("/home/me/study/states.csv".into())],
             ),
+            row("visits", "k=1", vec![]),
             row("fit", "k=1", vec![changed("model.calibration")]),
             row("fit", "k=2", vec![changed("model.calibration")]),
             row("fit", "k=3", vec![]),
@@ -190,7 +191,8 @@ mod tests {
                 "         output report missing  (all)",
                 "stale  gen        2 of 2 partitions",
                 "         2 × unexpected file in values (a rerun or gc removes it; -v names it)  (e.g. k=1)",
-                "8 of 9 partitions stale (`status -v` lists each, `status --json` gives everything)",
+                "fresh  visits",
+                "8 of 10 partitions stale (`status -v` lists each, `status --json` gives everything)",
             ]
         );
     }

@@ -256,6 +256,13 @@ fn check_shards(config: &Path, data: &Path, dir: &Path) {
 
 /// `predict` with run 0's model at budget 3000 on `states`, read back.
 fn predict(config: &Path, data: &Path, states: &Path, out: &Path) -> table::UserTable {
+    let run = predict_run(config, data, states, out);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    table::read_user_table(out, &fs::read(out).unwrap()).unwrap()
+}
+
+/// The `predict` run of [`predict`], whatever its outcome.
+fn predict_run(config: &Path, data: &Path, states: &Path, out: &Path) -> Output {
     let mut args = vec![
         "predict",
         "--model",
@@ -271,9 +278,7 @@ fn predict(config: &Path, data: &Path, states: &Path, out: &Path) -> table::User
         "--out",
         out.to_str().unwrap(),
     ]);
-    let run = blindspots(config, data, &args);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    table::read_user_table(out, &fs::read(out).unwrap()).unwrap()
+    blindspots(config, data, &args)
 }
 
 fn check_predict(config: &Path, data: &Path, dir: &Path) {
@@ -306,20 +311,7 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
     // A value that is no number is named with its line.
     let bad = write(dir, "bad.csv", "x,y,speed\n0,0,0\n1,zz,0\n");
     let out_path = dir.join("predictions3.parquet");
-    let args = [
-        "predict",
-        "--model",
-        "method=ds",
-        "--run",
-        "0",
-        "--budget",
-        "3000",
-        "--states",
-        bad.to_str().unwrap(),
-        "--out",
-        out_path.to_str().unwrap(),
-    ];
-    let run = blindspots(config, data, &args);
+    let run = predict_run(config, data, &bad, &out_path);
     let err = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(2), "{err}");
     assert!(

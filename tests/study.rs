@@ -494,32 +494,19 @@ fn check_predict(data: &Path) {
     let mut onto_config: Vec<&str> = args.to_vec();
     onto_config.extend(["--states", &input_s, "--out", &own_s]);
     let data_s = data.display().to_string();
-    for args in [
-        onto_config,
-        vec!["compare", &data_s, "--out", &own_s],
-        vec!["snakefile", "--out", &own_s],
-    ] {
-        let res = blindspots(&own, data, &args, None);
-        assert_eq!(res.status.code(), Some(2), "{args:?}: {}", stderr(&res));
-        assert!(
-            stderr(&res).contains("is the study's config file"),
-            "{args:?}: {}",
-            stderr(&res)
-        );
-        assert_eq!(fs::read(&own).unwrap(), own_before, "{args:?}");
-    }
     // Nor a device, for compare and snakefile too.
-    for args in [
-        vec!["compare", &data_s, "--out", &device_s],
-        vec!["snakefile", "--out", &device_s],
+    let (config_says, device_says) = ("is the study's config file", "is not a regular file");
+    for (args, says) in [
+        (onto_config, config_says),
+        (vec!["compare", &data_s, "--out", &own_s], config_says),
+        (vec!["snakefile", "--out", &own_s], config_says),
+        (vec!["compare", &data_s, "--out", &device_s], device_says),
+        (vec!["snakefile", "--out", &device_s], device_says),
     ] {
         let res = blindspots(&own, data, &args, None);
         assert_eq!(res.status.code(), Some(2), "{args:?}: {}", stderr(&res));
-        assert!(
-            stderr(&res).contains("is not a regular file"),
-            "{args:?}: {}",
-            stderr(&res)
-        );
+        assert!(stderr(&res).contains(says), "{args:?}: {}", stderr(&res));
+        assert_eq!(fs::read(&own).unwrap(), own_before, "{args:?}");
         assert!(fs::symlink_metadata(&device).unwrap().file_type().is_symlink());
     }
     // A model partition the study does not have is named, with what each

@@ -13,16 +13,21 @@ use clap::{ArgMatches, Args, Command, FromArgMatches};
 use crate::pipeline::{DagFormat, Pipeline, PipelineConfig, Selection, Session};
 use crate::ui::{Ui, Verbosity};
 
-/// `print!`/`println!` to stdout that end the process quietly (exit 0)
-/// when stdout is closed, as when piped into `head`, instead of panicking.
+/// `print!`/`println!` to stdout that end the process quietly when stdout
+/// is closed, as when piped into `head`, instead of panicking: with exit 0,
+/// or with the code a command set before printing ([`EXIT_ON_CLOSED_OUT`]).
 macro_rules! out {
     ($($t:tt)*) => {{
         use std::io::Write as _;
         if write!(std::io::stdout(), $($t)*).is_err() {
-            std::process::exit(0);
+            std::process::exit(EXIT_ON_CLOSED_OUT.load(std::sync::atomic::Ordering::Relaxed));
         }
     }};
 }
+
+/// The exit code when stdout closes under a command: `status` sets its own
+/// (1 when stale) before it prints, so `status -v | head` keeps it.
+static EXIT_ON_CLOSED_OUT: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
 macro_rules! outln {
     ($($t:tt)*) => {
         out!("{}\n", format_args!($($t)*))
@@ -726,6 +731,9 @@ fn dispatch<C: PipelineConfig>(
             // Another study's folder is refused here as `run` refuses it.
             session.claim_data(false)?;
             let rows = session.status();
+            let all_fresh = rows.iter().all(|r| r.fresh);
+            let code = if all_fresh { Exit::Success } else { Exit::Stale };
+            EXIT_ON_CLOSED_OUT.store(code as i32, std::sync::atomic::Ordering::Relaxed);
             if args.json {
                 outln!(
                     "{}",
@@ -746,8 +754,7 @@ fn dispatch<C: PipelineConfig>(
                     outln!("{line}");
                 }
             }
-            let all_fresh = rows.iter().all(|r| r.fresh);
-            return Ok(if all_fresh { Exit::Success } else { Exit::Stale });
+            return Ok(code);
         }
         "run" => {
             let args = RunArgs::from_arg_matches(sub)?;

@@ -723,6 +723,24 @@ fn check_predict(data: &Path) {
 }
 
 #[test]
+fn status_keeps_its_exit_code_when_its_output_cannot_be_written() {
+    // As under `status -v | head -1`: stdout fails, and the code still says
+    // stale (1), not 0. (/dev/full fails every write, with no race.)
+    let dir = scratch("closed-out");
+    let full = fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_blindspots"))
+        .arg("--config")
+        .arg(fixture("small.toml"))
+        .arg("--data")
+        .arg(dir.0.join("data"))
+        .args(["-v", "status"])
+        .stdout(full)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+}
+
+#[test]
 fn every_stages_help_says_what_the_stage_does() {
     // The summary of each stage in the top-level help is its own `--help`'s
     // first line (not an argument group's doc comment), and the page gives

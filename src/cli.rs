@@ -629,12 +629,19 @@ fn dispatch<C: PipelineConfig>(
     });
     let cfg: C = crate::config::load_with_sets(&global.config, &global.sets, C::finish)?;
     // The commands that write a file of the user's choosing never write
-    // over the study's own inputs.
+    // over the study's own inputs or into its data folder.
     let guard_out = |out: &std::path::Path| {
-        crate::pipeline::check_out(out, &global.config, &pipeline.external_files(&cfg))
+        crate::pipeline::check_out(out, &global.data, &global.config, &pipeline.external_files(&cfg))
     };
     if let ("predict", Some(predict)) = (name, extras.predict) {
         let args = PredictArgs::from_arg_matches(sub)?;
+        let target = crate::pipeline::out_target(&args.out)?;
+        if args.states.canonicalize().is_ok_and(|s| s == target) {
+            bail!(
+                "--out {}: is the --states table; write the predictions elsewhere",
+                args.out.display()
+            );
+        }
         guard_out(&args.out)?;
         return predict(&cfg, &global.data, &ui, &args);
     }
@@ -700,20 +707,6 @@ fn dispatch<C: PipelineConfig>(
             match &args.out {
                 Some(out) => {
                     guard_out(out)?;
-                    if let Ok(d) = global.data.canonicalize()
-                        && out
-                            .parent()
-                            .filter(|p| !p.as_os_str().is_empty())
-                            .unwrap_or(std::path::Path::new("."))
-                            .canonicalize()
-                            .is_ok_and(|p| p.starts_with(&d))
-                    {
-                        bail!(
-                            "--out {}: is inside the data folder {}; write it elsewhere",
-                            out.display(),
-                            global.data.display()
-                        );
-                    }
                     crate::table::write_atomic(out, text.as_bytes())
                         .with_context(|| format!("--out {}", out.display()))?;
                 }

@@ -9,12 +9,11 @@ use anyhow::{Context, bail};
 use super::FeedbackConfig;
 use crate::cli::{Exit, PredictArgs};
 use crate::study::model::ModelStudy;
-use crate::study::predict::{check_model_partition, check_out, load_model, parse_partition};
+use crate::study::predict::{check_model_partition, load_model, parse_partition};
 use crate::table::{self, Column, DType, Frame, UserColumn};
 use crate::ui::Ui;
 
 pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
-    check_out(data, &a.out, Some(&a.states))?;
     let part = parse_partition(&a.model, FeedbackConfig::KEYS)?;
     check_model_partition(super::status(cfg, data, ui)?, FeedbackConfig::KEYS, ui, &part)?;
     let names = &cfg.input.features;

@@ -232,10 +232,12 @@ pub fn out_target(out: &Path) -> anyhow::Result<PathBuf> {
 }
 
 /// Refuses an `--out` that exists and is not a regular file (a device, a
-/// FIFO, a folder: the file is written by renaming a new one onto it), or
-/// that is the study's own config file or one of the files its stages read
-/// (`inputs`): writing there would destroy the study's input.
-pub fn check_out(out: &Path, config: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
+/// FIFO, a folder: the file is written by renaming a new one onto it), that
+/// is the study's own config file or one of the files its stages read
+/// (`inputs`), or that is inside the data folder `data` (the pipeline's
+/// tables and records live there): writing there would destroy the study's
+/// input or its tables.
+pub fn check_out(out: &Path, data: &Path, config: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
     if let Ok(meta) = fs::metadata(out)
         && !meta.is_file()
     {
@@ -258,6 +260,13 @@ pub fn check_out(out: &Path, config: &Path, inputs: &[PathBuf]) -> anyhow::Resul
             "--out {}: is {}, a file the study reads; write it elsewhere",
             out.display(),
             f.display()
+        );
+    }
+    if data.canonicalize().is_ok_and(|d| target.starts_with(d)) {
+        bail!(
+            "--out {}: is inside the data folder {}, which holds the pipeline's own tables; write it elsewhere",
+            out.display(),
+            data.display()
         );
     }
     Ok(())

@@ -321,9 +321,6 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
 }
 
 pub fn compare(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &CompareArgs) -> anyhow::Result<Exit> {
-    if let Some(out) = &a.out {
-        super::predict::check_out(data, out, None)?;
-    }
     if !a.other.is_dir() {
         bail!(
             "{}: not a folder (expected another study's --data folder)",

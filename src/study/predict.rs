@@ -43,33 +43,10 @@ pub(crate) fn parse_partition(s: &str, keys_expected: &[&str]) -> anyhow::Result
 }
 
 pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
-    check_out(data, &a.out, Some(&a.states))?;
     let part = parse_partition(&a.model, &KEYS)?;
     check_model_partition(super::status(cfg, data, ui)?, &KEYS, ui, &part)?;
     let d = part.get("domain").parse::<DomainName>()?;
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
-}
-
-/// `--out` must be outside the data folder `data` (the pipeline's tables
-/// and records live there) and never the `input` table. (That it is a new
-/// or regular file, and none of the study's own files, the command line
-/// checked before: [`crate::pipeline::check_out`].)
-pub(crate) fn check_out(data: &Path, out: &Path, input: Option<&Path>) -> anyhow::Result<()> {
-    let target = crate::pipeline::out_target(out)?;
-    if input.is_some_and(|i| i.canonicalize().is_ok_and(|s| s == target)) {
-        bail!(
-            "--out {}: is the --states table; write the predictions elsewhere",
-            out.display()
-        );
-    }
-    if data.canonicalize().is_ok_and(|d| target.starts_with(d)) {
-        bail!(
-            "--out {}: is inside the data folder {}, which holds the pipeline's own tables; write it elsewhere",
-            out.display(),
-            data.display()
-        );
-    }
-    Ok(())
 }
 
 /// The model partition must be one of the study's, and its `fit` and

@@ -1074,6 +1074,42 @@ fn a_symlink_out_of_the_data_folder_is_refused_and_nothing_written_through_it() 
 }
 
 #[test]
+fn status_calls_a_partition_stale_when_a_folder_it_writes_leads_out_of_the_data_folder() {
+    // After a run, a table folder is moved out of --data and linked back:
+    // its tables and records are intact, but `run` refuses to write
+    // through the link, so `status` must not call those partitions fresh.
+    let s = Study::new("symlink-status");
+    s.run();
+    assert!(s.stale().is_empty());
+    let outside = s.dir.join("outside-values");
+    fs::rename(s.data().join("values"), &outside).unwrap();
+    std::os::unix::fs::symlink(&outside, s.data().join("values")).unwrap();
+    let stale = s.stale();
+    assert!(
+        stale.iter().any(|l| l.starts_with("gen group=a")
+            && l.contains(&format!("data/values leads to {}", outside.display()))
+            && l.contains("outside the data folder")),
+        "{stale:?}"
+    );
+    // Every partition that writes `values`, and those downstream of it.
+    assert!(stale.iter().any(|l| l.starts_with("gen group=b")), "{stale:?}");
+    let out = s.child(&["status"], &[]).output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = s.child(&["run"], &[]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    // With the folder back in place, all is fresh again and nothing reruns.
+    fs::remove_file(s.data().join("values")).unwrap();
+    fs::rename(&outside, s.data().join("values")).unwrap();
+    assert!(s.stale().is_empty(), "{:?}", s.stale());
+    assert!(s.run().is_empty());
+}
+
+#[test]
 fn a_stray_file_in_a_partition_folder_is_stale_and_a_rerun_removes_it() {
     let s = Study::new("stray");
     s.run();

@@ -122,25 +122,67 @@ pub(super) fn inside_data(data: &Path, folder: &Path, label: &str) -> anyhow::Re
     let root = data
         .canonicalize()
         .with_context(|| format!("cannot resolve {}", data.display()))?;
+    if let Some(out) = outside_data(data, &root, folder)? {
+        bail!("{label}: {out}");
+    }
+    Ok(())
+}
+
+/// A folder of a partition's that resolves to a place outside the data
+/// folder: the path that leads out (`folder` or its nearest existing
+/// ancestor) and where it leads.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Outside {
+    pub path: PathBuf,
+    pub real: PathBuf,
+    pub root: PathBuf,
+}
+
+impl std::fmt::Display for Outside {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} leads to {}, outside the data folder {}; the tool writes only inside it (remove the symlink, or make --data that folder)",
+            self.path.display(),
+            self.real.display(),
+            self.root.display()
+        )
+    }
+}
+
+/// Where `folder` (or, while it does not exist yet, its nearest existing
+/// ancestor) resolves to, when that is outside `root`, the canonical form
+/// of the data folder `data`. The path named is the first one under
+/// `data` that leads out, so the link itself. Creates nothing.
+pub(super) fn outside_data(data: &Path, root: &Path, folder: &Path) -> anyhow::Result<Option<Outside>> {
     let mut at = folder;
     while !at.exists() {
         match at.parent() {
             Some(p) => at = p,
-            None => return Ok(()),
+            None => return Ok(None),
         }
     }
-    let real = at
-        .canonicalize()
-        .with_context(|| format!("cannot resolve {}", at.display()))?;
-    if !real.starts_with(&root) {
-        bail!(
-            "{label}: {} leads to {}, outside the data folder {}; the tool writes only inside it (remove the symlink, or make --data that folder)",
-            at.display(),
-            real.display(),
-            root.display()
-        );
+    let resolve = |p: &Path| {
+        p.canonicalize()
+            .with_context(|| format!("cannot resolve {}", p.display()))
+    };
+    if resolve(at)?.starts_with(root) {
+        return Ok(None);
     }
-    Ok(())
+    // `at` itself leads out, so the loop ends by the last of these at most.
+    let mut under: Vec<&Path> = at.ancestors().filter(|a| a.starts_with(data)).collect();
+    under.reverse();
+    for p in under.into_iter().chain([at]) {
+        let real = resolve(p)?;
+        if !real.starts_with(root) {
+            return Ok(Some(Outside {
+                path: p.to_path_buf(),
+                real,
+                root: root.to_path_buf(),
+            }));
+        }
+    }
+    Ok(None)
 }
 
 /// Commits the record, after the outputs are in place.

@@ -44,6 +44,10 @@ pub enum StaleReason {
     /// (Polars globs would read it as part of the table); a rerun or `gc`
     /// removes it.
     UnexpectedFile(String),
+    /// A folder the partition writes to is a symlink (or lies under one)
+    /// that leads out of the data folder: why, in full. `run` refuses the
+    /// partition until the link is gone.
+    LeadsOutside(String),
     /// A partition this one reads from is itself stale.
     UpstreamStale {
         stage: String,
@@ -93,6 +97,7 @@ impl fmt::Display for StaleReason {
                     "unexpected file {name} (not written by this partition's run; a rerun or gc removes it)"
                 )
             }
+            StaleReason::LeadsOutside(why) => write!(f, "{why}"),
             StaleReason::UpstreamStale { stage, partition } => {
                 write!(f, "upstream {stage} {partition} is stale")
             }

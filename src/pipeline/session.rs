@@ -94,6 +94,21 @@ impl<C: PipelineConfig> Session<'_, C> {
             .collect()
     }
 
+    /// The folders a partition writes to: its record's, its files', and
+    /// each output table's.
+    fn write_folders(&self, stage: &dyn Stage<C>, part: &Partition) -> Vec<PathBuf> {
+        let mut folders = vec![
+            manifest::record_dir(&self.data, stage.name(), &part.path()),
+            files_dir(&self.data, stage.name(), part),
+        ];
+        folders.extend(
+            self.output_paths(stage, part)
+                .into_iter()
+                .filter_map(|(_, p)| p.parent().map(Path::to_path_buf)),
+        );
+        folders
+    }
+
     /// Checks a partition against its record; `inputs` are its inputs (from
     /// [`inputs_of`], computed once by the caller).
     fn check(&self, stage: &dyn Stage<C>, part: &Partition, inputs: &[Input]) -> Check {
@@ -117,6 +132,7 @@ impl<C: PipelineConfig> Session<'_, C> {
     pub fn status(&self) -> Vec<Status> {
         let mut stale: BTreeSet<(usize, Partition)> = BTreeSet::new();
         let mut out = Vec::new();
+        let root = self.data.canonicalize().ok();
         for (i, stage) in self.pipeline.stages.iter().enumerate() {
             for part in self.stage_partitions(i) {
                 let inputs = inputs_of(stage.as_ref(), self.cfg, &part);
@@ -124,6 +140,18 @@ impl<C: PipelineConfig> Session<'_, C> {
                     Check::Fresh(..) => Vec::new(),
                     Check::Stale(r) => r,
                 };
+                // `run` refuses a partition whose folders lead out of the
+                // data folder, so it is not fresh, whatever its record says.
+                if let Some(root) = &root {
+                    for f in self.write_folders(stage.as_ref(), &part) {
+                        if let Ok(Some(out)) = execute::outside_data(&self.data, root, &f) {
+                            let why = StaleReason::LeadsOutside(out.to_string());
+                            if !reasons.contains(&why) {
+                                reasons.push(why);
+                            }
+                        }
+                    }
+                }
                 for input in inputs {
                     if let Input::Table { table, partition } = input {
                         let j = self.pipeline.producer(table);
@@ -582,13 +610,7 @@ impl<C: PipelineConfig> Session<'_, C> {
         let dir = manifest::record_dir(&self.data, stage.name(), &part.path());
         // Every folder this partition writes to stays inside the data
         // folder, also through symlinks.
-        let mut folders = vec![dir.clone(), files_dir(&self.data, stage.name(), part)];
-        folders.extend(
-            self.output_paths(stage, part)
-                .into_iter()
-                .filter_map(|(_, p)| p.parent().map(Path::to_path_buf)),
-        );
-        for f in &folders {
+        for f in &self.write_folders(stage, part) {
             execute::inside_data(&self.data, f, &label)?;
         }
         let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.lock_timeout, self.ui)?;

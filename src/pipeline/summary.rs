@@ -40,6 +40,9 @@ fn kind(r: &StaleReason) -> String {
                 table(n)
             )
         }
+        StaleReason::LeadsOutside(_) => {
+            "a folder it writes leads outside the data folder, so run refuses it (-v names it)".to_string()
+        }
         StaleReason::UpstreamStale { stage, .. } => format!("upstream {stage} is stale"),
         other => other.to_string(),
     }

@@ -76,7 +76,7 @@ pub static TRAIN_SUMMARY: TableSpec = TableSpec {
         col(
             "selected_episode",
             DType::I64,
-            "episode of the table kept (checkpoint selection), 0 otherwise",
+            "episode after which the kept table was taken: the last one trained, or an earlier check when checkpoint selection (`eval_episodes` > 0) chose it; 0 for value iteration and imports",
         ),
         col(
             "eval_episodes",
@@ -601,7 +601,7 @@ pub static THRESHOLDS: TableSpec = TableSpec {
         col_null(
             "predicted_rate",
             DType::F64,
-            "fraction of held-out rows with P > t (null without hold-out)",
+            "fraction of held-out rows with P >= t (null without hold-out)",
         ),
         col("n_holdout", DType::I32, "held-out rows"),
     ],

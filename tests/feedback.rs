@@ -258,7 +258,7 @@ fn check_shards(config: &Path, data: &Path, dir: &Path) {
 fn predict(config: &Path, data: &Path, states: &Path, out: &Path) -> table::UserTable {
     let run = predict_run(config, data, states, out);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    table::read_user_table(out, &fs::read(out).unwrap()).unwrap()
+    table::read_user_table(out, &fs::read(out).unwrap(), &[]).unwrap()
 }
 
 /// The `predict` run of [`predict`], whatever its outcome.
@@ -550,10 +550,51 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         .unwrap()
         .replace("feedback = \"feedback.csv\"", "feedback = \"feedback.parquet\"");
     fs::write(&c, text).unwrap();
+    // Strings "0" and "1" are labels; the value at fault is named at its row.
     refused(
         &c,
         &data,
-        &["feedback.parquet: row 0: column `label` is \"1\"; expected 0 or 1"],
+        &["feedback.parquet: row 2: column `label` is \"yes\"; expected 0 or 1"],
+    );
+    // So in a CSV file, where one such value makes the column strings.
+    let c = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,yes\na,1\n", "");
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: line 4: column `label` is \"yes\"; expected 0 or 1"],
+    );
+
+    // A feature column the tool reads as something else, or writes beside
+    // the features, is refused at its line of the config.
+    for name in ["weight", "key", "blind", "valid"] {
+        let c = small_study(&dir.0, states, fb, "");
+        let text = fs::read_to_string(&c).unwrap().replace(
+            "features = [\"x\", \"y\", \"speed\"]",
+            &format!("features = [\"x\", \"{name}\"]"),
+        );
+        fs::write(&c, text).unwrap();
+        refused(
+            &c,
+            &data,
+            &["study.toml:", &format!("`{name}` cannot be a feature")],
+        );
+    }
+
+    // Keys are the text in the files: `007` and `7` are two states, and
+    // `007` is not the key `7`.
+    let padded = "key,x,y,speed\n007,0,0,0\n7,1,0,0\n010,2,0,1\n";
+    let c = small_study(&dir.0, padded, "key,label\n007,1\n7,0\n010,1\n007,1\n", "");
+    run_ok(&c, &data, &[]);
+    let states_table = data.join("states/part-0.parquet");
+    let s = table::read_user_table(&states_table, &fs::read(&states_table).unwrap(), &[]).unwrap();
+    let keys = |v: &[&str]| table::UserColumn::Str(v.iter().map(|k| Some(k.to_string())).collect());
+    assert_eq!(s.column("key"), Some(&keys(&["007", "7", "010"])));
+    let _ = fs::remove_dir_all(&data);
+    let c = small_study(&dir.0, padded, "key,label\n007,1\n10,0\n010,1\n007,1\n", "");
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: line 3: column `key` is \"10\", which is no state's key"],
     );
 
     // And the good small study runs, with observers and without truth.

@@ -57,8 +57,9 @@ impl Stage<FeedbackConfig> for Ingest {
     }
     fn run(&self, ctx: &Ctx<'_, FeedbackConfig>) -> anyhow::Result<Outputs> {
         let input = &ctx.cfg.input;
-        let states = read_user_table(&input.states, &ctx.read_file(&input.states)?)?;
-        let feedback = read_user_table(&input.feedback, &ctx.read_file(&input.feedback)?)?;
+        let text = text_columns(&input.columns);
+        let states = read_user_table(&input.states, &ctx.read_file(&input.states)?, &text)?;
+        let feedback = read_user_table(&input.feedback, &ctx.read_file(&input.feedback)?, &text)?;
         let s = read_states(ctx.cfg, &states)?;
         let f = read_feedback(ctx.cfg, &feedback, &s)?;
         let n = f.state.len() as u64;
@@ -70,6 +71,20 @@ impl Stage<FeedbackConfig> for Ingest {
         }
         Ok(frames(ctx.cfg, s, f)?.into())
     }
+}
+
+/// The columns a CSV file's text is kept for, never read as numbers: the
+/// state key and the observer (`00240` is not the key `240`).
+pub(crate) fn text_columns(cols: &super::ColumnNames) -> Vec<&str> {
+    let mut text: Vec<&str> = match &cols.key {
+        Some(k) => vec![k],
+        None => KEY_NAMES.to_vec(),
+    };
+    match &cols.observer {
+        Some(o) => text.push(o),
+        None => text.extend(OBSERVER_NAMES),
+    }
+    text
 }
 
 /// A column of a user's table by the configured name, or the first of the
@@ -149,7 +164,9 @@ fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow:
     Ok(v)
 }
 
-/// A 0/1 column: integers or floats 0 and 1, or booleans.
+/// A 0/1 column: integers or floats 0 and 1, or booleans; in a column of
+/// strings (a CSV column with some other value, a Parquet string column),
+/// each value as text: `0`, `1`, `true` or `false`.
 fn zero_one(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Result<Vec<bool>> {
     let bad = |i: usize| {
         anyhow::anyhow!(
@@ -173,6 +190,17 @@ fn zero_one(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow
                 Some(1.0) => Ok(true),
                 _ => Err(bad(i)),
             },
+            UserColumn::Str(v) => {
+                let s = v[i].as_deref().expect("not null").trim();
+                match s.parse::<f64>() {
+                    Ok(0.0) => Ok(false),
+                    Ok(1.0) => Ok(true),
+                    Ok(_) => Err(bad(i)),
+                    Err(_) if s.eq_ignore_ascii_case("true") => Ok(true),
+                    Err(_) if s.eq_ignore_ascii_case("false") => Ok(false),
+                    Err(_) => Err(bad(i)),
+                }
+            }
             _ => Err(bad(i)),
         })
         .collect()
@@ -205,6 +233,7 @@ struct States {
 }
 
 const KEY_NAMES: [&str; 2] = ["key", "task"];
+const OBSERVER_NAMES: [&str; 2] = ["observer", "worker"];
 
 fn read_states(cfg: &FeedbackConfig, t: &UserTable) -> anyhow::Result<States> {
     let cols = &cfg.input.columns;
@@ -344,7 +373,7 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         None => (0..n).map(|i| i as f64).collect(),
         Some((name, c)) => numbers(t, name, c, "the label's time (a number)")?,
     };
-    let observer_names = match find(t, &cols.observer, &["observer", "worker"], "observer")? {
+    let observer_names = match find(t, &cols.observer, &OBSERVER_NAMES, "observer")? {
         None => vec!["all".to_string(); n],
         Some((name, c)) => names(t, name, c, "who gave the label (a string or an integer)")?,
     };

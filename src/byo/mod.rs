@@ -87,6 +87,32 @@ pub struct ColumnNames {
     pub blind: Option<String>,
 }
 
+impl ColumnNames {
+    /// Why `name` cannot be a feature column, if it cannot: the states
+    /// file's key, weight and ground-truth columns are read as such, and
+    /// the tool's own tables and `predict`'s output have columns of these
+    /// names beside the features.
+    pub fn reserved(&self, name: &str) -> Option<String> {
+        let configured = |c: &Option<String>| c.as_deref() == Some(name);
+        if ["key", "task"].contains(&name) || configured(&self.key) {
+            return Some("it is read as the states' key".into());
+        }
+        if name == "weight" || configured(&self.weight) {
+            return Some("it is read as the visit weight, and the states table has a `weight` column".into());
+        }
+        if name == "blind" || configured(&self.blind) {
+            return Some("it is read as the ground truth".into());
+        }
+        if name == "sim_state_id" {
+            return Some("the states table has a column of that name".into());
+        }
+        if ["row", "valid", "p_blind", "blind_spot"].contains(&name) {
+            return Some(format!("`predict` writes a column `{name}` beside the features"));
+        }
+        None
+    }
+}
+
 /// Which labels a (budget, run) cell holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -163,6 +189,16 @@ impl PipelineConfig for FeedbackConfig {
                 &format!("input.features.{i}"),
                 format!("`input.features` lists `{}` twice", self.input.features[i]),
             ));
+        }
+        for (i, f) in self.input.features.iter().enumerate() {
+            if let Some(why) = self.input.columns.reserved(f) {
+                return Err(src.error_at(
+                    &format!("input.features.{i}"),
+                    format!(
+                        "`{f}` cannot be a feature: {why}; rename that column in your states file (and here)"
+                    ),
+                ));
+            }
         }
         let n = self.sample.budgets.count();
         if n == 0 || n > crate::study::MAX_BUDGETS {

@@ -101,12 +101,14 @@ impl UserTable {
 }
 
 /// Reads a user's table from its bytes: CSV when the name ends in `.csv`,
-/// else Parquet. Columns named twice are refused.
-pub fn read_user_table(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
+/// else Parquet. Columns named twice are refused. The CSV columns named in
+/// `text` (keys, observers) are read as the text they hold, never as
+/// numbers, so `00240` stays `00240`.
+pub fn read_user_table(path: &Path, bytes: &[u8], text: &[&str]) -> Result<UserTable, TableError> {
     let origin = path.display().to_string();
     let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
     let t = if is_csv {
-        read_csv(&origin, bytes)?
+        read_csv(&origin, bytes, text)?
     } else if bytes.starts_with(b"PAR1") {
         read_parquet(path, bytes)?
     } else {
@@ -167,11 +169,11 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
     for b in reader {
         let b = b.map_err(|e| corrupt(&e))?;
         for (k, (name, col)) in columns.iter_mut().enumerate() {
-            append(b.column(k).as_ref(), col).map_err(|v| {
+            append(b.column(k).as_ref(), col).map_err(|(i, v)| {
                 TableError::Input(format!(
                     "{}: column `{name}` row {}: {v} is beyond the 64-bit signed integers",
                     path.display(),
-                    n_rows
+                    n_rows + i
                 ))
             })?;
         }
@@ -186,8 +188,8 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
 }
 
 /// Appends an Arrow array to a column of its kind; an unsigned value above
-/// `i64::MAX` is returned.
-fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), u64> {
+/// `i64::MAX` is returned with its index in `a`.
+fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), (usize, u64)> {
     fn prim<T: arrow_array::ArrowPrimitiveType, U>(
         a: &dyn Array,
         out: &mut Vec<Option<U>>,
@@ -208,7 +210,7 @@ fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), u64> {
                     v.push(if u.is_null(i) {
                         None
                     } else {
-                        Some(i64::try_from(u.value(i)).map_err(|_| u.value(i))?)
+                        Some(i64::try_from(u.value(i)).map_err(|_| (i, u.value(i)))?)
                     });
                 }
                 return Ok(());
@@ -249,8 +251,9 @@ fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), u64> {
 /// CSV as RFC 4180 writes it: a header line, fields separated by commas,
 /// fields in double quotes may hold commas, line breaks and `""`. Each
 /// column's type is what all its non-empty fields parse as: integers, else
-/// floats, else booleans (`true`/`false`, any case), else strings.
-fn read_csv(origin: &str, bytes: &[u8]) -> Result<UserTable, TableError> {
+/// floats, else booleans (`true`/`false`, any case), else strings; the
+/// columns named in `as_text` are strings whatever they hold.
+fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, TableError> {
     let err = |m: String| TableError::Input(format!("{origin}: {m}"));
     let text = std::str::from_utf8(bytes).map_err(|e| {
         let line = 1 + bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count();
@@ -271,8 +274,8 @@ fn read_csv(origin: &str, bytes: &[u8]) -> Result<UserTable, TableError> {
     let mut fields: Vec<Vec<String>> = vec![Vec::new(); header.len()];
     let mut lines = Vec::new();
     for (line, rec) in records {
-        if rec.len() == 1 && rec[0].is_empty() {
-            continue; // a blank line
+        if rec.len() == 1 && rec[0].trim().is_empty() {
+            continue; // a blank line, or one of spaces
         }
         if rec.len() != header.len() {
             return Err(err(format!(
@@ -289,7 +292,19 @@ fn read_csv(origin: &str, bytes: &[u8]) -> Result<UserTable, TableError> {
     let columns = header
         .into_iter()
         .zip(fields)
-        .map(|(h, f)| (h.trim().to_string(), infer(f)))
+        .map(|(h, f)| {
+            let h = h.trim().to_string();
+            let c = if as_text.contains(&h.as_str()) {
+                UserColumn::Str(
+                    f.iter()
+                        .map(|v| Some(v.trim()).filter(|v| !v.is_empty()).map(str::to_string))
+                        .collect(),
+                )
+            } else {
+                infer(f)
+            };
+            (h, c)
+        })
         .collect();
     Ok(UserTable {
         origin: origin.to_string(),
@@ -336,8 +351,9 @@ fn split_records(text: &str) -> Result<Records, (usize, String)> {
                 }
                 Some(c) if quoted => field.push(c),
                 Some(',') => rec.push(std::mem::take(&mut field)),
+                // A record ends at LF, CRLF or a lone CR (old Mac files).
                 Some('\r') if chars.peek() == Some(&'\n') => {}
-                Some('\n') => {
+                Some('\n' | '\r') => {
                     line += 1;
                     rec.push(std::mem::take(&mut field));
                     break;
@@ -385,7 +401,7 @@ mod tests {
     use super::*;
 
     fn csv(text: &str) -> Result<UserTable, TableError> {
-        read_user_table(Path::new("t.csv"), text.as_bytes())
+        read_user_table(Path::new("t.csv"), text.as_bytes(), &["name"])
     }
 
     #[test]
@@ -421,6 +437,23 @@ mod tests {
     }
 
     #[test]
+    fn text_columns_keep_their_text_and_any_line_ending_ends_a_record() {
+        // `name` is read as text: zero-padded and long digit strings stay
+        // as written, where the same values elsewhere are numbers.
+        let t = csv("key,name\r00240,00240\r\n  \n7, 12345678901234567890 \r").unwrap();
+        assert_eq!(t.n_rows, 2);
+        assert_eq!(t.column("key"), Some(&UserColumn::Int(vec![Some(240), Some(7)])));
+        assert_eq!(
+            t.column("name"),
+            Some(&UserColumn::Str(vec![
+                Some("00240".into()),
+                Some("12345678901234567890".into())
+            ]))
+        );
+        assert_eq!((t.place(0), t.place(1)), ("line 2".into(), "line 4".into()));
+    }
+
+    #[test]
     fn malformed_csv_is_refused_with_its_line() {
         let e = csv("a,b\n1,2\n3\n").unwrap_err().to_string();
         assert!(e.contains("t.csv: line 3: 1 fields; the header has 2"), "{e}");
@@ -430,7 +463,7 @@ mod tests {
         assert!(e.contains("column `a` appears twice"), "{e}");
         let e = csv("").unwrap_err().to_string();
         assert!(e.contains("expected a header line"), "{e}");
-        let e = read_user_table(Path::new("t.txt"), b"a,b\n")
+        let e = read_user_table(Path::new("t.txt"), b"a,b\n", &[])
             .unwrap_err()
             .to_string();
         assert!(e.contains("neither a Parquet file nor named *.csv"), "{e}");

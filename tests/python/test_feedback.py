@@ -125,10 +125,12 @@ def test_the_example_tables_read_with_polars(tmp_path):
     assert top_states.height == 15 and top_states["blind"].is_in([0, 1]).all()
 
 
-def test_user_files_written_by_polars_are_read(tmp_path):
+@pytest.mark.parametrize("compression", ["zstd", "snappy", "gzip", "lz4", "brotli", "uncompressed"])
+def test_user_files_written_by_polars_are_read(tmp_path, compression):
     """The states and feedback as Parquet written by Polars (string views,
     unsigned and 32-bit columns, booleans), without weights or truth, give
-    the same labels as the CSV files."""
+    the same labels as the CSV files, whichever of Parquet's codecs wrote
+    them."""
     states = pl.read_csv(EXAMPLE / "states.csv").select(
         pl.col("key"),
         pl.col("x").cast(pl.UInt8),
@@ -139,8 +141,8 @@ def test_user_files_written_by_polars_are_read(tmp_path):
     feedback = pl.read_csv(EXAMPLE / "feedback.csv").select(
         pl.col("time"), pl.col("key"), pl.col("observer").cast(pl.Categorical), pl.col("label").cast(pl.Boolean)
     )
-    states.write_parquet(tmp_path / "states.parquet")
-    feedback.write_parquet(tmp_path / "feedback.parquet")
+    states.write_parquet(tmp_path / "states.parquet", compression=compression)
+    feedback.write_parquet(tmp_path / "feedback.parquet", compression=compression)
     config = tmp_path / "study.toml"
     config.write_text(
         CONFIG.read_text()

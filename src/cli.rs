@@ -287,7 +287,7 @@ pub struct PredictArgs {
     /// study: Parquet or CSV, one numeric column per feature of input.features)
     #[arg(long, value_name = "PATH")]
     pub states: PathBuf,
-    /// Where to write the predictions (Parquet): row, the state components (Int64 for integer
+    /// Where to write the predictions (Parquet, or CSV when the name ends in .csv): row, the state components (Int64 for integer
     /// input columns, Float64 for float ones), valid, sim_state_id, p_blind, blind_spot (a
     /// feedback study: row, the key column if any, the features, valid, p_blind, blind_spot).
     /// A new file or a regular file of yours: never the --states table, a file under --data, the

@@ -308,6 +308,17 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
     fs::write(&no_key, stripped).unwrap();
     let t2 = predict(config, data, &no_key, &dir.join("predictions2.parquet"));
     assert_eq!(t2.column("p_blind"), t.column("p_blind"));
+    // `--out` ending in .csv writes CSV, with the same values to the bit.
+    let t3 = predict(config, data, &states, &dir.join("predictions.csv"));
+    assert!(
+        fs::read(dir.join("predictions.csv"))
+            .unwrap()
+            .starts_with(b"row,key,x,y,speed,valid,p_blind")
+    );
+    assert_eq!(t3.names(), t.names());
+    for c in ["row", "key", "valid", "p_blind", "blind_spot"] {
+        assert_eq!(t3.column(c), t.column(c), "{c}");
+    }
     // A value that is no number is named with its line.
     let bad = write(dir, "bad.csv", "x,y,speed\n0,0,0\n1,zz,0\n");
     let out_path = dir.join("predictions3.parquet");

@@ -125,7 +125,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
     columns.extend([Column::Bool(valid), Column::OptF64(p), Column::Bool(ask)]);
     let spec = table::dynamic_spec("predictions", &specs);
     let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
-    table::write_atomic(&a.out, &table::encode(&frame))
+    table::write_atomic(&a.out, &table::encode_for(&a.out, &frame))
         .with_context(|| format!("cannot write {}", a.out.display()))?;
     let unknown = if n_unknown > 0 {
         format!(", {n_unknown} rows without finite features (valid = false; ask for help there)")

@@ -254,7 +254,7 @@ fn predict_with<D: Domain>(
         Column::Bool(blind),
     ]);
     let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
-    table::write_atomic(&a.out, &table::encode(&frame))
+    table::write_atomic(&a.out, &table::encode_for(&a.out, &frame))
         .with_context(|| format!("cannot write {}", a.out.display()))?;
     let unknown = if n_unknown > 0 {
         format!(", {n_unknown} states unknown to the simulator (valid = false; ask for help there)")

@@ -519,6 +519,75 @@ pub fn encode(frame: &Frame) -> Vec<u8> {
     write_batch(frame.to_record_batch())
 }
 
+/// A frame as CSV (RFC 4180, as `read_user_table` reads it): a header
+/// line, then a line per row; numbers as Rust prints them (the shortest
+/// text that reads back to the same value), booleans as `true`/`false`,
+/// nulls empty, and a string holding a comma, a quote or a line break in
+/// quotes.
+pub fn encode_csv(frame: &Frame) -> Vec<u8> {
+    fn field(out: &mut String, s: &str) {
+        if s.contains([',', '"', '\n', '\r']) || s.trim() != s {
+            out.push('"');
+            out.push_str(&s.replace('"', "\"\""));
+            out.push('"');
+        } else {
+            out.push_str(s);
+        }
+    }
+    let mut out = String::new();
+    for (i, c) in frame.spec.columns.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        field(&mut out, c.name);
+    }
+    out.push('\n');
+    let runs: Vec<Option<Vec<&str>>> = frame
+        .columns
+        .iter()
+        .map(|c| match c {
+            Column::StrRuns(r) => Some(
+                r.iter()
+                    .flat_map(|(s, n)| std::iter::repeat_n(s.as_str(), *n))
+                    .collect(),
+            ),
+            _ => None,
+        })
+        .collect();
+    for row in 0..frame.len() {
+        for (i, c) in frame.columns.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            match c {
+                Column::I32(v) => out.push_str(&v[row].to_string()),
+                Column::I64(v) => out.push_str(&v[row].to_string()),
+                Column::F64(v) => out.push_str(&v[row].to_string()),
+                Column::OptF64(v) => {
+                    if let Some(x) = v[row] {
+                        out.push_str(&x.to_string());
+                    }
+                }
+                Column::Bool(v) => out.push_str(if v[row] { "true" } else { "false" }),
+                Column::Str(v) => field(&mut out, &v[row]),
+                Column::StrRuns(_) => field(&mut out, runs[i].as_ref().expect("expanded")[row]),
+            }
+        }
+        out.push('\n');
+    }
+    out.into_bytes()
+}
+
+/// A frame as the file `path` names: CSV when it ends in `.csv` (as a
+/// user's table is read), else Parquet.
+pub fn encode_for(path: &Path, frame: &Frame) -> Vec<u8> {
+    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+        encode_csv(frame)
+    } else {
+        encode(frame)
+    }
+}
+
 /// [`encode`], consuming the frame: its number columns become the Arrow
 /// arrays without a copy, and are freed as soon as the bytes are made.
 pub fn encode_owned(frame: Frame) -> Vec<u8> {

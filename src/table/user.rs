@@ -454,6 +454,50 @@ mod tests {
     }
 
     #[test]
+    fn csv_written_by_encode_csv_reads_back_to_the_same_values() {
+        use crate::table::{Column, DType, Frame, dynamic_spec, encode_csv};
+        let spec = dynamic_spec(
+            "t",
+            &[
+                ("name".into(), DType::Str, false),
+                ("p".into(), DType::F64, true),
+                ("ok".into(), DType::Bool, false),
+            ],
+        );
+        let names = vec![
+            "a, b".to_string(),
+            "say \"hi\"".into(),
+            "two\nlines".into(),
+            "plain".into(),
+        ];
+        let p = vec![Some(0.1 + 0.2), None, Some(1e-300), Some(-2.5)];
+        let f = Frame::new(
+            spec,
+            vec![
+                ("name", Column::Str(names.clone())),
+                ("p", Column::OptF64(p.clone())),
+                ("ok", Column::Bool(vec![true, false, true, false])),
+            ],
+        )
+        .unwrap();
+        let t = read_user_table(Path::new("t.csv"), &encode_csv(&f), &["name"]).unwrap();
+        assert_eq!(
+            t.column("name"),
+            Some(&UserColumn::Str(names.into_iter().map(Some).collect()))
+        );
+        assert_eq!(t.column("p"), Some(&UserColumn::Float(p)));
+        assert_eq!(
+            t.column("ok"),
+            Some(&UserColumn::Bool(vec![
+                Some(true),
+                Some(false),
+                Some(true),
+                Some(false)
+            ]))
+        );
+    }
+
+    #[test]
     fn malformed_csv_is_refused_with_its_line() {
         let e = csv("a,b\n1,2\n3\n").unwrap_err().to_string();
         assert!(e.contains("t.csv: line 3: 1 fields; the header has 2"), "{e}");

@@ -577,6 +577,9 @@ fn gc<C: PipelineConfig>(
     dry_run: bool,
     verbose: bool,
 ) -> anyhow::Result<Exit> {
+    // No run may write while the garbage is found and removed: a run's
+    // outputs are not in its record until it ends.
+    let _held = session.hold_for_gc()?;
     let garbage = session.garbage();
     let n = garbage.files.len();
     if n == 0 {

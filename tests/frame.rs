@@ -1224,6 +1224,42 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
 }
 
 #[test]
+fn gc_never_removes_the_outputs_of_a_run_in_progress() {
+    // gc over and over while a run writes (every write paused halfway):
+    // `sum`'s text files are in no record until its run ends, and gc must
+    // not take them for garbage.
+    let s = Study::new("gc-race");
+    let pause = [("BLINDSPOTS_TEST_WRITE_PAUSE_MS", "20")];
+    let mut run = s.child(&["-q", "run"], &pause).spawn().unwrap();
+    let mut rounds = 0;
+    while run.try_wait().unwrap().is_none() {
+        let gc = s.child(&["-q", "gc"], &[]).output().unwrap();
+        assert!(gc.status.success(), "{}", String::from_utf8_lossy(&gc.stderr));
+        rounds += 1;
+    }
+    assert!(run.wait().unwrap().success());
+    assert!(rounds >= 1);
+    assert!(s.stale().is_empty(), "after {rounds} gc runs: {:?}", s.stale());
+    assert!(s.data().join("sum/total-a.txt").exists());
+
+    // While a run holds the folder, gc waits for it at most --lock-timeout.
+    let lock = fs::File::open(s.data().join("_manifest/folder.lock")).unwrap();
+    lock.lock_shared().unwrap();
+    let out = s.child(&["gc", "--lock-timeout", "1"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("a run of another blindspots process has held the folder for over 1 s"),
+        "{err}"
+    );
+    drop(lock);
+    // The lock file itself is no garbage.
+    let out = s.child(&["gc", "--dry-run"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("nothing to remove"), "{err}");
+}
+
+#[test]
 fn a_run_over_max_memory_is_refused_before_anything_runs() {
     // gen's estimate is 2 MB a partition (n = 2000), over the base of
     // 16 MiB: 20.8 MB with both partitions at once, 18.8 MB one at a time.

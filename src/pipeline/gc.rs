@@ -6,7 +6,9 @@
 //! config no longer has; and the outputs such a record lists elsewhere (a
 //! stage or table a newer build no longer has). Temporary files of a write
 //! in progress are never garbage, nor is anything under `--data` outside
-//! these folders. Links are removed as links, never followed.
+//! these folders. Links are removed as links, never followed. `gc` holds
+//! the data folder's lock exclusively (`Session::hold_for_gc`), so no run
+//! writes while it looks.
 
 use std::collections::BTreeSet;
 use std::fs;
@@ -58,7 +60,10 @@ impl<C: PipelineConfig> Session<'_, C> {
         let marker = self.data.join(manifest::FOLDER).join(manifest::STUDY_MARKER);
         for f in walk(&self.data.join(manifest::FOLDER)) {
             let dir = f.parent().map(Path::to_path_buf).unwrap_or_default();
-            if records.contains(&dir) || f == marker {
+            if records.contains(&dir)
+                || f == marker
+                || f == self.data.join(manifest::FOLDER).join(super::lock::FOLDER_LOCK)
+            {
                 continue;
             }
             // A record of a partition the config no longer has: its outputs

@@ -2,6 +2,10 @@
 //! run the same partition at once, and a killed process holds no lock. The
 //! holder writes its process id into the file, so that a process waiting
 //! for the lock can say who holds it.
+//!
+//! One more for the whole data folder (`_manifest/folder.lock`): every run
+//! holds it shared, `gc` exclusively, so `gc` never takes the outputs of a
+//! partition being written (not yet in its record) for garbage.
 
 use std::fs;
 use std::io::{Read, Seek, Write};
@@ -72,6 +76,78 @@ pub(super) fn acquire(
         writeln!(file, "{}", std::process::id())
     });
     Ok(PartitionLock { _file: file })
+}
+
+/// The data folder's lock, held shared by a run or exclusively by `gc`;
+/// released when dropped.
+pub struct FolderLock {
+    _file: Option<fs::File>,
+}
+
+/// The file of the data folder's lock.
+pub(super) const FOLDER_LOCK: &str = "folder.lock";
+
+/// Takes the data folder's lock, shared (`exclusive = false`, a run) or
+/// exclusive (`gc`), waiting for at most `timeout` while a holder of the
+/// other kind has it. On a folder where the lock file cannot be created
+/// (a read-only one), nothing can be written either, so no lock is needed.
+pub(super) fn folder(
+    data: &Path,
+    exclusive: bool,
+    program: &str,
+    timeout: Duration,
+    ui: &Ui,
+) -> anyhow::Result<FolderLock> {
+    let dir = data.join(crate::manifest::FOLDER);
+    let path = dir.join(FOLDER_LOCK);
+    let opened = fs::create_dir_all(&dir).and_then(|()| {
+        fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+    });
+    let file = match opened {
+        Ok(f) => f,
+        Err(_) => match fs::File::open(&path) {
+            Ok(f) => f,
+            Err(_) => return Ok(FolderLock { _file: None }),
+        },
+    };
+    let started = Instant::now();
+    let mut said = false;
+    loop {
+        let tried = if exclusive {
+            file.try_lock()
+        } else {
+            file.try_lock_shared()
+        };
+        match tried {
+            Ok(()) => return Ok(FolderLock { _file: Some(file) }),
+            Err(fs::TryLockError::WouldBlock) => {
+                let who = if exclusive { "a run" } else { "gc" };
+                if started.elapsed() >= timeout {
+                    bail!(
+                        "{}: {who} of another {program} process has held the folder for over {} s (--lock-timeout); wait for it to finish, or stop it",
+                        data.display(),
+                        timeout.as_secs()
+                    );
+                }
+                if !said {
+                    ui.info(&format!(
+                        "{}: {who} of another {program} process is using the folder; waiting for it to end (at most {} s, --lock-timeout)",
+                        data.display(),
+                        timeout.as_secs()
+                    ));
+                    said = true;
+                }
+                std::thread::sleep(POLL.min(timeout.saturating_sub(started.elapsed())));
+            }
+            Err(fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", path.display()));
+            }
+        }
+    }
 }
 
 /// "pid 1234", as far as the lock file says.

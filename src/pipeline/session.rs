@@ -249,10 +249,33 @@ impl<C: PipelineConfig> Session<'_, C> {
         }
     }
 
+    /// Holds the data folder for `gc`: waits while any run holds it, and
+    /// keeps runs from starting until the lock is dropped.
+    pub fn hold_for_gc(&self) -> anyhow::Result<lock::FolderLock> {
+        execute::inside_data(&self.data, &self.data.join(manifest::FOLDER), "the manifest")?;
+        lock::folder(
+            &self.data,
+            true,
+            self.pipeline.program(),
+            self.lock_timeout,
+            self.ui,
+        )
+    }
+
     /// Runs the selected stale partitions in data-flow order, after
     /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
+        // The study's marker and the folder's lock go there first.
+        execute::inside_data(&self.data, &self.data.join(manifest::FOLDER), "the manifest")?;
         self.claim_data(true)?;
+        // Held to the end, so that `gc` waits for this run.
+        let _folder = lock::folder(
+            &self.data,
+            false,
+            self.pipeline.program(),
+            self.lock_timeout,
+            self.ui,
+        )?;
         let would = self.dry_run(sel)?;
         if let Some(max) = sel.max_memory
             && let Some(peak) = self.peak_of(&would)

@@ -720,6 +720,7 @@ fn dispatch<C: PipelineConfig>(
         "gc" => {
             let args = GcArgs::from_arg_matches(sub)?;
             session.claim_data(false)?;
+            session.refuse_foreign_files()?;
             return gc(&session, &ui, args.dry_run, global.verbose);
         }
         "status" => {

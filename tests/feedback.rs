@@ -413,6 +413,37 @@ fn a_change_reruns_only_what_depends_on_it() {
 }
 
 #[test]
+fn a_folder_the_tool_never_wrote_is_not_taken_with_the_users_files_in_it() {
+    // `--data` given a folder of the user's that holds files where tables
+    // go: a run or gc would remove them as strays, so both refuse, naming
+    // them, and leave the folder as it was.
+    let dir = scratch("foreign");
+    let data = dir.0.join("mine");
+    let states = "key,x,y,speed\na,0,0,0\nb,1,0,0\nc,2,0,1\n";
+    let config = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,1\na,0\n", "");
+    fs::create_dir_all(data.join("report")).unwrap();
+    fs::write(data.join("report/notes.md"), "mine\n").unwrap();
+    fs::write(data.join("README.md"), "mine too\n").unwrap();
+    for args in [&["run"][..], &["gc"], &["gc", "--dry-run"]] {
+        let out = blindspots(&config, &data, args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("holds no records of this tool") && err.contains("report/notes.md"),
+            "{args:?}: {err}"
+        );
+        assert!(data.join("report/notes.md").exists() && !data.join("_manifest").exists());
+    }
+    // A file beside the tables' folders is no obstacle: the run takes the
+    // folder, and a later gc keeps that file.
+    fs::remove_dir_all(data.join("report")).unwrap();
+    run_ok(&config, &data, &[]);
+    let out = blindspots(&config, &data, &["gc"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(fs::read_to_string(data.join("README.md")).unwrap(), "mine too\n");
+}
+
+#[test]
 fn predict_and_snakefile_never_write_over_the_studys_inputs() {
     // The study's own files: its config, its states and its feedback log.
     // Each command that writes a file of the user's choosing refuses them

@@ -238,6 +238,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                     }
                 }
                 if write {
+                    self.refuse_foreign_files()?;
                     std::fs::create_dir_all(&root)
                         .with_context(|| format!("cannot create {}", root.display()))?;
                     crate::table::write_atomic(&marker, format!("{name}\n").as_bytes())
@@ -247,6 +248,30 @@ impl<C: PipelineConfig> Session<'_, C> {
             }
             Err(e) => Err(e).with_context(|| format!("cannot read {}", marker.display())),
         }
+    }
+
+    /// Refuses a folder the tool never wrote to (no records at all) that
+    /// holds files where the study's tables go: the user's own, which a
+    /// run or `gc` would remove as strays.
+    pub fn refuse_foreign_files(&self) -> anyhow::Result<()> {
+        if self.data.join(manifest::FOLDER).exists() {
+            return Ok(());
+        }
+        let foreign = self.garbage().files;
+        if foreign.is_empty() {
+            return Ok(());
+        }
+        let shown: Vec<String> = foreign.iter().take(3).map(|f| self.relative(f)).collect();
+        let more = match foreign.len() - shown.len() {
+            0 => String::new(),
+            n => format!(" and {n} more"),
+        };
+        bail!(
+            "{}: holds no records of this tool (no {} folder) but files where the study's tables go, which a run or gc would remove as strays: {}{more}; give --data an empty or new folder, or move those files out",
+            self.data.display(),
+            manifest::FOLDER,
+            shown.join(", ")
+        )
     }
 
     /// Holds the data folder for `gc`: waits while any run holds it, and

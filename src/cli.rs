@@ -16,13 +16,24 @@ use crate::ui::{Ui, Verbosity};
 /// `print!`/`println!` to stdout that end the process quietly when stdout
 /// is closed, as when piped into `head`, instead of panicking: with exit 0,
 /// or with the code a command set before printing ([`EXIT_ON_CLOSED_OUT`]).
+/// Any other write error (a full disk) is an error, exit 2.
 macro_rules! out {
     ($($t:tt)*) => {{
         use std::io::Write as _;
-        if write!(std::io::stdout(), $($t)*).is_err() {
-            std::process::exit(EXIT_ON_CLOSED_OUT.load(std::sync::atomic::Ordering::Relaxed));
+        if let Err(e) = write!(std::io::stdout(), $($t)*) {
+            stdout_failed(&e);
         }
     }};
+}
+
+/// Ends the process after a failed write to stdout: quietly when the
+/// reader went away (a closed pipe), else with the error and exit 2.
+fn stdout_failed(e: &std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(EXIT_ON_CLOSED_OUT.load(std::sync::atomic::Ordering::Relaxed));
+    }
+    eprintln!("error: cannot write to standard output: {e}");
+    std::process::exit(Exit::Error.code().into())
 }
 
 /// The exit code when stdout closes under a command: `status` sets its own
@@ -499,7 +510,12 @@ pub fn main_with<C: PipelineConfig>(
             };
         }
     };
-    match dispatch(pipeline, extras, &matches) {
+    let ended = dispatch(pipeline, extras, &matches);
+    // What is still buffered must reach stdout too, or the command failed.
+    if let Err(e) = std::io::Write::flush(&mut std::io::stdout()) {
+        stdout_failed(&e);
+    }
+    match ended {
         Ok(code) => code,
         Err(e) if e.is::<crate::pipeline::UpstreamStale>() => {
             eprintln!("refused: {e}");

@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 use std::sync::Arc;
 
 mod common;
@@ -724,20 +724,38 @@ fn check_predict(data: &Path) {
 
 #[test]
 fn status_keeps_its_exit_code_when_its_output_cannot_be_written() {
-    // As under `status -v | head -1`: stdout fails, and the code still says
-    // stale (1), not 0. (/dev/full fails every write, with no race.)
+    // As under `status -v | head -1`: the reader is gone, and the code
+    // still says stale (1), not 0. (Its end is closed before the command
+    // starts, so there is no race.)
     let dir = scratch("closed-out");
-    let full = fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_blindspots"))
-        .arg("--config")
-        .arg(fixture("small.toml"))
-        .arg("--data")
-        .arg(dir.0.join("data"))
-        .args(["-v", "status"])
-        .stdout(full)
-        .output()
-        .unwrap();
+    let command = |args: &[&str], stdout: Stdio| {
+        Command::new(env!("CARGO_BIN_EXE_blindspots"))
+            .arg("--config")
+            .arg(fixture("small.toml"))
+            .arg("--data")
+            .arg(dir.0.join("data"))
+            .args(args)
+            .stdout(stdout)
+            .output()
+            .unwrap()
+    };
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = command(&["-v", "status"], writer.into());
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert_eq!(stderr(&out), "");
+    // A write that fails otherwise (a full disk: /dev/full fails every
+    // write) is an error, exit 2, and says so.
+    for args in [&["-v", "status"][..], &["dag"], &["status", "--json"]] {
+        let full = fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+        let out = command(args, full.into());
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains("cannot write to standard output: No space left on device"),
+            "{args:?}: {}",
+            stderr(&out)
+        );
+    }
 }
 
 #[test]
@@ -1217,7 +1235,7 @@ fn blindspots_within(config: &Path, data: &Path, args: &[&str], secs: u64) -> Ou
         .arg("--data")
         .arg(data)
         .args(args)
-        .stdout(std::process::Stdio::piped())
+        .stdout(Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();

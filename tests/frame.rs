@@ -1224,6 +1224,27 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
 }
 
 #[test]
+fn a_fresh_partition_is_passed_without_its_lock() {
+    // A run over a folder it cannot write (read-only, say) succeeds when
+    // everything is fresh: here gen group=a's lock cannot be opened (it is
+    // a folder), and only a stale partition needs it.
+    let s = Study::new("fresh-no-lock");
+    s.run();
+    let lock = s.data().join("_manifest/gen/group=a/lock");
+    fs::remove_file(&lock).unwrap();
+    fs::create_dir(&lock).unwrap();
+    assert!(s.run().is_empty());
+    s.write_config(&CONFIG.replace("a = 1.0", "a = 1.5"));
+    let out = s.child(&["run"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("cannot open lock") && err.contains("group=a/lock"),
+        "{err}"
+    );
+}
+
+#[test]
 fn gc_never_removes_the_outputs_of_a_run_in_progress() {
     // gc over and over while a run writes (every write paused halfway):
     // `sum`'s text files are in no record until its run ends, and gc must

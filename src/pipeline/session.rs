@@ -661,6 +661,13 @@ impl<C: PipelineConfig> Session<'_, C> {
         for f in &self.write_folders(stage, part) {
             execute::inside_data(&self.data, f, &label)?;
         }
+        // A partition that is fresh as it stands needs no lock (nor a
+        // writable folder); one that is not is checked again under it.
+        let inputs = inputs_of(stage, self.cfg, part);
+        if !force && matches!(self.check(stage, part, &inputs), Check::Fresh(_, false)) {
+            self.ui.detail(&format!("fresh  {label}"));
+            return Ok(false);
+        }
         let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.lock_timeout, self.ui)?;
         // Under the lock nobody else writes this partition, so any temporary
         // file in its folders was left by a killed process.
@@ -671,7 +678,6 @@ impl<C: PipelineConfig> Session<'_, C> {
                 table::remove_stale_temporaries(parent);
             }
         }
-        let inputs = inputs_of(stage, self.cfg, part);
         // Checked under the lock: another process may have just run it.
         if !force {
             match self.check(stage, part, &inputs) {

@@ -117,6 +117,8 @@ pub const FOLDER: &str = "_manifest";
 /// The file under [`FOLDER`] naming the kind of study whose tables the data
 /// folder holds (`Session::claim_data`).
 pub const STUDY_MARKER: &str = "study";
+/// The kinds of study the marker names.
+pub const STUDY_KINDS: [&str; 2] = ["paper", "feedback"];
 
 /// Where the records of a data folder live.
 pub fn record_dir(data: &Path, stage: &str, partition: &str) -> PathBuf {

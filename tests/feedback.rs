@@ -441,6 +441,17 @@ fn a_folder_the_tool_never_wrote_is_not_taken_with_the_users_files_in_it() {
     let out = blindspots(&config, &data, &["gc"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(fs::read_to_string(data.join("README.md")).unwrap(), "mine too\n");
+    // A damaged study marker is named as damaged, with the way out.
+    fs::write(data.join("_manifest/study"), "").unwrap();
+    let out = blindspots(&config, &data, &["status"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("_manifest/study: damaged: it holds \"\"") && err.contains("remove that file"),
+        "{err}"
+    );
+    fs::remove_file(data.join("_manifest/study")).unwrap();
+    run_ok(&config, &data, &[]);
 }
 
 #[test]

@@ -215,6 +215,12 @@ impl<C: PipelineConfig> Session<'_, C> {
         let marker = self.data.join(manifest::FOLDER).join(manifest::STUDY_MARKER);
         match std::fs::read_to_string(&marker) {
             Ok(text) if text.trim() == name => Ok(()),
+            Ok(text) if !manifest::STUDY_KINDS.contains(&text.trim()) => bail!(
+                "{}: damaged: it holds {:?}, where it names the kind of study whose tables the folder holds ({}); if this folder is this {name} study's, remove that file and run again",
+                marker.display(),
+                text.trim(),
+                manifest::STUDY_KINDS.join(" or ")
+            ),
             Ok(text) => bail!(
                 "{}: holds the tables of a {} study ({} says so), not of this {name} study; give this one its own folder with --data",
                 self.data.display(),

@@ -1139,7 +1139,8 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
     let s = Study::new("gc");
     s.run();
     // Drop group b; leave a stray file, a record of a stage this pipeline
-    // does not have with its output, a temporary file and a file of the
+    // does not have with its output, the temporary files of a killed write
+    // (no write is in progress while gc holds the folder) and a file of the
     // user's outside the tables' folders.
     s.write_config(&CONFIG.replace(r#"groups = ["a", "b"]"#, r#"groups = ["a"]"#));
     s.run();
@@ -1157,9 +1158,12 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
     fs::write(s.data().join("old_table/part-0.parquet"), b"old").unwrap();
     let temporary = s.data().join("values/group=a/.part-0.parquet.tmp.99999");
     fs::write(&temporary, b"x").unwrap();
+    let temporary_record = s.data().join("_manifest/gen/group=a/.record.json.tmp.99999");
+    fs::write(&temporary_record, b"x").unwrap();
     let mine = s.data().join("notes.txt");
     fs::write(&mine, b"mine").unwrap();
     let expected: Vec<String> = [
+        "_manifest/gen/group=a/.record.json.tmp.99999",
         "_manifest/gen/group=b/lock",
         "_manifest/gen/group=b/record.json",
         "_manifest/old/record.json",
@@ -1168,6 +1172,7 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
         "old_table/part-0.parquet",
         "squares/group=a/part-1.parquet",
         "squares/group=b/part-0.parquet",
+        "values/group=a/.part-0.parquet.tmp.99999",
         "values/group=b/part-0.parquet",
     ]
     .iter()
@@ -1187,7 +1192,7 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
         v
     };
     let dry = s
-        .child(&["gc", "--dry-run"], &[])
+        .child(&["-v", "gc", "--dry-run"], &[])
         .stdout(Stdio::piped())
         .output()
         .unwrap();
@@ -1199,11 +1204,15 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
     );
     assert_eq!(listed(&dry, "would remove"), expected);
     assert!(stray.exists() && s.data().join("values/group=b").exists());
-    let out = s.child(&["gc"], &[]).stdout(Stdio::piped()).output().unwrap();
+    let out = s
+        .child(&["-v", "gc"], &[])
+        .stdout(Stdio::piped())
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
     assert_eq!(listed(&out, "remove"), expected);
-    assert!(err.contains("removed 9 files"), "{err}");
+    assert!(err.contains("removed 11 files"), "{err}");
     for gone in [
         "values/group=b",
         "squares/group=b",
@@ -1213,8 +1222,7 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
     ] {
         assert!(!s.data().join(gone).exists(), "{gone} left behind");
     }
-    assert!(temporary.exists() && mine.exists());
-    fs::remove_file(&temporary).unwrap();
+    assert!(!temporary.exists() && !temporary_record.exists() && mine.exists());
     let after = s.snapshot();
     assert_eq!(after.keys().collect::<Vec<_>>(), kept.keys().collect::<Vec<_>>());
     assert!(after == kept, "a kept table changed");

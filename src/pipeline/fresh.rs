@@ -241,8 +241,11 @@ pub(super) fn folders(tables: &[(String, PathBuf)], files_dir: &Path) -> Vec<Pat
 /// a write in progress, or the marker Snakemake keeps in a `directory()`
 /// output (the report's folder, in a generated Snakefile).
 pub(super) fn never_stray(name: &str) -> bool {
-    crate::table::is_temporary(name) || name == ".snakemake_timestamp"
+    crate::table::is_temporary(name) || name == SNAKEMAKE_TIMESTAMP
 }
+
+/// What Snakemake leaves in an output folder.
+pub(super) const SNAKEMAKE_TIMESTAMP: &str = ".snakemake_timestamp";
 
 /// The files in `folders` that are not in `expected`, sorted: anything but
 /// a folder (a partition's folder may hold other partitions' folders) or a

@@ -4,9 +4,9 @@
 //! that no current partition writes (a stray `part-1.parquet`, the tables
 //! of a domain the config dropped); the record folder of a partition the
 //! config no longer has; and the outputs such a record lists elsewhere (a
-//! stage or table a newer build no longer has). Temporary files of a write
-//! in progress are never garbage, nor is anything under `--data` outside
-//! these folders. Links are removed as links, never followed. `gc` holds
+//! stage or table a newer build no longer has); and the temporary files of
+//! a write that was killed (no write is in progress while `gc` holds the
+//! folder's lock). Nothing under `--data` outside these folders is garbage. Links are removed as links, never followed. `gc` holds
 //! the data folder's lock exclusively (`Session::hold_for_gc`), so no run
 //! writes while it looks.
 
@@ -58,12 +58,13 @@ impl<C: PipelineConfig> Session<'_, C> {
             }
         }
         let marker = self.data.join(manifest::FOLDER).join(manifest::STUDY_MARKER);
+        let folder_lock = self.data.join(manifest::FOLDER).join(super::lock::FOLDER_LOCK);
         for f in walk(&self.data.join(manifest::FOLDER)) {
             let dir = f.parent().map(Path::to_path_buf).unwrap_or_default();
-            if records.contains(&dir)
-                || f == marker
-                || f == self.data.join(manifest::FOLDER).join(super::lock::FOLDER_LOCK)
-            {
+            let temporary = f
+                .file_name()
+                .is_some_and(|n| crate::table::is_temporary(&n.to_string_lossy()));
+            if (records.contains(&dir) && !temporary) || f == marker || f == folder_lock {
                 continue;
             }
             // A record of a partition the config no longer has: its outputs
@@ -134,8 +135,8 @@ fn inside(data: &Path, p: &Path) -> bool {
 }
 
 /// Every file (anything but a folder) under `root`, links not followed,
-/// temporary files of a write in progress left out. A root that is itself
-/// a link is not walked: a run refuses it, and gc leaves it to the user.
+/// Snakemake's timestamps left out. A root that is itself a link is not
+/// walked: a run refuses it, and gc leaves it to the user.
 fn walk(root: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     if !root.symlink_metadata().is_ok_and(|m| m.is_dir()) {
@@ -149,7 +150,7 @@ fn walk(root: &Path) -> Vec<PathBuf> {
         for e in entries.flatten() {
             if e.file_type().is_ok_and(|t| t.is_dir()) {
                 stack.push(e.path());
-            } else if !super::fresh::never_stray(&e.file_name().to_string_lossy()) {
+            } else if e.file_name() != super::fresh::SNAKEMAKE_TIMESTAMP {
                 out.push(e.path());
             }
         }

@@ -103,13 +103,26 @@ pub fn hash_file(path: &Path) -> std::io::Result<(String, Stat)> {
 /// The current content hash of `path`, trusting `known` when the stat still
 /// matches. Returns `None` when the file is missing or unreadable.
 pub fn current_hash(path: &Path, known: Option<&FileEntry>) -> Option<(String, Stat)> {
-    let stat = Stat::of(path).ok()?;
+    read_hash(path, known).ok().flatten()
+}
+
+/// [`current_hash`], telling a missing file (`Ok(None)`) from one that
+/// cannot be read (permissions, a folder where a file should be).
+pub fn read_hash(path: &Path, known: Option<&FileEntry>) -> std::io::Result<Option<(String, Stat)>> {
+    let missing = |e: std::io::Error| match e.kind() {
+        std::io::ErrorKind::NotFound => Ok(None),
+        _ => Err(e),
+    };
+    let stat = match Stat::of(path) {
+        Ok(s) => s,
+        Err(e) => return missing(e),
+    };
     if let Some(k) = known
         && k.stat == stat
     {
-        return Some((k.hash.clone(), stat));
+        return Ok(Some((k.hash.clone(), stat)));
     }
-    hash_file(path).ok()
+    hash_file(path).map(Some).or_else(missing)
 }
 
 /// The folder of a data folder's records, `<data>/_manifest`.

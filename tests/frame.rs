@@ -1232,6 +1232,24 @@ fn gc_removes_what_the_config_no_longer_writes_and_nothing_else() {
 }
 
 #[test]
+fn a_file_that_is_there_but_cannot_be_read_is_not_called_missing() {
+    // A table file turned into a folder (as root, permissions cannot make a
+    // file unreadable): `status` says it cannot be read, and why.
+    let s = Study::new("unreadable");
+    s.run();
+    let table = s.file("values", "group=a");
+    fs::remove_file(&table).unwrap();
+    fs::create_dir(&table).unwrap();
+    let stale = s.stale();
+    assert!(
+        stale.iter().any(|l| l.starts_with("gen group=a")
+            && l.contains("cannot read values/group=a/part-0.parquet: not a regular file")),
+        "{stale:?}"
+    );
+    assert!(!stale.iter().any(|l| l.contains("missing")), "{stale:?}");
+}
+
+#[test]
 fn a_fresh_partition_is_passed_without_its_lock() {
     // A run over a folder it cannot write (read-only, say) succeeds when
     // everything is fresh: here gen group=a's lock cannot be opened (it is

@@ -48,6 +48,9 @@ pub enum StaleReason {
     /// that leads out of the data folder: why, in full. `run` refuses the
     /// partition until the link is gone.
     LeadsOutside(String),
+    /// An input or output (named as in the record) that is there but
+    /// cannot be read, and why.
+    Unreadable(String, String),
     /// A partition this one reads from is itself stale.
     UpstreamStale {
         stage: String,
@@ -68,6 +71,7 @@ impl StaleReason {
                 | StaleReason::OutputMissing(_)
                 | StaleReason::OutputUnrecorded(_)
                 | StaleReason::OutputAltered(_)
+                | StaleReason::Unreadable(..)
         )
     }
 }
@@ -98,6 +102,7 @@ impl fmt::Display for StaleReason {
                 )
             }
             StaleReason::LeadsOutside(why) => write!(f, "{why}"),
+            StaleReason::Unreadable(name, why) => write!(f, "cannot read {name}: {why}"),
             StaleReason::UpstreamStale { stage, partition } => {
                 write!(f, "upstream {stage} {partition} is stale")
             }
@@ -157,6 +162,7 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
     for (name, p) in now.inputs {
         match compare(p, recorded.remove(name.as_str())) {
             File::Missing => reasons.push(StaleReason::InputMissing(name.clone())),
+            File::Unreadable(why) => reasons.push(StaleReason::Unreadable(name.clone(), why)),
             File::Unrecorded => reasons.push(StaleReason::NewInput(name.clone())),
             File::Changed => reasons.push(StaleReason::InputChanged(name.clone())),
             File::Same { restat: r } => restat |= r,
@@ -176,6 +182,7 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
     for (name, p) in now.tables.iter().chain(&files) {
         match compare(p, outs.get(name.as_str()).copied()) {
             File::Missing => reasons.push(StaleReason::OutputMissing(name.clone())),
+            File::Unreadable(why) => reasons.push(StaleReason::Unreadable(name.clone(), why)),
             File::Unrecorded => reasons.push(StaleReason::OutputUnrecorded(name.clone())),
             File::Changed => reasons.push(StaleReason::OutputAltered(name.clone())),
             File::Same { restat: r } => restat |= r,
@@ -205,6 +212,8 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
 /// A file against its record entry.
 enum File {
     Missing,
+    /// There, but it cannot be read: why.
+    Unreadable(String),
     /// Present, but the record does not list it.
     Unrecorded,
     /// Its content differs from the recorded hash.
@@ -217,11 +226,12 @@ enum File {
 }
 
 fn compare(p: &Path, known: Option<&FileEntry>) -> File {
-    match (manifest::current_hash(p, known), known) {
-        (None, _) => File::Missing,
-        (Some(_), None) => File::Unrecorded,
-        (Some((h, _)), Some(k)) if h != k.hash => File::Changed,
-        (Some((_, st)), Some(k)) => File::Same { restat: st != k.stat },
+    match (manifest::read_hash(p, known), known) {
+        (Err(e), _) => File::Unreadable(e.to_string()),
+        (Ok(None), _) => File::Missing,
+        (Ok(Some(_)), None) => File::Unrecorded,
+        (Ok(Some((h, _))), Some(k)) if h != k.hash => File::Changed,
+        (Ok(Some((_, st))), Some(k)) => File::Same { restat: st != k.stat },
     }
 }
 

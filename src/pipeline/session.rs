@@ -940,7 +940,13 @@ impl<C: PipelineConfig> Session<'_, C> {
         let mut entries = Vec::new();
         for (input, (name, p)) in inputs.iter().zip(self.input_paths(inputs)) {
             let known = previous.and_then(|r| r.inputs.iter().find(|e| e.path == name));
-            let Some((hash, stat)) = manifest::current_hash(&p, known) else {
+            let read = manifest::read_hash(&p, known);
+            if let Err(e) = &read
+                && !std::fs::metadata(&p).is_ok_and(|m| !m.is_file())
+            {
+                bail!("{label}: cannot read input {}: {e}", p.display());
+            }
+            let Ok(Some((hash, stat))) = read else {
                 let hint = match input {
                     Input::Table { table, .. } => format!(
                         "; run `{} {}` first",

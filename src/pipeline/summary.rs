@@ -40,6 +40,7 @@ fn kind(r: &StaleReason) -> String {
                 table(n)
             )
         }
+        StaleReason::Unreadable(n, _) => format!("cannot read {} (-v says why)", table(n)),
         StaleReason::LeadsOutside(_) => {
             "a folder it writes leads outside the data folder, so run refuses it (-v names it)".to_string()
         }

@@ -993,9 +993,11 @@ fn two_runs_at_once_never_run_a_partition_twice() {
         String::from_utf8_lossy(&a.stderr),
         String::from_utf8_lossy(&b.stderr)
     );
-    assert!(err.contains("waiting for gen group=a"), "{err}");
-    // The waiting process names the holder.
+    // The waiting process names the holder, once (the next waits only
+    // with -v).
+    assert!(err.contains("waiting for gen group="), "{err}");
     assert!(err.contains("process (pid "), "{err}");
+    assert_eq!(err.matches("waiting for").count(), 1, "{err}");
 
     // A process killed while holding a lock leaves nothing held.
     s.write_config(
@@ -1022,6 +1024,14 @@ fn a_held_lock_names_its_holder_and_is_waited_for_at_most_the_timeout() {
     lock.lock().unwrap();
     use std::io::Write;
     writeln!(lock, "4242").unwrap();
+    // `status` says so, beside why the partition is stale.
+    let stale = s.stale();
+    assert!(
+        stale
+            .iter()
+            .any(|l| l == "gen group=a never run; being run now (by pid 4242)"),
+        "{stale:?}"
+    );
     let started = std::time::Instant::now();
     let out = s.child(&["run", "--lock-timeout", "1"], &[]).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -1322,7 +1332,10 @@ fn a_run_over_max_memory_is_refused_before_anything_runs() {
         err.contains("this run needs about 20 MiB at its peak, more than --max-memory 19 MiB: stage gen runs 2 partition(s) at once, the largest needing about 1.9 MiB"),
         "{err}"
     );
-    assert!(!s.data().join("values").exists(), "a refused run writes nothing");
+    assert!(
+        !s.data().exists(),
+        "a refused run writes nothing, not even its folder"
+    );
     // The dry run says the same.
     let dry = s
         .child(

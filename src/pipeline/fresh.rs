@@ -51,6 +51,8 @@ pub enum StaleReason {
     /// An input or output (named as in the record) that is there but
     /// cannot be read, and why.
     Unreadable(String, String),
+    /// Another process is running the partition now: who.
+    Running(String),
     /// A partition this one reads from is itself stale.
     UpstreamStale {
         stage: String,
@@ -102,6 +104,7 @@ impl fmt::Display for StaleReason {
                 )
             }
             StaleReason::LeadsOutside(why) => write!(f, "{why}"),
+            StaleReason::Running(who) => write!(f, "being run now (by {who})"),
             StaleReason::Unreadable(name, why) => write!(f, "cannot read {name}: {why}"),
             StaleReason::UpstreamStale { stage, partition } => {
                 write!(f, "upstream {stage} {partition} is stale")

@@ -21,6 +21,20 @@ pub(super) struct PartitionLock {
     _file: fs::File,
 }
 
+/// Whether this process has said that it waits for a partition.
+static SAID_WAITING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Who runs the partition whose lock is in `dir` now, if anybody does:
+/// "pid 1234". Creates nothing.
+pub(super) fn running(dir: &Path) -> Option<String> {
+    let mut file = fs::File::open(dir.join("lock")).ok()?;
+    match file.try_lock_shared() {
+        Ok(()) => None,
+        Err(fs::TryLockError::WouldBlock) => Some(holder(&mut file)),
+        Err(fs::TryLockError::Error(_)) => None,
+    }
+}
+
 /// How often a waiting process tries the lock again.
 const POLL: Duration = Duration::from_millis(100);
 
@@ -57,10 +71,16 @@ pub(super) fn acquire(
                     );
                 }
                 if !said {
-                    ui.info(&format!(
+                    // Said once per process; each later wait only with -v.
+                    let text = format!(
                         "waiting for {label}: another {program} process ({holder}) is running it (at most {} s, --lock-timeout)",
                         timeout.as_secs()
-                    ));
+                    );
+                    if SAID_WAITING.swap(true, std::sync::atomic::Ordering::Relaxed) {
+                        ui.detail(&text);
+                    } else {
+                        ui.info(&format!("{text}; later waits are shown with -v"));
+                    }
                     said = true;
                 }
                 std::thread::sleep(POLL.min(timeout.saturating_sub(started.elapsed())));

@@ -138,7 +138,13 @@ impl<C: PipelineConfig> Session<'_, C> {
                 let inputs = inputs_of(stage.as_ref(), self.cfg, &part);
                 let mut reasons = match self.check(stage.as_ref(), &part, &inputs) {
                     Check::Fresh(..) => Vec::new(),
-                    Check::Stale(r) => r,
+                    Check::Stale(mut r) => {
+                        let dir = manifest::record_dir(&self.data, stage.name(), &part.path());
+                        if let Some(who) = lock::running(&dir) {
+                            r.push(StaleReason::Running(who));
+                        }
+                        r
+                    }
                 };
                 // `run` refuses a partition whose folders lead out of the
                 // data folder, so it is not fresh, whatever its record says.
@@ -296,17 +302,7 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// Runs the selected stale partitions in data-flow order, after
     /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
-        // The study's marker and the folder's lock go there first.
-        execute::inside_data(&self.data, &self.data.join(manifest::FOLDER), "the manifest")?;
-        self.claim_data(true)?;
-        // Held to the end, so that `gc` waits for this run.
-        let _folder = lock::folder(
-            &self.data,
-            false,
-            self.pipeline.program(),
-            self.lock_timeout,
-            self.ui,
-        )?;
+        self.claim_data(false)?;
         let would = self.dry_run(sel)?;
         if let Some(max) = sel.max_memory
             && let Some(peak) = self.peak_of(&would)
@@ -321,6 +317,18 @@ impl<C: PipelineConfig> Session<'_, C> {
                 human_bytes(peak.largest)
             );
         }
+        // Nothing is written before the checks above have passed. The
+        // study's marker and the folder's lock go to the manifest first.
+        execute::inside_data(&self.data, &self.data.join(manifest::FOLDER), "the manifest")?;
+        self.claim_data(true)?;
+        // Held to the end, so that `gc` waits for this run.
+        let _folder = lock::folder(
+            &self.data,
+            false,
+            self.pipeline.program(),
+            self.lock_timeout,
+            self.ui,
+        )?;
         let plan = self.plan(sel)?;
         // The run's progress line: each partition that would run counts
         // with its work.

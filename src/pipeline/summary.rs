@@ -41,6 +41,7 @@ fn kind(r: &StaleReason) -> String {
             )
         }
         StaleReason::Unreadable(n, _) => format!("cannot read {} (-v says why)", table(n)),
+        StaleReason::Running(_) => "being run now by another process".to_string(),
         StaleReason::LeadsOutside(_) => {
             "a folder it writes leads outside the data folder, so run refuses it (-v names it)".to_string()
         }

@@ -633,6 +633,24 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         );
     }
 
+    // Labels all of one kind run, with a warning, and a model that asks
+    // nowhere has a query rate of 0 (not -0, which prints as "-0.000").
+    let c = small_study(&dir.0, states, "key,label\na,0\nb,0\nc,0\na,0\n", "");
+    let out = blindspots(&c, &data, &["-q", "run"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("feedback.csv: every label is 0, so the model learns no blind spot anywhere"),
+        "{err}"
+    );
+    let e = read(&data, &byo_tables::EVALUATION, "method=ds");
+    assert!(
+        e.f64("query_rate").iter().all(|q| q.to_bits() == 0),
+        "{:?}",
+        e.f64("query_rate")
+    );
+    let _ = fs::remove_dir_all(&data);
+
     // Keys are the text in the files: `007` and `7` are two states, and
     // `007` is not the key `7`.
     let padded = "key,x,y,speed\n007,0,0,0\n7,1,0,0\n010,2,0,1\n";

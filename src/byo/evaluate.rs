@@ -146,7 +146,12 @@ impl Stage<FeedbackConfig> for Evaluate {
                     rate,
                     n_holdout,
                     predicted_share: p.iter().zip(w).map(|(p, w)| p * w).sum(),
-                    query_rate: ask.iter().zip(w).filter(|(a, _)| **a).map(|(_, w)| w).sum(),
+                    // From 0.0: an empty f64 sum is -0.0, shown as "-0.000".
+                    query_rate: ask
+                        .iter()
+                        .zip(w)
+                        .filter(|(a, _)| **a)
+                        .fold(0.0, |s, (_, w)| s + w),
                     f1: scored.as_ref().and_then(|s| s.0.f1),
                     precision: scored.as_ref().and_then(|s| s.0.precision),
                     recall: scored.as_ref().and_then(|s| s.0.recall),

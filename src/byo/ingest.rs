@@ -62,6 +62,19 @@ impl Stage<FeedbackConfig> for Ingest {
         let feedback = read_user_table(&input.feedback, &ctx.read_file(&input.feedback)?, &text)?;
         let s = read_states(ctx.cfg, &states)?;
         let f = read_feedback(ctx.cfg, &feedback, &s)?;
+        if let Some(&first) = f.label.first()
+            && f.label.iter().all(|&l| l == first)
+        {
+            let (value, learns) = if first {
+                (1, "every state a blind spot")
+            } else {
+                (0, "no blind spot anywhere")
+            };
+            ctx.ui.warn(&format!(
+                "{}: every label is {value}, so the model learns {learns}; is that the label column you meant (input.columns.label)?",
+                feedback.origin
+            ));
+        }
         let n = f.state.len() as u64;
         if let Some(&b) = ctx.cfg.budgets().iter().find(|&&b| b > n) {
             bail!(

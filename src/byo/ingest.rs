@@ -168,7 +168,7 @@ fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow:
     };
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         bail!(
-            "{}: {}: column `{name}` is {}; expected a finite number ({expected})",
+            "{}: {}: column `{name}` is {}, not a finite number; expected {expected}",
             t.origin,
             t.place(i),
             v[i]

@@ -103,10 +103,11 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
                 other => (!other.is_null(i)).then(|| other.show(i)),
             })
             .collect();
-        if shown.iter().any(Option::is_none) {
+        if let Some(i) = shown.iter().position(Option::is_none) {
             bail!(
-                "{}: column `{k}` has empty keys; give every row a key, or drop the column",
-                t.origin
+                "{}: {}: column `{k}` is empty; give every row a key, or drop the column",
+                t.origin,
+                t.place(i)
             );
         }
         columns.push(Column::Str(shown.into_iter().flatten().collect()));

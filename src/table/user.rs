@@ -265,6 +265,13 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
     let Some((_, header)) = records.next() else {
         return Err(err("empty; expected a header line naming the columns".into()));
     };
+    if let [only] = &header[..]
+        && let Some(sep) = [';', '\t', '|'].into_iter().find(|&c| only.contains(c))
+    {
+        return Err(err(format!(
+            "line 1: one column, named {only:?}; expected fields separated by commas (this file seems to separate them by {sep:?})"
+        )));
+    }
     if let Some(i) = header.iter().position(|h| h.trim().is_empty()) {
         return Err(err(format!(
             "line 1: column {} has no name; name every column",
@@ -507,6 +514,8 @@ mod tests {
         assert!(e.contains("column `a` appears twice"), "{e}");
         let e = csv("").unwrap_err().to_string();
         assert!(e.contains("expected a header line"), "{e}");
+        let e = csv("key;label\na;1\n").unwrap_err().to_string();
+        assert!(e.contains("line 1: one column, named \"key;label\"; expected fields separated by commas (this file seems to separate them by ';')"), "{e}");
         let e = read_user_table(Path::new("t.txt"), b"a,b\n", &[])
             .unwrap_err()
             .to_string();

@@ -446,15 +446,16 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
         // `about` after `augment_args`, which would otherwise put the
         // struct's doc comment in its place.
         let predict = PredictArgs::augment_args(Command::new("predict"))
-            .about("Predict blind spots for a table of simulator states with a fitted, calibrated model")
+            .about("Predict blind spots for a table of states with a fitted, calibrated model")
             .long_about(
-                "Predict blind spots for a table of simulator states with a fitted, calibrated model.\n\n\
+                "Predict blind spots for a table of states with a fitted, calibrated model.\n\n\
                  Reads the model partition's `models`, `forest` and `thresholds` tables under --data, and a\n\
                  Parquet table with one numeric column per state component (Catcher: player_x, fruit_x,\n\
                  fruit_y; FlappyBird: next_pipe_bottom_y, next_pipe_dist_to_player, next_pipe_top_y,\n\
                  player_vel, player_y); other columns are ignored. In a feedback study (study = \"feedback\")\n\
                  the table is Parquet or CSV with one numeric column per feature of input.features.\n\
-                 Writes P(blind spot) and the decision (ask for help when P >= threshold) per state to --out.",
+                 Writes P(blind spot) and the decision (ask for help when P >= threshold) per state to --out\n\
+                 (Parquet, or CSV when its name ends in .csv).",
             );
         cmd = cmd.subcommand(predict);
     }

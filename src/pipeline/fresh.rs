@@ -48,9 +48,11 @@ pub enum StaleReason {
     /// that leads out of the data folder: why, in full. `run` refuses the
     /// partition until the link is gone.
     LeadsOutside(String),
-    /// An input or output (named as in the record) that is there but
-    /// cannot be read, and why.
-    Unreadable(String, String),
+    /// An input (named as in the record) that is there but cannot be
+    /// read, and why.
+    InputUnreadable(String, String),
+    /// An output that is there but cannot be read, and why.
+    OutputUnreadable(String, String),
     /// Another process is running the partition now: who.
     Running(String),
     /// A partition this one reads from is itself stale.
@@ -73,7 +75,7 @@ impl StaleReason {
                 | StaleReason::OutputMissing(_)
                 | StaleReason::OutputUnrecorded(_)
                 | StaleReason::OutputAltered(_)
-                | StaleReason::Unreadable(..)
+                | StaleReason::OutputUnreadable(..)
         )
     }
 }
@@ -105,7 +107,9 @@ impl fmt::Display for StaleReason {
             }
             StaleReason::LeadsOutside(why) => write!(f, "{why}"),
             StaleReason::Running(who) => write!(f, "being run now (by {who})"),
-            StaleReason::Unreadable(name, why) => write!(f, "cannot read {name}: {why}"),
+            StaleReason::InputUnreadable(name, why) | StaleReason::OutputUnreadable(name, why) => {
+                write!(f, "cannot read {name}: {why}")
+            }
             StaleReason::UpstreamStale { stage, partition } => {
                 write!(f, "upstream {stage} {partition} is stale")
             }
@@ -165,7 +169,7 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
     for (name, p) in now.inputs {
         match compare(p, recorded.remove(name.as_str())) {
             File::Missing => reasons.push(StaleReason::InputMissing(name.clone())),
-            File::Unreadable(why) => reasons.push(StaleReason::Unreadable(name.clone(), why)),
+            File::Unreadable(why) => reasons.push(StaleReason::InputUnreadable(name.clone(), why)),
             File::Unrecorded => reasons.push(StaleReason::NewInput(name.clone())),
             File::Changed => reasons.push(StaleReason::InputChanged(name.clone())),
             File::Same { restat: r } => restat |= r,
@@ -185,7 +189,7 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
     for (name, p) in now.tables.iter().chain(&files) {
         match compare(p, outs.get(name.as_str()).copied()) {
             File::Missing => reasons.push(StaleReason::OutputMissing(name.clone())),
-            File::Unreadable(why) => reasons.push(StaleReason::Unreadable(name.clone(), why)),
+            File::Unreadable(why) => reasons.push(StaleReason::OutputUnreadable(name.clone(), why)),
             File::Unrecorded => reasons.push(StaleReason::OutputUnrecorded(name.clone())),
             File::Changed => reasons.push(StaleReason::OutputAltered(name.clone())),
             File::Same { restat: r } => restat |= r,

@@ -40,7 +40,9 @@ fn kind(r: &StaleReason) -> String {
                 table(n)
             )
         }
-        StaleReason::Unreadable(n, _) => format!("cannot read {} (-v says why)", table(n)),
+        StaleReason::InputUnreadable(n, _) | StaleReason::OutputUnreadable(n, _) => {
+            format!("cannot read {} (-v says why)", table(n))
+        }
         StaleReason::Running(_) => "being run now by another process".to_string(),
         StaleReason::LeadsOutside(_) => {
             "a folder it writes leads outside the data folder, so run refuses it (-v names it)".to_string()

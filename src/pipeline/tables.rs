@@ -59,7 +59,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                 let mut info = TableInfo {
                     table: t.name.to_string(),
                     stage: stage.name().to_string(),
-                    doc: t.doc.to_string(),
+                    doc: doc_here(t.doc, stage.partition_keys(), self.pipeline.study()),
                     keys: stage.partition_keys().iter().map(|k| k.to_string()).collect(),
                     partitions: parts.len(),
                     written: files.len(),
@@ -98,5 +98,50 @@ impl<C: PipelineConfig> Session<'_, C> {
             }
         }
         out
+    }
+}
+
+/// A table's description as this pipeline writes it. A spec shared by both
+/// studies names the paper study's partition keys and simulator states; in
+/// a pipeline whose stage has other keys, or a feedback study (no
+/// simulator), the description says what is true there.
+fn doc_here(doc: &str, keys: &[&str], study: &str) -> String {
+    let mut doc = doc.to_string();
+    if let Some(at) = doc.find("partition ") {
+        let start = at + "partition ".len();
+        let end = doc[start..]
+            .find([';', ')', ','])
+            .map_or(doc.len(), |i| start + i);
+        let here = if keys.is_empty() {
+            "none".to_string()
+        } else {
+            keys.join(" × ")
+        };
+        if doc[start..end]
+            .split(" × ")
+            .all(|k| !k.is_empty() && k.chars().all(|c| c.is_ascii_lowercase() || c == '_'))
+        {
+            doc.replace_range(start..end, &here);
+        }
+    }
+    if study == "feedback" {
+        doc = doc.replace("simulator state", "state");
+    }
+    doc
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_shared_description_names_this_pipelines_partition_and_states() {
+        let doc = "Labels (stage `aggregate`, partition domain × oracle × type × method; see §5): one row per seen simulator state.";
+        assert_eq!(
+            super::doc_here(doc, &["domain", "oracle", "type", "method"], "paper"),
+            doc
+        );
+        assert_eq!(
+            super::doc_here(doc, &["method"], "feedback"),
+            "Labels (stage `aggregate`, partition method; see §5): one row per seen state."
+        );
     }
 }

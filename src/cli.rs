@@ -294,8 +294,8 @@ pub struct PredictArgs {
     /// The budget whose model to use
     #[arg(long)]
     pub budget: i32,
-    /// A Parquet table of simulator states: one numeric column per state component (a feedback
-    /// study: Parquet or CSV, one numeric column per feature of input.features)
+    /// A table of states, Parquet or CSV (by the .csv ending): one numeric column per state
+    /// component (a feedback study: per feature of input.features)
     #[arg(long, value_name = "PATH")]
     pub states: PathBuf,
     /// Where to write the predictions (Parquet, or CSV when the name ends in .csv): row, the state components (Int64 for integer
@@ -450,10 +450,11 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
             .long_about(
                 "Predict blind spots for a table of states with a fitted, calibrated model.\n\n\
                  Reads the model partition's `models`, `forest` and `thresholds` tables under --data, and a\n\
-                 Parquet table with one numeric column per state component (Catcher: player_x, fruit_x,\n\
-                 fruit_y; FlappyBird: next_pipe_bottom_y, next_pipe_dist_to_player, next_pipe_top_y,\n\
-                 player_vel, player_y); other columns are ignored. In a feedback study (study = \"feedback\")\n\
-                 the table is Parquet or CSV with one numeric column per feature of input.features.\n\
+                 table (Parquet, or CSV by the .csv ending) with one numeric column per state component\n\
+                 (Catcher: player_x, fruit_x, fruit_y; FlappyBird: next_pipe_bottom_y,\n\
+                 next_pipe_dist_to_player, next_pipe_top_y, player_vel, player_y); other columns are\n\
+                 ignored. In a feedback study (study = \"feedback\") one numeric column per feature of\n\
+                 input.features.\n\
                  Writes P(blind spot) and the decision (ask for help when P >= threshold) per state to --out\n\
                  (Parquet, or CSV when its name ends in .csv).",
             );

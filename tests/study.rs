@@ -460,6 +460,27 @@ fn check_predict(data: &Path) {
         let res = blindspots(&fixture("small.toml"), data, &zargs, None);
         assert!(res.status.success(), "{}", stderr(&res));
         assert_eq!(fs::read(&zout).unwrap(), fs::read(&out).unwrap());
+        // And so do they as CSV.
+        let csv = data.join("states.csv");
+        let text: String = std::iter::once("fruit_y,player_x,fruit_x\n".to_string())
+            .chain(states.iter().map(|s| format!("{},{},{}\n", s[2], s[0], s[1])))
+            .collect();
+        fs::write(&csv, text).unwrap();
+        let cout = data.parent().unwrap().join("predictions-csv.parquet");
+        let mut c: Vec<&str> = args.to_vec();
+        let (csv_s, cout_s) = (csv.display().to_string(), cout.display().to_string());
+        c.extend(["--states", &csv_s, "--out", &cout_s]);
+        let res = blindspots(&fixture("small.toml"), data, &c, None);
+        assert!(res.status.success(), "{}", stderr(&res));
+        assert_eq!(fs::read(&cout).unwrap(), fs::read(&out).unwrap());
+        fs::write(&csv, "fruit_y,player_x,fruit_x\n0,0,0\n50,x,0\n").unwrap();
+        let res = blindspots(&fixture("small.toml"), data, &c, None);
+        assert_eq!(res.status.code(), Some(2), "{}", stderr(&res));
+        assert!(
+            stderr(&res).contains("states.csv: line 3: column `player_x` is \"x\" (a string column)"),
+            "{}",
+            stderr(&res)
+        );
     }
     // --out never replaces the input, a pipeline table, or a device: a
     // link to /dev/null, so that a failure replaces the link, not the

@@ -136,12 +136,7 @@ fn null(t: &UserTable, name: &str, i: usize, expected: &str) -> anyhow::Error {
 /// The error for a column that is not numeric: its first value that is no
 /// number, with its line or row.
 pub(crate) fn not_numeric(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Error {
-    let i = (0..c.len())
-        .find(|&i| {
-            !c.is_null(i)
-                && !matches!(c, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok()))
-        })
-        .unwrap_or(0);
+    let i = c.first_non_number();
     anyhow::anyhow!(
         "{}: {}: column `{name}` is {} (a {} column); expected {expected}",
         t.origin,

@@ -856,12 +856,17 @@ impl Numbers {
 /// users bring: every integer type (signed or unsigned, 8 to 64 bits) and
 /// every float type (16, 32, 64 bits). Other columns are ignored; a name
 /// that appears twice in the file is refused, as it is ambiguous.
-/// `expected` says in errors what the columns are for.
+/// `expected` says in errors what the columns are for. A file named
+/// `*.csv` is read as CSV (`read_user_table`), each column typed by its
+/// values.
 pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<Numbers>, TableError> {
     let bytes = fs::read(path).map_err(|reason| TableError::Io {
         path: path.to_path_buf(),
         reason,
     })?;
+    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+        return csv_numeric(path, &bytes, names, expected);
+    }
     let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -927,6 +932,44 @@ pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<N
         rows += b.num_rows();
     }
     Ok(out)
+}
+
+/// [`read_numeric`] for a CSV file.
+fn csv_numeric(
+    path: &Path,
+    bytes: &[u8],
+    names: &[&str],
+    expected: &str,
+) -> Result<Vec<Numbers>, TableError> {
+    let t = read_user_table(path, bytes, &[])?;
+    let input = |m: String| TableError::Input(format!("{}: {m}", path.display()));
+    names
+        .iter()
+        .map(|&n| {
+            let c = t
+                .column(n)
+                .ok_or_else(|| input(format!("column `{n}` is missing; expected {expected}")))?;
+            if let Some(i) = (0..c.len()).find(|&i| c.is_null(i)) {
+                return Err(input(format!(
+                    "{}: column `{n}` is empty; expected {expected}",
+                    t.place(i)
+                )));
+            }
+            match c {
+                UserColumn::Int(v) => Ok(Numbers::Int(v.iter().flatten().copied().collect())),
+                UserColumn::Float(v) => Ok(Numbers::Float(v.iter().flatten().copied().collect())),
+                other => {
+                    let i = other.first_non_number();
+                    Err(input(format!(
+                        "{}: column `{n}` is {} (a {} column); expected {expected}",
+                        t.place(i),
+                        other.show(i),
+                        other.type_name()
+                    )))
+                }
+            }
+        })
+        .collect()
 }
 
 /// Appends an integer or float array to `out` (its kind chosen from the

@@ -60,6 +60,17 @@ impl UserColumn {
         }
     }
 
+    /// The first row of a column that should be numeric whose value is no
+    /// number (nor empty): where it went wrong (0 when every value is one).
+    pub fn first_non_number(&self) -> usize {
+        (0..self.len())
+            .find(|&i| {
+                !self.is_null(i)
+                    && !matches!(self, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok()))
+            })
+            .unwrap_or(0)
+    }
+
     pub fn is_null(&self, i: usize) -> bool {
         match self {
             UserColumn::Int(v) => v[i].is_none(),

@@ -80,10 +80,44 @@ pub fn parse<C: DeserializeOwned>(path: &Path, text: &str) -> Result<C, ConfigEr
         ConfigError {
             path: path.to_path_buf(),
             position,
-            message: e.message().trim().to_string(),
+            message: plain(e.message().trim()),
             line_text: position.map(|(line, _)| text.lines().nth(line - 1).unwrap_or("").to_string()),
         }
     })
+}
+
+/// serde's messages for an integer out of its type's range (`invalid type:
+/// integer `1e30` as i128, expected u64`) in words: the value and the whole
+/// numbers allowed. Other messages are kept.
+fn plain(message: &str) -> String {
+    let range = |ty: &str| -> Option<String> {
+        let (lo, hi): (i128, i128) = match ty {
+            "u8" => (0, u8::MAX.into()),
+            "u16" => (0, u16::MAX.into()),
+            "u32" => (0, u32::MAX.into()),
+            "u64" | "usize" => (0, u64::MAX.into()),
+            "i8" => (i8::MIN.into(), i8::MAX.into()),
+            "i16" => (i16::MIN.into(), i16::MAX.into()),
+            "i32" => (i32::MIN.into(), i32::MAX.into()),
+            "i64" | "isize" => (i64::MIN.into(), i64::MAX.into()),
+            _ => return None,
+        };
+        Some(format!("a whole number from {lo} to {hi}"))
+    };
+    let parsed = message
+        .strip_prefix("invalid type: integer `")
+        .or_else(|| message.strip_prefix("invalid value: integer `"))
+        .and_then(|rest| rest.split_once('`'))
+        .and_then(|(value, rest)| {
+            let ty = rest
+                .strip_prefix(" as i128, expected ")
+                .or_else(|| rest.strip_prefix(", expected "))?;
+            Some((value, range(ty)?))
+        });
+    match parsed {
+        Some((value, allowed)) => format!("{value} is not allowed here: expected {allowed}"),
+        None => message.to_string(),
+    }
 }
 
 /// Reads the configuration file: a regular file (a device or a FIFO would
@@ -418,6 +452,41 @@ impl<'de> Deserialize<'de> for Positive {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_integer_out_of_range_is_named_with_the_numbers_allowed() {
+        #[derive(Debug, Deserialize)]
+        #[allow(dead_code)]
+        struct Seeded {
+            seed: u64,
+            small: i32,
+        }
+        let err = |text: &str| {
+            parse::<Seeded>(Path::new("p.toml"), text)
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err("seed = 99999999999999999999999\nsmall = 1\n");
+        assert!(
+            e.contains("p.toml:1:8: 99999999999999999999999 is not allowed here: expected a whole number from 0 to 18446744073709551615"),
+            "{e}"
+        );
+        let e = err("seed = -1\nsmall = 1\n");
+        assert!(
+            e.contains("-1 is not allowed here: expected a whole number from 0 to"),
+            "{e}"
+        );
+        let e = err("seed = 1\nsmall = 3000000000\n");
+        assert!(
+            e.contains(
+                "3000000000 is not allowed here: expected a whole number from -2147483648 to 2147483647"
+            ),
+            "{e}"
+        );
+        // Other messages are kept.
+        let e = err("seed = \"x\"\nsmall = 1\n");
+        assert!(e.contains("invalid type: string \"x\", expected u64"), "{e}");
+    }
 
     #[derive(Debug, Deserialize)]
     #[serde(deny_unknown_fields)]

@@ -901,7 +901,8 @@ pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<N
             Numbers::Float(Vec::new())
         } else {
             return Err(input(format!(
-                "column `{n}` has type {t}; expected an integer or float column ({expected})"
+                "column `{n}` has type {}; expected an integer or float column ({expected})",
+                type_name(t)
             )));
         });
         indices.push(i);
@@ -932,6 +933,33 @@ pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<N
         rows += b.num_rows();
     }
     Ok(out)
+}
+
+/// A Parquet column's type as users see it in Polars (`String`, not
+/// Arrow's `Utf8`, `LargeUtf8` or `Utf8View`), for errors.
+pub(crate) fn type_name(t: &DataType) -> String {
+    match t {
+        DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View => "String".into(),
+        DataType::Binary | DataType::LargeBinary | DataType::BinaryView | DataType::FixedSizeBinary(_) => {
+            "Binary".into()
+        }
+        DataType::Date32 | DataType::Date64 => "Date".into(),
+        DataType::Timestamp(..) => "Datetime".into(),
+        DataType::Dictionary(_, v)
+            if matches!(**v, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View) =>
+        {
+            "Categorical".into()
+        }
+        DataType::List(_) | DataType::LargeList(_) | DataType::ListView(_) | DataType::LargeListView(_) => {
+            "List".into()
+        }
+        DataType::Struct(_) => "Struct".into(),
+        DataType::Decimal32(..)
+        | DataType::Decimal64(..)
+        | DataType::Decimal128(..)
+        | DataType::Decimal256(..) => "Decimal".into(),
+        other => other.to_string(),
+    }
 }
 
 /// [`read_numeric`] for a CSV file.
@@ -1047,7 +1075,7 @@ fn check_schema(path: &Path, schema: &Schema, spec: &'static TableSpec) -> Resul
                     path: path.to_path_buf(),
                     table: spec.name,
                     column: cs.name.to_string(),
-                    found: f.data_type().to_string(),
+                    found: type_name(f.data_type()),
                     expected: cs.dtype.name(),
                 });
             }
@@ -1071,6 +1099,28 @@ fn check_schema(path: &Path, schema: &Schema, spec: &'static TableSpec) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_column_of_the_wrong_type_is_named_with_polars_type_names() {
+        // A table whose `id` holds strings: the message says String, as
+        // Polars would, not Arrow's Utf8.
+        let spec = dynamic_spec("demo", &[("id".into(), DType::Str, false)]);
+        let f = Frame::new(spec, vec![("id", Column::Str(vec!["a".into()]))]).unwrap();
+        static IDS: TableSpec = TableSpec {
+            name: "demo",
+            doc: "ids",
+            columns: &[col("id", DType::I64, "row id")],
+        };
+        let e = decode(Path::new("t.parquet"), &encode(&f), &IDS)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "t.parquet: column `id` has type String; table `demo` expects Int64"
+        );
+        assert_eq!(type_name(&DataType::LargeUtf8), "String");
+        assert_eq!(type_name(&DataType::Int16), "Int16");
+    }
 
     static DEMO: TableSpec = TableSpec {
         name: "demo",

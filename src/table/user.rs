@@ -170,7 +170,7 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
             ) {
                 UserColumn::Str(Vec::new())
             } else {
-                UserColumn::Other(t.to_string(), 0)
+                UserColumn::Other(super::type_name(t), 0)
             };
             (f.name().clone(), c)
         })

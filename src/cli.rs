@@ -28,11 +28,14 @@ macro_rules! out {
 
 /// Ends the process after a failed write to stdout: quietly when the
 /// reader went away (a closed pipe), else with the error and exit 2.
-fn stdout_failed(e: &std::io::Error) -> ! {
+pub(crate) fn stdout_failed(e: &std::io::Error) -> ! {
     if e.kind() == std::io::ErrorKind::BrokenPipe {
         std::process::exit(EXIT_ON_CLOSED_OUT.load(std::sync::atomic::Ordering::Relaxed));
     }
-    eprintln!("error: cannot write to standard output: {e}");
+    // Not eprintln!, which panics when stderr fails too (a full disk under
+    // `> log 2>&1`).
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "error: cannot write to standard output: {e}");
     std::process::exit(Exit::Error.code().into())
 }
 
@@ -513,8 +516,11 @@ pub fn main_with<C: PipelineConfig>(
         }
     };
     let ended = dispatch(pipeline, extras, &matches);
-    // What is still buffered must reach stdout too, or the command failed.
-    if let Err(e) = std::io::Write::flush(&mut std::io::stdout()) {
+    // What is still buffered must reach stdout too, or the command failed
+    // (a command that failed already says why).
+    if let Err(e) = std::io::Write::flush(&mut std::io::stdout())
+        && ended.is_ok()
+    {
         stdout_failed(&e);
     }
     match ended {

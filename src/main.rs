@@ -7,12 +7,18 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     // Panics are bugs; the runner turns them into errors. Keep the report to
     // one line per panic instead of a backtrace per thread.
+    // (writeln!, not eprintln!, which would panic again on a failing stderr.)
     std::panic::set_hook(Box::new(|info| {
-        if std::env::var_os("RUST_BACKTRACE").is_some_and(|v| v == "full") {
-            eprintln!("{info}\n{}", std::backtrace::Backtrace::force_capture());
+        use std::io::Write as _;
+        let _ = if std::env::var_os("RUST_BACKTRACE").is_some_and(|v| v == "full") {
+            writeln!(
+                std::io::stderr(),
+                "{info}\n{}",
+                std::backtrace::Backtrace::force_capture()
+            )
         } else {
-            eprintln!("internal error: {info}");
-        }
+            writeln!(std::io::stderr(), "internal error: {info}")
+        };
     }));
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     match blindspots::byo::kind_of_args(&args) {

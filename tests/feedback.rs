@@ -316,7 +316,7 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
             .starts_with(b"row,key,x,y,speed,valid,p_blind")
     );
     assert_eq!(t3.names(), t.names());
-    for c in ["row", "key", "valid", "p_blind", "blind_spot"] {
+    for c in ["row", "key", "x", "speed", "valid", "p_blind", "blind_spot"] {
         assert_eq!(t3.column(c), t.column(c), "{c}");
     }
     // A value that is no number is named with its line.
@@ -421,6 +421,14 @@ fn a_folder_the_tool_never_wrote_is_not_taken_with_the_users_files_in_it() {
     let data = dir.0.join("mine");
     let states = "key,x,y,speed\na,0,0,0\nb,1,0,0\nc,2,0,1\n";
     let config = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,1\na,0\n", "");
+    // gc on a folder that is not there creates nothing (had it left a
+    // lock in `_manifest`, the guard below would have taken the folder for
+    // the tool's).
+    for args in [&["gc", "--dry-run"][..], &["gc"]] {
+        let out = blindspots(&config, &data, args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(!data.exists(), "{args:?} created {}", data.display());
+    }
     fs::create_dir_all(data.join("report")).unwrap();
     fs::write(data.join("report/notes.md"), "mine\n").unwrap();
     fs::write(data.join("README.md"), "mine too\n").unwrap();
@@ -667,6 +675,42 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         &data,
         &["feedback.csv: line 3: column `key` is \"10\", which is no state's key"],
     );
+    // Where the states' keys are integers (Parquet, as Polars writes a CSV
+    // it read), a feedback key is found by its value: `0240` is 240.
+    let int_states = dir.0.join("int-states.parquet");
+    let spec = table::dynamic_spec(
+        "st",
+        &["key", "x", "y", "worker"].map(|n| (n.to_string(), table::DType::I64, false)),
+    );
+    let frame = table::Frame::new(
+        spec,
+        vec![
+            ("key", table::Column::I64(vec![240, 7, 10])),
+            ("x", table::Column::I64(vec![0, 1, 2])),
+            ("y", table::Column::I64(vec![0, 0, 0])),
+            ("worker", table::Column::I64(vec![0, 0, 1])),
+        ],
+    )
+    .unwrap();
+    fs::write(&int_states, table::encode(&frame)).unwrap();
+    // (And a feature may be named like crowd-kit's observer column: the
+    // states file has no observers.)
+    let c = small_study(&dir.0, states, "key,label\n0240,1\n7,0\n010,1\n240,1\n", "");
+    let text = fs::read_to_string(&c)
+        .unwrap()
+        .replace("states = \"states.csv\"", "states = \"int-states.parquet\"")
+        .replace(
+            "features = [\"x\", \"y\", \"speed\"]",
+            "features = [\"x\", \"y\", \"worker\"]",
+        );
+    fs::write(&c, text).unwrap();
+    run_ok(&c, &data, &[]);
+    let labels = read(&data, labels_spec(), "method=ds");
+    let mut seen: Vec<i32> = labels.i32("sim_state_id").to_vec();
+    seen.sort();
+    seen.dedup();
+    assert_eq!(seen, [0, 1, 2]);
+    let _ = fs::remove_dir_all(&data);
 
     // And the good small study runs, with observers and without truth.
     let c = small_study(&dir.0, states, fb, "");

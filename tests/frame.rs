@@ -1266,10 +1266,25 @@ fn a_fresh_partition_is_passed_without_its_lock() {
     // a folder), and only a stale partition needs it.
     let s = Study::new("fresh-no-lock");
     s.run();
+    // A killed write's temporary file in a fresh partition is removed by
+    // the next run, which finds the partition's lock free.
+    let temporary = s.data().join("values/group=b/.part-0.parquet.tmp.99999");
+    fs::write(&temporary, b"x").unwrap();
+    // Rewriting every file with the same bytes changes their stats (as a
+    // copy or a restore does): the partitions are fresh after a rehash.
+    for f in walk(&s.data())
+        .iter()
+        .filter(|f| f.ends_with(".parquet") || f.ends_with(".txt"))
+    {
+        let bytes = fs::read(f).unwrap();
+        fs::remove_file(f).unwrap();
+        fs::write(f, bytes).unwrap();
+    }
     let lock = s.data().join("_manifest/gen/group=a/lock");
     fs::remove_file(&lock).unwrap();
     fs::create_dir(&lock).unwrap();
     assert!(s.run().is_empty());
+    assert!(!temporary.exists());
     s.write_config(&CONFIG.replace("a = 1.0", "a = 1.5"));
     let out = s.child(&["run"], &[]).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);

@@ -41,7 +41,8 @@ impl Stage<FeedbackConfig> for Evaluate {
         crate::study::costs::EVALUATE.work_of(cfg.observation_rows())
     }
     fn version(&self) -> u32 {
-        1
+        // 2: a query rate of nothing is 0, not -0.
+        2
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &["method"]

@@ -28,7 +28,8 @@ impl Stage<FeedbackConfig> for Ingest {
         "Read and check your states and feedback files (Parquet or CSV) into the study's tables"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: CSV keys and observers kept as text (`01` and `1` are two).
+        2
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
@@ -57,9 +58,16 @@ impl Stage<FeedbackConfig> for Ingest {
     }
     fn run(&self, ctx: &Ctx<'_, FeedbackConfig>) -> anyhow::Result<Outputs> {
         let input = &ctx.cfg.input;
-        let text = text_columns(&input.columns);
-        let states = read_user_table(&input.states, &ctx.read_file(&input.states)?, &text)?;
-        let feedback = read_user_table(&input.feedback, &ctx.read_file(&input.feedback)?, &text)?;
+        let states = read_user_table(
+            &input.states,
+            &ctx.read_file(&input.states)?,
+            &text_columns(ctx.cfg, false),
+        )?;
+        let feedback = read_user_table(
+            &input.feedback,
+            &ctx.read_file(&input.feedback)?,
+            &text_columns(ctx.cfg, true),
+        )?;
         let s = read_states(ctx.cfg, &states)?;
         let f = read_feedback(ctx.cfg, &feedback, &s)?;
         if let Some(&first) = f.label.first()
@@ -87,16 +95,21 @@ impl Stage<FeedbackConfig> for Ingest {
 }
 
 /// The columns a CSV file's text is kept for, never read as numbers: the
-/// state key and the observer (`00240` is not the key `240`).
-pub(crate) fn text_columns(cols: &super::ColumnNames) -> Vec<&str> {
+/// state key (`00240` is not the key `240`), and in the feedback file the
+/// observer; never a feature column.
+pub(crate) fn text_columns(cfg: &FeedbackConfig, feedback: bool) -> Vec<&str> {
+    let cols = &cfg.input.columns;
     let mut text: Vec<&str> = match &cols.key {
         Some(k) => vec![k],
         None => KEY_NAMES.to_vec(),
     };
-    match &cols.observer {
-        Some(o) => text.push(o),
-        None => text.extend(OBSERVER_NAMES),
+    if feedback {
+        match &cols.observer {
+            Some(o) => text.push(o),
+            None => text.extend(OBSERVER_NAMES),
+        }
     }
+    text.retain(|c| !cfg.input.features.iter().any(|f| f == c));
     text
 }
 
@@ -235,6 +248,8 @@ fn names(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::R
 /// The checked states file.
 struct States {
     keys: Vec<String>,
+    /// The key column held integers (a Parquet integer column).
+    int_keys: bool,
     features: Vec<Vec<f64>>,
     weight: Vec<f64>,
     blind: Option<Vec<bool>>,
@@ -309,6 +324,7 @@ fn read_states(cfg: &FeedbackConfig, t: &UserTable) -> anyhow::Result<States> {
     };
     Ok(States {
         keys,
+        int_keys: matches!(kcol, UserColumn::Int(_)),
         features,
         weight,
         blind,
@@ -344,12 +360,30 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
                 .map(|(i, k)| (k.as_str(), i as i32))
                 .collect();
             let keys = names(t, kname, kcol, "the key of a state in the states file")?;
+            // Where either file's keys are integers (not text), a key is
+            // also found by its value: `00240` in a CSV file is the
+            // Parquet integer 240. Values two keys share are no match.
+            let by_value: HashMap<i64, Option<i32>> = if s.int_keys || matches!(kcol, UserColumn::Int(_)) {
+                let mut m = HashMap::new();
+                for (i, k) in s.keys.iter().enumerate() {
+                    if let Ok(v) = k.trim().parse::<i64>() {
+                        m.entry(v).and_modify(|e| *e = None).or_insert(Some(i as i32));
+                    }
+                }
+                m
+            } else {
+                HashMap::new()
+            };
             keys.iter()
                 .enumerate()
                 .map(|(i, k)| {
-                    index.get(k.as_str()).copied().with_context(|| {
+                    let found = index.get(k.as_str()).copied().or_else(|| {
+                        let v = k.trim().parse::<i64>().ok()?;
+                        by_value.get(&v).copied().flatten()
+                    });
+                    found.with_context(|| {
                         format!(
-                            "{}: {}: column `{kname}` is {k:?}, which is no state's key in {}",
+                            "{}: {}: column `{kname}` is {k:?}, which is no state's key in {} (keys are compared as the text in the files, or by value where one file's keys are integers)",
                             t.origin,
                             t.place(i),
                             cfg.input.states.display()

@@ -19,11 +19,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
     let names = &cfg.input.features;
     let model = load_model(data, &part, names.len(), a)?;
     let bytes = std::fs::read(&a.states).with_context(|| format!("cannot read {}", a.states.display()))?;
-    let t = table::read_user_table(
-        &a.states,
-        &bytes,
-        &super::ingest::text_columns(&cfg.input.columns),
-    )?;
+    let t = table::read_user_table(&a.states, &bytes, &super::ingest::text_columns(cfg, false))?;
     let mut cols: Vec<Vec<Option<f64>>> = Vec::with_capacity(names.len());
     for n in names {
         let c = t.column(n).with_context(|| {

@@ -70,8 +70,10 @@ pub(super) fn acquire(
                         timeout.as_secs()
                     );
                 }
-                if !said {
-                    // Said once per process; each later wait only with -v.
+                // Said once the lock has stayed held for a poll (a `status`
+                // probing it holds it for an instant), and once per process;
+                // each later wait only with -v.
+                if !said && started.elapsed() >= POLL {
                     let text = format!(
                         "waiting for {label}: another {program} process ({holder}) is running it (at most {} s, --lock-timeout)",
                         timeout.as_secs()
@@ -102,6 +104,13 @@ pub(super) fn acquire(
 /// released when dropped.
 pub struct FolderLock {
     _file: Option<fs::File>,
+}
+
+impl FolderLock {
+    /// No lock: for a folder where nothing needs one.
+    pub(super) fn none() -> FolderLock {
+        FolderLock { _file: None }
+    }
 }
 
 /// The file of the data folder's lock.
@@ -168,6 +177,25 @@ pub(super) fn folder(
             }
         }
     }
+}
+
+/// The lock in `dir` if it can be had at once (and its file opened), else
+/// `None`: for work that is worth doing only when nobody else runs the
+/// partition and the folder is writable.
+pub(super) fn try_acquire(dir: &Path) -> Option<PartitionLock> {
+    let mut file = fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(dir.join("lock"))
+        .ok()?;
+    file.try_lock().ok()?;
+    let _ = file.set_len(0).and_then(|()| {
+        file.rewind()?;
+        writeln!(file, "{}", std::process::id())
+    });
+    Some(PartitionLock { _file: file })
 }
 
 /// "pid 1234", as far as the lock file says.

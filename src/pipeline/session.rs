@@ -94,6 +94,15 @@ impl<C: PipelineConfig> Session<'_, C> {
             .collect()
     }
 
+    /// Removes the temporary files in a partition's folders. Only under its
+    /// lock: then nobody else writes the partition, so they were left by a
+    /// killed process.
+    fn remove_temporaries(&self, stage: &dyn Stage<C>, part: &Partition) {
+        for f in self.write_folders(stage, part) {
+            table::remove_stale_temporaries(&f);
+        }
+    }
+
     /// The folders a partition writes to: its record's, its files', and
     /// each output table's.
     fn write_folders(&self, stage: &dyn Stage<C>, part: &Partition) -> Vec<PathBuf> {
@@ -266,7 +275,7 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// holds files where the study's tables go: the user's own, which a
     /// run or `gc` would remove as strays.
     pub fn refuse_foreign_files(&self) -> anyhow::Result<()> {
-        if self.data.join(manifest::FOLDER).exists() {
+        if self.holds_records() {
             return Ok(());
         }
         let foreign = self.garbage().files;
@@ -279,17 +288,46 @@ impl<C: PipelineConfig> Session<'_, C> {
             n => format!(" and {n} more"),
         };
         bail!(
-            "{}: holds no records of this tool (no {} folder) but files where the study's tables go, which a run or gc would remove as strays: {}{more}; give --data an empty or new folder, or move those files out",
+            "{}: holds no records of this tool (nothing under {}) but files where the study's tables go, which a run or gc would remove as strays: {}{more}; give --data an empty or new folder, or move those files out (if the folder was this tool's and you removed its records to start again, remove those files too)",
             self.data.display(),
             manifest::FOLDER,
             shown.join(", ")
         )
     }
 
+    /// Whether the tool has written here: a study marker or a record.
+    fn holds_records(&self) -> bool {
+        let root = self.data.join(manifest::FOLDER);
+        if root.join(manifest::STUDY_MARKER).exists() {
+            return true;
+        }
+        let mut stack = vec![root];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                if e.file_type().is_ok_and(|t| t.is_dir()) {
+                    stack.push(e.path());
+                } else if e.file_name() == "record.json" {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
     /// Holds the data folder for `gc`: waits while any run holds it, and
     /// keeps runs from starting until the lock is dropped.
     pub fn hold_for_gc(&self) -> anyhow::Result<lock::FolderLock> {
-        execute::inside_data(&self.data, &self.data.join(manifest::FOLDER), "the manifest")?;
+        // Where the tool has no records there is nothing of its to collect
+        // (and `refuse_foreign_files` has refused anything else): gc
+        // creates nothing there, not even the lock.
+        if !self.data.join(manifest::FOLDER).is_dir() {
+            return Ok(lock::FolderLock::none());
+        }
+        if let Ok(root) = self.data.canonicalize()
+            && let Some(out) = execute::outside_data(&self.data, &root, &self.data.join(manifest::FOLDER))?
+        {
+            bail!("the manifest: {out}");
+        }
         lock::folder(
             &self.data,
             true,
@@ -303,6 +341,9 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
         self.claim_data(false)?;
+        if !self.pipeline.study().is_empty() {
+            self.refuse_foreign_files()?;
+        }
         let would = self.dry_run(sel)?;
         if let Some(max) = sel.max_memory
             && let Some(peak) = self.peak_of(&would)
@@ -318,10 +359,10 @@ impl<C: PipelineConfig> Session<'_, C> {
             );
         }
         // Nothing is written before the checks above have passed. The
-        // study's marker and the folder's lock go to the manifest first.
+        // folder's lock and the study's marker go to the manifest, the lock
+        // first (held to the end, so that `gc` waits for this run and never
+        // takes the marker's temporary file for a dead write's).
         execute::inside_data(&self.data, &self.data.join(manifest::FOLDER), "the manifest")?;
-        self.claim_data(true)?;
-        // Held to the end, so that `gc` waits for this run.
         let _folder = lock::folder(
             &self.data,
             false,
@@ -329,6 +370,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             self.lock_timeout,
             self.ui,
         )?;
+        self.claim_data(true)?;
         let plan = self.plan(sel)?;
         // The run's progress line: each partition that would run counts
         // with its work.
@@ -676,22 +718,22 @@ impl<C: PipelineConfig> Session<'_, C> {
             execute::inside_data(&self.data, f, &label)?;
         }
         // A partition that is fresh as it stands needs no lock (nor a
-        // writable folder); one that is not is checked again under it.
+        // writable folder): it is tidied (a killed write's temporary files
+        // removed, new stats recorded) only if its lock is free at once. One
+        // that is not fresh is checked again under the lock.
         let inputs = inputs_of(stage, self.cfg, part);
-        if !force && matches!(self.check(stage, part, &inputs), Check::Fresh(_, false)) {
+        if !force && let Check::Fresh(_, restat) = self.check(stage, part, &inputs) {
+            if let Some(_lock) = lock::try_acquire(&dir) {
+                self.remove_temporaries(stage, part);
+                if restat && let Check::Fresh(record, true) = self.check(stage, part, &inputs) {
+                    self.refresh_stats(stage, part, &inputs, record);
+                }
+            }
             self.ui.detail(&format!("fresh  {label}"));
             return Ok(false);
         }
         let _lock = lock::acquire(&dir, &label, self.pipeline.program(), self.lock_timeout, self.ui)?;
-        // Under the lock nobody else writes this partition, so any temporary
-        // file in its folders was left by a killed process.
-        table::remove_stale_temporaries(&dir);
-        table::remove_stale_temporaries(&files_dir(&self.data, stage.name(), part));
-        for (_, p) in self.output_paths(stage, part) {
-            if let Some(parent) = p.parent() {
-                table::remove_stale_temporaries(parent);
-            }
-        }
+        self.remove_temporaries(stage, part);
         // Checked under the lock: another process may have just run it.
         if !force {
             match self.check(stage, part, &inputs) {

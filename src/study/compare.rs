@@ -346,7 +346,9 @@ pub fn compare(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &CompareArgs) -> anyh
         None => {
             use std::io::Write as _;
             // A closed pipe (`| head`) ends the command quietly.
-            let _ = std::io::stdout().write_all(md.as_bytes());
+            if let Err(e) = std::io::stdout().write_all(md.as_bytes()) {
+                crate::cli::stdout_failed(&e);
+            }
         }
     }
     Ok(Exit::Success)

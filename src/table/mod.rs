@@ -521,7 +521,8 @@ pub fn encode(frame: &Frame) -> Vec<u8> {
 
 /// A frame as CSV (RFC 4180, as `read_user_table` reads it): a header
 /// line, then a line per row; numbers as Rust prints them (the shortest
-/// text that reads back to the same value), booleans as `true`/`false`,
+/// text that reads back to the same value; a float keeps its point, so
+/// `1.0` reads back as a float), booleans as `true`/`false`,
 /// nulls empty, and a string holding a comma, a quote or a line break in
 /// quotes.
 pub fn encode_csv(frame: &Frame) -> Vec<u8> {
@@ -562,10 +563,10 @@ pub fn encode_csv(frame: &Frame) -> Vec<u8> {
             match c {
                 Column::I32(v) => out.push_str(&v[row].to_string()),
                 Column::I64(v) => out.push_str(&v[row].to_string()),
-                Column::F64(v) => out.push_str(&v[row].to_string()),
+                Column::F64(v) => out.push_str(&format!("{:?}", v[row])),
                 Column::OptF64(v) => {
                     if let Some(x) = v[row] {
-                        out.push_str(&x.to_string());
+                        out.push_str(&format!("{x:?}"));
                     }
                 }
                 Column::Bool(v) => out.push_str(if v[row] { "true" } else { "false" }),

@@ -480,6 +480,7 @@ mod tests {
                 ("name".into(), DType::Str, false),
                 ("p".into(), DType::F64, true),
                 ("ok".into(), DType::Bool, false),
+                ("w".into(), DType::F64, false),
             ],
         );
         let names = vec![
@@ -488,13 +489,16 @@ mod tests {
             "two\nlines".into(),
             "plain".into(),
         ];
-        let p = vec![Some(0.1 + 0.2), None, Some(1e-300), Some(-2.5)];
+        let p = vec![Some(0.1 + 0.2), None, Some(1e-300), Some(1.0)];
+        // Whole-valued floats stay floats (1.0, not 1), and -0 stays -0.
+        let w = vec![1.0, -0.0, 2.0, 3.0];
         let f = Frame::new(
             spec,
             vec![
                 ("name", Column::Str(names.clone())),
                 ("p", Column::OptF64(p.clone())),
                 ("ok", Column::Bool(vec![true, false, true, false])),
+                ("w", Column::F64(w.clone())),
             ],
         )
         .unwrap();
@@ -504,6 +508,14 @@ mod tests {
             Some(&UserColumn::Str(names.into_iter().map(Some).collect()))
         );
         assert_eq!(t.column("p"), Some(&UserColumn::Float(p)));
+        let Some(UserColumn::Float(back)) = t.column("w") else {
+            panic!("w is a float column: {:?}", t.column("w"))
+        };
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&back.iter().flatten().copied().collect::<Vec<_>>()),
+            bits(&w)
+        );
         assert_eq!(
             t.column("ok"),
             Some(&UserColumn::Bool(vec![

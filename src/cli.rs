@@ -603,10 +603,13 @@ fn gc<C: PipelineConfig>(
 ) -> anyhow::Result<Exit> {
     // No run may write while the garbage is found and removed: a run's
     // outputs are not in its record until it ends.
-    let _held = session.hold_for_gc()?;
+    let held = session.hold_for_gc()?;
+    session.refuse_foreign_files()?;
     let garbage = session.garbage();
     let n = garbage.files.len();
-    if n == 0 {
+    // Without the lock (no manifest folder) nothing is removed: nothing
+    // there is the tool's, and a run may be starting.
+    if n == 0 || held.is_none() {
         ui.info("nothing to remove: every file under the data folder's tables and records is the config's");
         return Ok(Exit::Success);
     }
@@ -744,7 +747,6 @@ fn dispatch<C: PipelineConfig>(
         "gc" => {
             let args = GcArgs::from_arg_matches(sub)?;
             session.claim_data(false)?;
-            session.refuse_foreign_files()?;
             return gc(&session, &ui, args.dry_run, global.verbose);
         }
         "status" => {

@@ -106,13 +106,6 @@ pub struct FolderLock {
     _file: Option<fs::File>,
 }
 
-impl FolderLock {
-    /// No lock: for a folder where nothing needs one.
-    pub(super) fn none() -> FolderLock {
-        FolderLock { _file: None }
-    }
-}
-
 /// The file of the data folder's lock.
 pub(super) const FOLDER_LOCK: &str = "folder.lock";
 

@@ -278,7 +278,13 @@ impl<C: PipelineConfig> Session<'_, C> {
         if self.holds_records() {
             return Ok(());
         }
-        let foreign = self.garbage().files;
+        // A temporary file is the tool's own (a first run killed before
+        // its first record), never the user's.
+        let mut foreign = self.garbage().files;
+        foreign.retain(|f| {
+            !f.file_name()
+                .is_some_and(|n| crate::table::is_temporary(&n.to_string_lossy()))
+        });
         if foreign.is_empty() {
             return Ok(());
         }
@@ -315,13 +321,12 @@ impl<C: PipelineConfig> Session<'_, C> {
     }
 
     /// Holds the data folder for `gc`: waits while any run holds it, and
-    /// keeps runs from starting until the lock is dropped.
-    pub fn hold_for_gc(&self) -> anyhow::Result<lock::FolderLock> {
-        // Where the tool has no records there is nothing of its to collect
-        // (and `refuse_foreign_files` has refused anything else): gc
-        // creates nothing there, not even the lock.
+    /// keeps runs from starting until the lock is dropped. `None` where
+    /// the tool has no manifest folder: nothing of its is there to collect,
+    /// and gc creates nothing there, not even the lock.
+    pub fn hold_for_gc(&self) -> anyhow::Result<Option<lock::FolderLock>> {
         if !self.data.join(manifest::FOLDER).is_dir() {
-            return Ok(lock::FolderLock::none());
+            return Ok(None);
         }
         if let Ok(root) = self.data.canonicalize()
             && let Some(out) = execute::outside_data(&self.data, &root, &self.data.join(manifest::FOLDER))?
@@ -335,6 +340,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             self.lock_timeout,
             self.ui,
         )
+        .map(Some)
     }
 
     /// Runs the selected stale partitions in data-flow order, after

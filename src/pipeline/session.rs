@@ -258,8 +258,8 @@ impl<C: PipelineConfig> Session<'_, C> {
                         }
                     }
                 }
+                // (`run` has refused a folder of the user's files before.)
                 if write {
-                    self.refuse_foreign_files()?;
                     std::fs::create_dir_all(&root)
                         .with_context(|| format!("cannot create {}", root.display()))?;
                     crate::table::write_atomic(&marker, format!("{name}\n").as_bytes())

@@ -14,7 +14,7 @@ use std::collections::{BTreeMap, HashMap};
 use anyhow::{Context, bail};
 
 use super::tables::{FEEDBACK, OBSERVERS, TRUTH, states_spec};
-use super::{FeedbackConfig, MAX_OBSERVERS};
+use super::{FeedbackConfig, KEY_NAMES, MAX_OBSERVERS, OBSERVER_NAMES};
 use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::table::{Column, Frame, TableSpec, UserColumn, UserTable, read_user_table};
 
@@ -254,9 +254,6 @@ struct States {
     weight: Vec<f64>,
     blind: Option<Vec<bool>>,
 }
-
-const KEY_NAMES: [&str; 2] = ["key", "task"];
-const OBSERVER_NAMES: [&str; 2] = ["observer", "worker"];
 
 fn read_states(cfg: &FeedbackConfig, t: &UserTable) -> anyhow::Result<States> {
     let cols = &cfg.input.columns;

@@ -87,6 +87,12 @@ pub struct ColumnNames {
     pub blind: Option<String>,
 }
 
+/// The default names of a user's key column (ours, crowd-kit's), first
+/// found first.
+pub const KEY_NAMES: [&str; 2] = ["key", "task"];
+/// The default names of the feedback file's observer column.
+pub const OBSERVER_NAMES: [&str; 2] = ["observer", "worker"];
+
 impl ColumnNames {
     /// Why `name` cannot be a feature column, if it cannot: the states
     /// file's key, weight and ground-truth columns are read as such, and
@@ -94,7 +100,7 @@ impl ColumnNames {
     /// names beside the features.
     pub fn reserved(&self, name: &str) -> Option<String> {
         let configured = |c: &Option<String>| c.as_deref() == Some(name);
-        if ["key", "task"].contains(&name) || configured(&self.key) {
+        if KEY_NAMES.contains(&name) || configured(&self.key) {
             return Some("it is read as the states' key".into());
         }
         if name == "weight" || configured(&self.weight) {

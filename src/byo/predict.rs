@@ -83,7 +83,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         ask.push(prob >= model.threshold);
         valid.push(true);
     }
-    let key = ["key", "task"]
+    let key = super::KEY_NAMES
         .into_iter()
         .chain(cfg.input.columns.key.as_deref())
         .rev()

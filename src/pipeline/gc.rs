@@ -5,10 +5,10 @@
 //! of a domain the config dropped); the record folder of a partition the
 //! config no longer has; and the outputs such a record lists elsewhere (a
 //! stage or table a newer build no longer has); and the temporary files of
-//! a write that was killed (no write is in progress while `gc` holds the
-//! folder's lock). Nothing under `--data` outside these folders is garbage. Links are removed as links, never followed. `gc` holds
-//! the data folder's lock exclusively (`Session::hold_for_gc`), so no run
-//! writes while it looks.
+//! a write that was killed. Nothing under `--data` outside these folders is
+//! garbage. Links are removed as links, never followed. `gc` holds the data
+//! folder's lock exclusively (`Session::hold_for_gc`), so no run writes
+//! while it looks, and no write is in progress.
 
 use std::collections::BTreeSet;
 use std::fs;

@@ -12,7 +12,7 @@ use std::io::{Read, Seek, Write};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 
 use crate::ui::Ui;
 
@@ -38,6 +38,65 @@ pub(super) fn running(dir: &Path) -> Option<String> {
 /// How often a waiting process tries the lock again.
 const POLL: Duration = Duration::from_millis(100);
 
+/// Opens (creating it if need be) the lock file at `path`.
+fn open(path: &Path) -> std::io::Result<fs::File> {
+    fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(path)
+}
+
+/// Writes this process's id into a held partition lock. Best effort: the
+/// pid only serves messages.
+fn write_pid(mut file: fs::File) -> PartitionLock {
+    let _ = file.set_len(0).and_then(|()| {
+        file.rewind()?;
+        writeln!(file, "{}", std::process::id())
+    });
+    PartitionLock { _file: file }
+}
+
+/// Tries `file`'s lock (exclusive, or shared) until it is had, for at most
+/// `timeout`. While it is held elsewhere, `waiting(file)` is called once,
+/// after a first poll (so an instant's probe goes unsaid), and when the
+/// time is up the error is `timed_out(file)`.
+fn wait(
+    file: &mut fs::File,
+    path: &Path,
+    exclusive: bool,
+    timeout: Duration,
+    mut waiting: impl FnMut(&mut fs::File),
+    timed_out: impl Fn(&mut fs::File) -> anyhow::Error,
+) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let mut said = false;
+    loop {
+        let tried = if exclusive {
+            file.try_lock()
+        } else {
+            file.try_lock_shared()
+        };
+        match tried {
+            Ok(()) => return Ok(()),
+            Err(fs::TryLockError::WouldBlock) => {
+                if started.elapsed() >= timeout {
+                    return Err(timed_out(file));
+                }
+                if !said && started.elapsed() >= POLL {
+                    waiting(file);
+                    said = true;
+                }
+                std::thread::sleep(POLL.min(timeout.saturating_sub(started.elapsed())));
+            }
+            Err(fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", path.display()));
+            }
+        }
+    }
+}
+
 /// Takes the lock in `dir`, waiting (and saying so, with the holder's
 /// process id) while another process holds it, for at most `timeout`.
 /// `label` names the partition in messages, `program` the tool.
@@ -50,54 +109,33 @@ pub(super) fn acquire(
 ) -> anyhow::Result<PartitionLock> {
     fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let path = dir.join("lock");
-    let mut file = fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .read(true)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("cannot open lock {}", path.display()))?;
-    let started = Instant::now();
-    let mut said = false;
-    loop {
-        match file.try_lock() {
-            Ok(()) => break,
-            Err(fs::TryLockError::WouldBlock) => {
-                let holder = holder(&mut file);
-                if started.elapsed() >= timeout {
-                    bail!(
-                        "{label}: another {program} process ({holder}) has held its lock for over {} s (--lock-timeout); wait for it to finish, or stop it",
-                        timeout.as_secs()
-                    );
-                }
-                // Said once the lock has stayed held for a poll (a `status`
-                // probing it holds it for an instant), and once per process;
-                // each later wait only with -v.
-                if !said && started.elapsed() >= POLL {
-                    let text = format!(
-                        "waiting for {label}: another {program} process ({holder}) is running it (at most {} s, --lock-timeout)",
-                        timeout.as_secs()
-                    );
-                    if SAID_WAITING.swap(true, std::sync::atomic::Ordering::Relaxed) {
-                        ui.detail(&text);
-                    } else {
-                        ui.info(&format!("{text}; later waits are shown with -v"));
-                    }
-                    said = true;
-                }
-                std::thread::sleep(POLL.min(timeout.saturating_sub(started.elapsed())));
+    let mut file = open(&path).with_context(|| format!("cannot open lock {}", path.display()))?;
+    let secs = timeout.as_secs();
+    wait(
+        &mut file,
+        &path,
+        true,
+        timeout,
+        |f| {
+            // Once per process; each later wait only with -v.
+            let text = format!(
+                "waiting for {label}: another {program} process ({}) is running it (at most {secs} s, --lock-timeout)",
+                holder(f)
+            );
+            if SAID_WAITING.swap(true, std::sync::atomic::Ordering::Relaxed) {
+                ui.detail(&text);
+            } else {
+                ui.info(&format!("{text}; later waits are shown with -v"));
             }
-            Err(fs::TryLockError::Error(e)) => {
-                return Err(e).with_context(|| format!("cannot lock {}", path.display()));
-            }
-        }
-    }
-    // Best effort: the pid only serves messages.
-    let _ = file.set_len(0).and_then(|()| {
-        file.rewind()?;
-        writeln!(file, "{}", std::process::id())
-    });
-    Ok(PartitionLock { _file: file })
+        },
+        |f| {
+            anyhow::anyhow!(
+                "{label}: another {program} process ({}) has held its lock for over {secs} s (--lock-timeout); wait for it to finish, or stop it",
+                holder(f)
+            )
+        },
+    )?;
+    Ok(write_pid(file))
 }
 
 /// The data folder's lock, held shared by a run or exclusively by `gc`;
@@ -122,73 +160,41 @@ pub(super) fn folder(
 ) -> anyhow::Result<FolderLock> {
     let dir = data.join(crate::manifest::FOLDER);
     let path = dir.join(FOLDER_LOCK);
-    let opened = fs::create_dir_all(&dir).and_then(|()| {
-        fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
-    });
-    let file = match opened {
+    let mut file = match fs::create_dir_all(&dir).and_then(|()| open(&path)) {
         Ok(f) => f,
         Err(_) => match fs::File::open(&path) {
             Ok(f) => f,
             Err(_) => return Ok(FolderLock { _file: None }),
         },
     };
-    let started = Instant::now();
-    let mut said = false;
-    loop {
-        let tried = if exclusive {
-            file.try_lock()
-        } else {
-            file.try_lock_shared()
-        };
-        match tried {
-            Ok(()) => return Ok(FolderLock { _file: Some(file) }),
-            Err(fs::TryLockError::WouldBlock) => {
-                let who = if exclusive { "a run" } else { "gc" };
-                if started.elapsed() >= timeout {
-                    bail!(
-                        "{}: {who} of another {program} process has held the folder for over {} s (--lock-timeout); wait for it to finish, or stop it",
-                        data.display(),
-                        timeout.as_secs()
-                    );
-                }
-                if !said {
-                    ui.info(&format!(
-                        "{}: {who} of another {program} process is using the folder; waiting for it to end (at most {} s, --lock-timeout)",
-                        data.display(),
-                        timeout.as_secs()
-                    ));
-                    said = true;
-                }
-                std::thread::sleep(POLL.min(timeout.saturating_sub(started.elapsed())));
-            }
-            Err(fs::TryLockError::Error(e)) => {
-                return Err(e).with_context(|| format!("cannot lock {}", path.display()));
-            }
-        }
-    }
+    let who = if exclusive { "a run" } else { "gc" };
+    let (shown, secs) = (data.display(), timeout.as_secs());
+    wait(
+        &mut file,
+        &path,
+        exclusive,
+        timeout,
+        |_| {
+            ui.info(&format!(
+                "{shown}: {who} of another {program} process is using the folder; waiting for it to end (at most {secs} s, --lock-timeout)"
+            ))
+        },
+        |_| {
+            anyhow::anyhow!(
+                "{shown}: {who} of another {program} process has held the folder for over {secs} s (--lock-timeout); wait for it to finish, or stop it"
+            )
+        },
+    )?;
+    Ok(FolderLock { _file: Some(file) })
 }
 
 /// The lock in `dir` if it can be had at once (and its file opened), else
 /// `None`: for work that is worth doing only when nobody else runs the
 /// partition and the folder is writable.
 pub(super) fn try_acquire(dir: &Path) -> Option<PartitionLock> {
-    let mut file = fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .read(true)
-        .write(true)
-        .open(dir.join("lock"))
-        .ok()?;
+    let file = open(&dir.join("lock")).ok()?;
     file.try_lock().ok()?;
-    let _ = file.set_len(0).and_then(|()| {
-        file.rewind()?;
-        writeln!(file, "{}", std::process::id())
-    });
-    Some(PartitionLock { _file: file })
+    Some(write_pid(file))
 }
 
 /// "pid 1234", as far as the lock file says.

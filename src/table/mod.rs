@@ -582,7 +582,7 @@ pub fn encode_csv(frame: &Frame) -> Vec<u8> {
 /// A frame as the file `path` names: CSV when it ends in `.csv` (as a
 /// user's table is read), else Parquet.
 pub fn encode_for(path: &Path, frame: &Frame) -> Vec<u8> {
-    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+    if is_csv(path) {
         encode_csv(frame)
     } else {
         encode(frame)
@@ -865,7 +865,7 @@ pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<N
         path: path.to_path_buf(),
         reason,
     })?;
-    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+    if is_csv(path) {
         return csv_numeric(path, &bytes, names, expected);
     }
     let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
@@ -1256,4 +1256,4 @@ mod tests {
 }
 
 mod user;
-pub use user::{UserColumn, UserTable, read_user_table};
+pub use user::{UserColumn, UserTable, is_csv, read_user_table};

@@ -111,14 +111,19 @@ impl UserTable {
     }
 }
 
+/// Whether a user's table at `path` is CSV: its name ends in `.csv` (any
+/// case); anything else is Parquet.
+pub fn is_csv(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+}
+
 /// Reads a user's table from its bytes: CSV when the name ends in `.csv`,
 /// else Parquet. Columns named twice are refused. The CSV columns named in
 /// `text` (keys, observers) are read as the text they hold, never as
 /// numbers, so `00240` stays `00240`.
 pub fn read_user_table(path: &Path, bytes: &[u8], text: &[&str]) -> Result<UserTable, TableError> {
     let origin = path.display().to_string();
-    let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-    let t = if is_csv {
+    let t = if is_csv(path) {
         read_csv(&origin, bytes, text)?
     } else if bytes.starts_with(b"PAR1") {
         read_parquet(path, bytes)?

@@ -712,6 +712,43 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     assert_eq!(seen, [0, 1, 2]);
     let _ = fs::remove_dir_all(&data);
 
+    // States keyed `id` and a crowd-kit file keyed `task`: `key` names the
+    // states' column and the feedback file's, unless `feedback_key` names
+    // the feedback file's.
+    let id_states = states.replacen("key", "id", 1);
+    let ck = "task,worker,label\na,ann,1\nb,ann,0\nc,bob,1\na,bob,0\n";
+    let c = small_study(&dir.0, &id_states, ck, "\n[input.columns]\nkey = \"id\"\n");
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: no column `id` (input.columns.key); its columns are task, worker, label"],
+    );
+    let extra = "\n[input.columns]\nkey = \"id\"\nfeedback_key = \"task\"\n";
+    let c = small_study(&dir.0, &id_states, ck, extra);
+    run_ok(&c, &data, &[]);
+    let keyed = read(&data, labels_spec(), "method=ds");
+    let _ = fs::remove_dir_all(&data);
+    let c = small_study(
+        &dir.0,
+        states,
+        "key,observer,label\na,ann,1\nb,ann,0\nc,bob,1\na,bob,0\n",
+        "",
+    );
+    run_ok(&c, &data, &[]);
+    assert_eq!(read(&data, labels_spec(), "method=ds"), keyed);
+    let _ = fs::remove_dir_all(&data);
+    let c = small_study(
+        &dir.0,
+        states,
+        ck,
+        "\n[input.columns]\nfeedback_key = \"worker\"\n",
+    );
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: line 2: column `worker` is \"ann\", which is no state's key"],
+    );
+
     // And the good small study runs, with observers and without truth.
     let c = small_study(&dir.0, states, fb, "");
     run_ok(&c, &data, &[]);

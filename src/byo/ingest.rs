@@ -99,7 +99,7 @@ impl Stage<FeedbackConfig> for Ingest {
 /// observer; never a feature column.
 pub(crate) fn text_columns(cfg: &FeedbackConfig, feedback: bool) -> Vec<&str> {
     let cols = &cfg.input.columns;
-    let mut text: Vec<&str> = match &cols.key {
+    let mut text: Vec<&str> = match cols.key_of(feedback) {
         Some(k) => vec![k],
         None => KEY_NAMES.to_vec(),
     };
@@ -348,7 +348,7 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     if n > i32::MAX as usize {
         bail!("{}: {n} rows; at most {} labels", t.origin, i32::MAX);
     }
-    let state: Vec<i32> = match find(t, &cols.key, &KEY_NAMES, "key")? {
+    let state: Vec<i32> = match find(t, cols.key_of(true), &KEY_NAMES, cols.key_setting(true))? {
         Some((kname, kcol)) => {
             let index: HashMap<&str, i32> = s
                 .keys
@@ -445,7 +445,7 @@ fn by_features(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Resul
     let feats = &cfg.input.features;
     if let Some(f) = feats.iter().find(|f| t.column(f).is_none()) {
         bail!(
-            "{}: no key column (`key`, crowd-kit's `task`, or input.columns.key) and no feature column `{f}`: \
+            "{}: no key column (`key`, crowd-kit's `task`, or input.columns.feedback_key) and no feature column `{f}`: \
              name each label's state by its key or by all of input.features; its columns are {}",
             t.origin,
             t.names().join(", ")

@@ -78,7 +78,14 @@ pub struct InputConfig {
 #[derive(Clone, Debug, Default, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ColumnNames {
+    /// The states file's key column, and the feedback file's unless
+    /// `feedback_key` names another.
     pub key: Option<String>,
+    /// The feedback file's key column, where it differs from the states
+    /// file's (states keyed `id`, a crowd-kit file keyed `task`). Left out
+    /// of the settings when unset, so older studies keep their records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedback_key: Option<String>,
     pub label: Option<String>,
     pub observer: Option<String>,
     pub reviewed: Option<String>,
@@ -94,6 +101,24 @@ pub const KEY_NAMES: [&str; 2] = ["key", "task"];
 pub const OBSERVER_NAMES: [&str; 2] = ["observer", "worker"];
 
 impl ColumnNames {
+    /// The configured key column of the feedback file (`feedback` true) or
+    /// of the states file, if any.
+    pub fn key_of(&self, feedback: bool) -> &Option<String> {
+        match &self.feedback_key {
+            Some(_) if feedback => &self.feedback_key,
+            _ => &self.key,
+        }
+    }
+
+    /// The setting that names the key column of a file, for messages.
+    pub fn key_setting(&self, feedback: bool) -> &'static str {
+        if feedback && self.feedback_key.is_some() {
+            "feedback_key"
+        } else {
+            "key"
+        }
+    }
+
     /// Why `name` cannot be a feature column, if it cannot: the states
     /// file's key, weight and ground-truth columns are read as such, and
     /// the tool's own tables and `predict`'s output have columns of these

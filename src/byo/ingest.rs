@@ -9,7 +9,8 @@
 //! `[input.columns]` names others. A feedback file without a key column
 //! names its states by their feature values.
 
-use std::collections::{BTreeMap, HashMap};
+use std::cmp::Ordering;
+use std::collections::HashMap;
 
 use anyhow::{Context, bail};
 
@@ -29,7 +30,8 @@ impl Stage<FeedbackConfig> for Ingest {
     }
     fn version(&self) -> u32 {
         // 2: CSV keys and observers kept as text (`01` and `1` are two).
-        2
+        // 3: observers numbered in natural order (`o2` before `o10`).
+        3
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
@@ -416,15 +418,17 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         None => vec!["all".to_string(); n],
         Some((name, c)) => names(t, name, c, "who gave the label (a string or an integer)")?,
     };
-    let mut index: BTreeMap<&str, i32> = observer_names.iter().map(|o| (o.as_str(), 0)).collect();
+    let mut index: HashMap<&str, i32> = observer_names.iter().map(|o| (o.as_str(), 0)).collect();
     if index.len() > MAX_OBSERVERS {
         bail!("{}: {} observers; at most {MAX_OBSERVERS}", t.origin, index.len());
     }
-    for (i, v) in index.values_mut().enumerate() {
-        *v = i as i32;
+    let mut observers: Vec<&str> = index.keys().copied().collect();
+    observers.sort_by(|a, b| natural_order(a, b));
+    for (i, o) in observers.iter().enumerate() {
+        index.insert(o, i as i32);
     }
-    let observers: Vec<String> = index.keys().map(|k| k.to_string()).collect();
     let observer: Vec<i32> = observer_names.iter().map(|o| index[o.as_str()]).collect();
+    let observers: Vec<String> = observers.into_iter().map(str::to_string).collect();
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by(|&a, &b| time[a].total_cmp(&time[b]));
     let pick = |v: &[i32]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
@@ -438,6 +442,46 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         row: order.iter().map(|&i| i as i64).collect(),
         observers,
     })
+}
+
+/// Names in the order a person expects: runs of digits compare as numbers
+/// (`o2` before `o10`), the rest as text; names equal so (`o7`, `o07`)
+/// by their text, so the order is total.
+pub(crate) fn natural_order(a: &str, b: &str) -> Ordering {
+    fn runs(s: &str) -> impl Iterator<Item = (bool, &str)> {
+        let mut rest = s;
+        std::iter::from_fn(move || {
+            let digit = rest.as_bytes().first()?.is_ascii_digit();
+            let end = rest
+                .bytes()
+                .position(|c| c.is_ascii_digit() != digit)
+                .unwrap_or(rest.len());
+            let (run, tail) = rest.split_at(end);
+            rest = tail;
+            Some((digit, run))
+        })
+    }
+    let (mut x, mut y) = (runs(a), runs(b));
+    loop {
+        match (x.next(), y.next()) {
+            (None, None) => return a.cmp(b),
+            (None, Some(_)) => return Ordering::Less,
+            (Some(_), None) => return Ordering::Greater,
+            (Some((true, p)), Some((true, q))) => {
+                let (p, q) = (p.trim_start_matches('0'), q.trim_start_matches('0'));
+                let o = p.len().cmp(&q.len()).then_with(|| p.cmp(q));
+                if o != Ordering::Equal {
+                    return o;
+                }
+            }
+            (Some((_, p)), Some((_, q))) => {
+                let o = p.cmp(q);
+                if o != Ordering::Equal {
+                    return o;
+                }
+            }
+        }
+    }
 }
 
 /// Each feedback row's state found by its feature values.
@@ -543,4 +587,30 @@ fn frames(cfg: &FeedbackConfig, s: States, f: Feedback) -> anyhow::Result<Vec<Fr
         ],
     )?;
     Ok(vec![states, truth, feedback, observers])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::natural_order;
+
+    #[test]
+    fn observers_are_ordered_as_a_person_counts() {
+        let mut names = vec![
+            "o10", "o2", "o1", "b", "a10b", "a9c", "o01", "", "x", "o1a", "007", "7", "10",
+        ];
+        names.sort_by(|a, b| natural_order(a, b));
+        assert_eq!(
+            names,
+            [
+                "", "007", "7", "10", "a9c", "a10b", "b", "o01", "o1", "o1a", "o2", "o10", "x"
+            ]
+        );
+        // A total order: equal only when the text is.
+        for a in &names {
+            for b in &names {
+                assert_eq!(natural_order(a, b) == std::cmp::Ordering::Equal, a == b);
+                assert_eq!(natural_order(a, b), natural_order(b, a).reverse());
+            }
+        }
+    }
 }

@@ -74,7 +74,7 @@ pub static FEEDBACK: TableSpec = TableSpec {
 
 pub static OBSERVERS: TableSpec = TableSpec {
     name: "observers",
-    doc: "The observers who gave labels (stage `ingest`), sorted by name; `observer` elsewhere indexes this table.",
+    doc: "The observers who gave labels (stage `ingest`), in natural order of their names (`o2` before `o10`); `observer` elsewhere indexes this table.",
     columns: &[
         col("observer", DType::I32, "observer index"),
         col(

@@ -1325,7 +1325,35 @@ fn gc_never_removes_the_outputs_of_a_run_in_progress() {
         "{err}"
     );
     drop(lock);
-    // The lock file itself is no garbage.
+
+    // Runs that overlap without pause cannot keep gc out: once gc waits
+    // for the folder, a run that comes after it waits for gc.
+    let lock = fs::File::open(s.data().join("_manifest/folder.lock")).unwrap();
+    lock.lock_shared().unwrap();
+    let mut gc = s.child(&["-q", "gc"], &[]).spawn().unwrap();
+    let gate = s.data().join("_manifest/gc.lock");
+    let closed = (0..200).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        fs::File::open(&gate).is_ok_and(|g| g.try_lock_shared().is_err())
+    });
+    assert!(closed, "gc never stood at the gate");
+    let out = s.child(&["run", "--lock-timeout", "1"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("gc of another blindspots process has held the folder for over 1 s"),
+        "{err}"
+    );
+    assert!(
+        gc.try_wait().unwrap().is_none(),
+        "gc went on while a run held the folder"
+    );
+    drop(lock);
+    assert!(gc.wait().unwrap().success());
+    let out = s.child(&["-q", "run"], &[]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // The lock files themselves are no garbage.
     let out = s.child(&["gc", "--dry-run"], &[]).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("nothing to remove"), "{err}");

@@ -58,13 +58,14 @@ impl<C: PipelineConfig> Session<'_, C> {
             }
         }
         let marker = self.data.join(manifest::FOLDER).join(manifest::STUDY_MARKER);
-        let folder_lock = self.data.join(manifest::FOLDER).join(super::lock::FOLDER_LOCK);
+        let locks = [super::lock::FOLDER_LOCK, super::lock::GATE_LOCK]
+            .map(|n| self.data.join(manifest::FOLDER).join(n));
         for f in walk(&self.data.join(manifest::FOLDER)) {
             let dir = f.parent().map(Path::to_path_buf).unwrap_or_default();
             let temporary = f
                 .file_name()
                 .is_some_and(|n| crate::table::is_temporary(&n.to_string_lossy()));
-            if (records.contains(&dir) && !temporary) || f == marker || f == folder_lock {
+            if (records.contains(&dir) && !temporary) || f == marker || locks.contains(&f) {
                 continue;
             }
             // A record of a partition the config no longer has: its outputs

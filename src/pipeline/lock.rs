@@ -5,7 +5,9 @@
 //!
 //! One more for the whole data folder (`_manifest/folder.lock`): every run
 //! holds it shared, `gc` exclusively, so `gc` never takes the outputs of a
-//! partition being written (not yet in its record) for garbage.
+//! partition being written (not yet in its record) for garbage. A gate in
+//! front of it (`_manifest/gc.lock`) lets a waiting `gc` in before runs
+//! that come after it.
 
 use std::fs;
 use std::io::{Read, Seek, Write};
@@ -141,16 +143,24 @@ pub(super) fn acquire(
 /// The data folder's lock, held shared by a run or exclusively by `gc`;
 /// released when dropped.
 pub struct FolderLock {
-    _file: Option<fs::File>,
+    _files: Vec<fs::File>,
 }
 
 /// The file of the data folder's lock.
 pub(super) const FOLDER_LOCK: &str = "folder.lock";
 
+/// The file of the gate before it: `gc` holds it while it waits for the
+/// folder and while it works, and a run passes it (shared, for an instant)
+/// before it takes the folder. So once `gc` waits, new runs wait behind
+/// it, and runs that overlap without pause (cluster jobs) cannot keep it
+/// out for ever; flock alone favours neither.
+pub(super) const GATE_LOCK: &str = "gc.lock";
+
 /// Takes the data folder's lock, shared (`exclusive = false`, a run) or
-/// exclusive (`gc`), waiting for at most `timeout` while a holder of the
-/// other kind has it. On a folder where the lock file cannot be created
-/// (a read-only one), nothing can be written either, so no lock is needed.
+/// exclusive (`gc`), waiting for at most `timeout` (for the gate, and
+/// again for the folder) while a holder of the other kind has it. On a
+/// folder where the lock files cannot be created (a read-only one),
+/// nothing can be written either, so no lock is needed.
 pub(super) fn folder(
     data: &Path,
     exclusive: bool,
@@ -159,33 +169,41 @@ pub(super) fn folder(
     ui: &Ui,
 ) -> anyhow::Result<FolderLock> {
     let dir = data.join(crate::manifest::FOLDER);
-    let path = dir.join(FOLDER_LOCK);
-    let mut file = match fs::create_dir_all(&dir).and_then(|()| open(&path)) {
-        Ok(f) => f,
-        Err(_) => match fs::File::open(&path) {
-            Ok(f) => f,
-            Err(_) => return Ok(FolderLock { _file: None }),
-        },
-    };
-    let who = if exclusive { "a run" } else { "gc" };
+    // Where the folder cannot be made, the lock files cannot either.
+    let _ = fs::create_dir_all(&dir);
     let (shown, secs) = (data.display(), timeout.as_secs());
-    wait(
-        &mut file,
-        &path,
-        exclusive,
-        timeout,
-        |_| {
-            ui.info(&format!(
-                "{shown}: {who} of another {program} process is using the folder; waiting for it to end (at most {secs} s, --lock-timeout)"
-            ))
-        },
-        |_| {
-            anyhow::anyhow!(
-                "{shown}: {who} of another {program} process has held the folder for over {secs} s (--lock-timeout); wait for it to finish, or stop it"
-            )
-        },
-    )?;
-    Ok(FolderLock { _file: Some(file) })
+    let take = |name: &str, exclusive: bool, who: &str| -> anyhow::Result<Option<fs::File>> {
+        let path = dir.join(name);
+        let Ok(mut file) = open(&path).or_else(|_| fs::File::open(&path)) else {
+            return Ok(None);
+        };
+        wait(
+            &mut file,
+            &path,
+            exclusive,
+            timeout,
+            |_| {
+                ui.info(&format!(
+                    "{shown}: {who} of another {program} process is using the folder; waiting for it to end (at most {secs} s, --lock-timeout)"
+                ))
+            },
+            |_| {
+                anyhow::anyhow!(
+                    "{shown}: {who} of another {program} process has held the folder for over {secs} s (--lock-timeout); wait for it to finish, or stop it"
+                )
+            },
+        )?;
+        Ok(Some(file))
+    };
+    // The gate is held exclusively only by gc, so whoever waits for it
+    // waits for gc; a run lets go of it once it has the folder.
+    let gate = take(GATE_LOCK, exclusive, "gc")?;
+    let folder = take(FOLDER_LOCK, exclusive, if exclusive { "a run" } else { "gc" })?;
+    let mut files: Vec<fs::File> = folder.into_iter().collect();
+    if exclusive {
+        files.extend(gate);
+    }
+    Ok(FolderLock { _files: files })
 }
 
 /// The lock in `dir` if it can be had at once (and its file opened), else

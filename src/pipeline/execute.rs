@@ -37,7 +37,7 @@ pub(super) fn run_stage<C: PipelineConfig>(
             .frames
             .iter()
             .zip(&declared)
-            .any(|(f, t)| f.spec.name != t.name)
+            .any(|(f, t)| f.spec().name != t.name)
     {
         bail!("{label}: stage returned tables that differ from those it declares");
     }
@@ -74,8 +74,8 @@ pub(super) fn write_outputs(
         Ok(())
     };
     // One table's bytes at a time, each frame freed once encoded.
-    for ((name, p), frame) in to.tables.iter().zip(outputs.frames) {
-        put(name.clone(), p, &table::encode_owned(frame))?;
+    for ((name, p), t) in to.tables.iter().zip(outputs.frames) {
+        put(name.clone(), p, &t.into_bytes())?;
     }
     for (name, bytes) in &outputs.files {
         let plain = !name.is_empty()

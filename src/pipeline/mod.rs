@@ -364,12 +364,19 @@ pub trait Stage<C>: Send + Sync {
 /// `<data>/<stage>/<partition>/<name>` (recorded and checked like tables).
 #[derive(Debug, Default)]
 pub struct Outputs {
-    pub frames: Vec<Frame>,
+    /// The declared tables, in order: as rows, or already encoded.
+    pub frames: Vec<crate::table::Table>,
     pub files: Vec<(String, Vec<u8>)>,
 }
 
 impl From<Vec<Frame>> for Outputs {
     fn from(frames: Vec<Frame>) -> Self {
+        frames.into_iter().map(crate::table::Table::from).collect::<Vec<_>>().into()
+    }
+}
+
+impl From<Vec<crate::table::Table>> for Outputs {
+    fn from(frames: Vec<crate::table::Table>) -> Self {
         Outputs {
             frames,
             files: Vec::new(),

@@ -965,18 +965,20 @@ impl<C: PipelineConfig> Session<'_, C> {
                 );
             }
         }
+        // A shard's table at a time, its row groups encoded as they fill:
+        // the merged table is never whole in memory as rows.
         let mut frames = Vec::new();
         for t in stage.writes() {
-            let mut parts = Vec::with_capacity(count as usize);
+            let mut merged = table::TableWriter::new(t);
             for index in 0..count {
                 let (tables, ..) = self.shard_paths(stage, part, index, count);
                 let (_, path) = tables
                     .iter()
                     .find(|(n, _)| n.ends_with(&format!("/{}.parquet", t.name)))
                     .expect("one path per table");
-                parts.push(table::read(path, t)?);
+                merged.push(table::read(path, t)?)?;
             }
-            frames.push(table::concat(parts)?);
+            frames.push(merged.finish());
         }
         Ok(Outputs {
             frames,

@@ -19,7 +19,7 @@ use super::{CellKey, ModelConfig, StudyConfig, tables};
 use crate::domain::Domain;
 use crate::model::{self, Fitted, FoldWeights, Prepared, Rows};
 use crate::pipeline::{Ctx, Outputs, Partition, PipelineConfig, Read, Stage};
-use crate::table::{Column, Frame, TableSpec};
+use crate::table::{Column, Frame, Table, TableSpec, TableWriter};
 
 /// What the model stages need of a study: its model settings and
 /// partitions, and its states' features and visit weights. The paper's
@@ -536,7 +536,7 @@ pub fn read_visit_weights<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D) -> 
     Ok(f.f64("weight").to_vec())
 }
 
-fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Frame>> {
+fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
     let space = C::space(ctx)?;
     let mut cells = read_cells(ctx, &space)?;
     // A shard fits a contiguous share of the cells in table order, so the
@@ -561,9 +561,11 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Frame>> {
     };
     let bar = ctx.cells(cells.len());
     // Cells are fitted a batch at a time, their forests moved into the
-    // table's columns before the next batch (see `ForestColumns`).
+    // table's columns before the next batch (see `ForestColumns`), and the
+    // table's full row groups encoded: an al partition's forests are ten
+    // million nodes and more, never all in memory at once.
     const BATCH: usize = 64;
-    let mut forest = store::ForestColumns::default();
+    let mut table = TableWriter::new(&tables::FOREST);
     let mut fitted: Vec<(Fitted, Option<model::SearchResult>)> = Vec::with_capacity(cells.len());
     for (batch, preps) in cells.chunks(BATCH).zip(preps.chunks(BATCH)) {
         let done: Vec<(Fitted, Option<model::SearchResult>)> = batch
@@ -584,10 +586,12 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Frame>> {
                 out
             })
             .collect::<anyhow::Result<_>>()?;
+        let mut forest = store::ForestColumns::default();
         for (c, (mut m, s)) in batch.iter().zip(done) {
             forest.push(c.key, &mut m);
             fitted.push((m, s));
         }
+        table.push(forest.frame()?)?;
     }
     // The frames need only each cell's key and row count: the rows and
     // their roles go before the largest frames are built.
@@ -600,7 +604,7 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Frame>> {
     let search_log = search_log_frame(&keys, &fitted)?;
     let models = store::models_frame(&keys, &n_rows, &fitted)?;
     drop(fitted);
-    Ok(vec![search_log, models, forest.frame()?])
+    Ok(vec![search_log.into(), models.into(), table.finish()])
 }
 
 fn search_log_frame(

@@ -108,11 +108,10 @@ pub fn models_frame(
     Ok(Frame::new(&tables::MODELS, cols)?)
 }
 
-/// The `forest` table being built, a cell's forest at a time. A fitted
-/// forest is many small node vectors; moved into these few large columns as
-/// soon as its cell is fitted and freed, its memory serves the next cells'
-/// forests, so a partition's forests and their table are never both whole
-/// in memory.
+/// Rows of the `forest` table, a cell's forest at a time: a fitted forest
+/// is many small node vectors, moved into these few columns as soon as its
+/// cell is fitted (and `fit` hands them to the table's writer a batch of
+/// cells at a time).
 #[derive(Default)]
 pub struct ForestColumns {
     run: Vec<i32>,

@@ -258,6 +258,51 @@ impl Column {
         self.len() == 0
     }
 
+    /// Moves the rows from `at` on into a column of their own.
+    fn split_off(&mut self, at: usize) -> Column {
+        match self {
+            Column::I32(v) => Column::I32(v.split_off(at)),
+            Column::I64(v) => Column::I64(v.split_off(at)),
+            Column::F64(v) => Column::F64(v.split_off(at)),
+            Column::OptF64(v) => Column::OptF64(v.split_off(at)),
+            Column::Bool(v) => Column::Bool(v.split_off(at)),
+            Column::Str(v) => Column::Str(v.split_off(at)),
+            Column::StrRuns(runs) => {
+                let mut start = 0;
+                for i in 0..runs.len() {
+                    let n = runs[i].1;
+                    if start + n > at {
+                        let mut tail = runs.split_off(i);
+                        let kept = at - start;
+                        if kept > 0 {
+                            tail[0].1 -= kept;
+                            runs.push((tail[0].0.clone(), kept));
+                        }
+                        return Column::StrRuns(tail);
+                    }
+                    start += n;
+                }
+                Column::StrRuns(Vec::new())
+            }
+        }
+    }
+
+    /// Appends `other`'s rows (a column of the same type); `false`, and
+    /// nothing appended, when the types differ.
+    fn append(&mut self, other: Column) -> bool {
+        match (self, other) {
+            (Column::I32(a), Column::I32(b)) => a.extend(b),
+            (Column::I64(a), Column::I64(b)) => a.extend(b),
+            (Column::F64(a), Column::F64(b)) => a.extend(b),
+            (Column::OptF64(a), Column::OptF64(b)) => a.extend(b),
+            (Column::Bool(a), Column::Bool(b)) => a.extend(b),
+            (Column::Str(a), Column::Str(b)) => a.extend(b),
+            (Column::StrRuns(a), Column::StrRuns(b)) => a.extend(b),
+            _ => return false,
+        }
+        true
+    }
+
     fn dtype(&self) -> DType {
         match self {
             Column::I32(_) => DType::I32,
@@ -279,18 +324,6 @@ impl Column {
             Column::Bool(v) => Arc::new(BooleanArray::from(v)),
             Column::Str(v) => Arc::new(StringArray::from_iter_values(v.iter())),
             Column::StrRuns(v) => Arc::new(runs_array(&v)),
-        }
-    }
-
-    fn to_arrow(&self) -> ArrayRef {
-        match self {
-            Column::I32(v) => Arc::new(Int32Array::from(v.clone())),
-            Column::I64(v) => Arc::new(Int64Array::from(v.clone())),
-            Column::F64(v) => Arc::new(Float64Array::from(v.clone())),
-            Column::OptF64(v) => Arc::new(Float64Array::from(v.clone())),
-            Column::Bool(v) => Arc::new(BooleanArray::from(v.clone())),
-            Column::Str(v) => Arc::new(StringArray::from_iter_values(v.iter())),
-            Column::StrRuns(v) => Arc::new(runs_array(v)),
         }
     }
 }
@@ -450,47 +483,49 @@ impl Frame {
             other => panic!("column `{name}` is {:?}, not String", other.dtype()),
         }
     }
-
-    fn to_record_batch(&self) -> RecordBatch {
-        let schema = Arc::new(self.spec.arrow_schema());
-        let arrays = self.columns.iter().map(Column::to_arrow).collect();
-        RecordBatch::try_new(schema, arrays).expect("frame was checked against its spec")
-    }
 }
 
 /// The rows of `frames` (of one spec, at least one frame) one after
 /// another, each frame freed once its rows are in.
 pub fn concat(frames: Vec<Frame>) -> Result<Frame, TableError> {
     let mut frames = frames.into_iter();
-    let first = frames.next().expect("at least one frame");
-    let spec = first.spec;
-    let mut cols: Vec<Column> = first.columns;
+    let mut first = frames.next().expect("at least one frame");
     for f in frames {
-        if f.spec.name != spec.name {
+        first.append(f)?;
+    }
+    Ok(first)
+}
+
+impl Frame {
+    /// Appends the rows of `other`, a frame of the same table, freeing it.
+    pub fn append(&mut self, other: Frame) -> Result<(), TableError> {
+        let spec = self.spec;
+        if other.spec.name != spec.name {
             return Err(TableError::Shape {
                 table: spec.name,
-                message: format!("cannot append rows of table `{}`", f.spec.name),
+                message: format!("cannot append rows of table `{}`", other.spec.name),
             });
         }
-        for (into, from) in cols.iter_mut().zip(f.columns) {
-            match (into, from) {
-                (Column::I32(a), Column::I32(b)) => a.extend(b),
-                (Column::I64(a), Column::I64(b)) => a.extend(b),
-                (Column::F64(a), Column::F64(b)) => a.extend(b),
-                (Column::OptF64(a), Column::OptF64(b)) => a.extend(b),
-                (Column::Bool(a), Column::Bool(b)) => a.extend(b),
-                (Column::Str(a), Column::Str(b)) => a.extend(b),
-                _ => {
-                    return Err(TableError::Shape {
-                        table: spec.name,
-                        message: "frames of one table differ in a column's type".into(),
-                    });
-                }
+        for (into, from) in self.columns.iter_mut().zip(other.columns) {
+            if !into.append(from) {
+                return Err(TableError::Shape {
+                    table: spec.name,
+                    message: "frames of one table differ in a column's type".into(),
+                });
             }
         }
+        Ok(())
     }
-    Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(cols).collect())
+
+    /// Moves the rows from `at` on into a frame of their own.
+    fn split_off(&mut self, at: usize) -> Frame {
+        Frame {
+            spec: self.spec,
+            columns: self.columns.iter_mut().map(|c| c.split_off(at)).collect(),
+        }
+    }
 }
+
 
 /// A spec made at run time (for tables whose columns depend on the data,
 /// like the report's summaries). Leaked like the cached specs: a process
@@ -516,7 +551,7 @@ pub fn dynamic_spec(name: &str, columns: &[(String, DType, bool)]) -> &'static T
 /// Serialises a frame to Parquet bytes. Deterministic: the same frame always
 /// gives the same bytes (no timestamps or host names are embedded).
 pub fn encode(frame: &Frame) -> Vec<u8> {
-    write_batch(frame.to_record_batch())
+    encode_owned(frame.clone())
 }
 
 /// A frame as CSV (RFC 4180, as `read_user_table` reads it): a header
@@ -592,25 +627,124 @@ pub fn encode_for(path: &Path, frame: &Frame) -> Vec<u8> {
 /// [`encode`], consuming the frame: its number columns become the Arrow
 /// arrays without a copy, and are freed as soon as the bytes are made.
 pub fn encode_owned(frame: Frame) -> Vec<u8> {
-    let schema = Arc::new(frame.spec.arrow_schema());
-    let arrays = frame.columns.into_iter().map(Column::into_arrow).collect();
-    write_batch(RecordBatch::try_new(schema, arrays).expect("frame was checked against its spec"))
+    let mut w = TableWriter::new(frame.spec);
+    w.push(frame).expect("a frame is of its own table");
+    w.finish().into_bytes()
 }
 
-fn write_batch(batch: RecordBatch) -> Vec<u8> {
-    let props = WriterProperties::builder()
-        .set_compression(Compression::SNAPPY)
-        .set_created_by(concat!("blindspots ", env!("CARGO_PKG_VERSION")).to_string())
-        // Row-group statistics only: page-level ones cost a fifth of the
-        // encoding time of a large table and no reader here uses them.
-        .set_statistics_enabled(parquet::file::properties::EnabledStatistics::Chunk)
-        .build();
-    let mut buf = Vec::new();
-    let mut w = ArrowWriter::try_new(&mut buf, batch.schema(), Some(props))
-        .expect("a fixed schema is always writable");
-    w.write(&batch).expect("writing to memory cannot fail");
-    w.close().expect("writing to memory cannot fail");
-    buf
+/// Rows per row group of every table written (the Parquet writer's
+/// default, fixed here): a table pushed to a [`TableWriter`] in pieces is
+/// the file one write of all its rows gives, byte for byte.
+const ROW_GROUP_ROWS: usize = 1024 * 1024;
+
+/// A table written to Parquet a row group at a time, for tables too large
+/// to hold whole in memory: rows are pushed in any pieces, and each row
+/// group is encoded as soon as it is full, in one write of exactly
+/// [`ROW_GROUP_ROWS`] rows (the Parquet writer's page boundaries depend on
+/// how its input is cut, so it is always cut so). The bytes depend only on
+/// the rows, never on the pieces they came in.
+pub struct TableWriter {
+    spec: &'static TableSpec,
+    writer: ArrowWriter<Vec<u8>>,
+    /// Rows of the row group being filled (fewer than `ROW_GROUP_ROWS`).
+    pending: Option<Frame>,
+}
+
+impl TableWriter {
+    pub fn new(spec: &'static TableSpec) -> TableWriter {
+        let props = WriterProperties::builder()
+            .set_compression(Compression::SNAPPY)
+            .set_created_by(concat!("blindspots ", env!("CARGO_PKG_VERSION")).to_string())
+            .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
+            // Row-group statistics only: page-level ones cost a fifth of the
+            // encoding time of a large table and no reader here uses them.
+            .set_statistics_enabled(parquet::file::properties::EnabledStatistics::Chunk)
+            .build();
+        let writer = ArrowWriter::try_new(Vec::new(), Arc::new(spec.arrow_schema()), Some(props))
+            .expect("a fixed schema is always writable");
+        TableWriter {
+            spec,
+            writer,
+            pending: None,
+        }
+    }
+
+    /// Appends `frame`'s rows (a frame of this writer's table), encoding
+    /// every row group they fill.
+    pub fn push(&mut self, frame: Frame) -> Result<(), TableError> {
+        if frame.spec.name != self.spec.name {
+            return Err(TableError::Shape {
+                table: self.spec.name,
+                message: format!("cannot append rows of table `{}`", frame.spec.name),
+            });
+        }
+        let mut rows = match self.pending.take() {
+            Some(mut p) => {
+                p.append(frame)?;
+                p
+            }
+            None => frame,
+        };
+        while rows.len() >= ROW_GROUP_ROWS {
+            let rest = rows.split_off(ROW_GROUP_ROWS);
+            self.write(rows);
+            rows = rest;
+        }
+        self.pending = Some(rows);
+        Ok(())
+    }
+
+    fn write(&mut self, rows: Frame) {
+        let schema = Arc::new(rows.spec.arrow_schema());
+        let arrays = rows.columns.into_iter().map(Column::into_arrow).collect();
+        let batch = RecordBatch::try_new(schema, arrays).expect("frame was checked against its spec");
+        self.writer.write(&batch).expect("writing to memory cannot fail");
+    }
+
+    /// The table's bytes, with its last (partial) row group.
+    pub fn finish(mut self) -> Table {
+        if let Some(rows) = self.pending.take()
+            && !rows.is_empty()
+        {
+            self.write(rows);
+        }
+        let bytes = self.writer.into_inner().expect("writing to memory cannot fail");
+        Table::Encoded {
+            spec: self.spec,
+            bytes,
+        }
+    }
+}
+
+/// A table a stage returns: its rows, or its Parquet bytes already made
+/// ([`TableWriter`], for tables too large to hold as rows).
+#[derive(Debug)]
+pub enum Table {
+    Rows(Frame),
+    Encoded { spec: &'static TableSpec, bytes: Vec<u8> },
+}
+
+impl Table {
+    pub fn spec(&self) -> &'static TableSpec {
+        match self {
+            Table::Rows(f) => f.spec,
+            Table::Encoded { spec, .. } => spec,
+        }
+    }
+
+    /// The table's Parquet bytes.
+    pub fn into_bytes(self) -> Vec<u8> {
+        match self {
+            Table::Rows(f) => encode_owned(f),
+            Table::Encoded { bytes, .. } => bytes,
+        }
+    }
+}
+
+impl From<Frame> for Table {
+    fn from(f: Frame) -> Table {
+        Table::Rows(f)
+    }
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same folder,

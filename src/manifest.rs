@@ -185,6 +185,13 @@ pub fn load_at(path: &Path, stage: &str, partition: &str) -> Loaded {
         Err(e) => return Loaded::Corrupt(format!("{}: {e}", path.display())),
     };
     match serde_json::from_str::<Record>(&text) {
+        Ok(ref r) if let Some(e) = r.outputs.iter().find(|e| !plain_relative(&e.path)) => {
+            Loaded::Corrupt(format!(
+                "{}: output `{}` is no path inside the data folder",
+                path.display(),
+                e.path
+            ))
+        }
         Ok(r) if r.format == FORMAT && r.stage == stage && r.partition == partition => Loaded::Found(r),
         Ok(r) if r.format != FORMAT => Loaded::Corrupt(format!(
             "{}: record format {} (this build writes {FORMAT})",
@@ -193,6 +200,27 @@ pub fn load_at(path: &Path, stage: &str, partition: &str) -> Loaded {
         )),
         Ok(_) => Loaded::Corrupt(format!("{}: record belongs to another partition", path.display())),
         Err(e) => Loaded::Corrupt(format!("{}: unreadable record ({e})", path.display())),
+    }
+}
+
+/// Whether `path` (a record's output) names a file below the data folder:
+/// relative, and with no `..`, `.` or root in it. A record is only ever
+/// written so; one that is not was damaged, and its paths are never read
+/// or removed.
+pub fn plain_relative(path: &str) -> bool {
+    !path.is_empty()
+        && Path::new(path)
+            .components()
+            .all(|c| matches!(c, std::path::Component::Normal(_)))
+}
+
+/// Whether the folder of `file` (under `data`) is really inside `data`,
+/// no link on the way leading out: the one test before removing a file a
+/// record names.
+pub fn really_inside(data: &Path, file: &Path) -> bool {
+    match (data.canonicalize(), file.parent().map(Path::canonicalize)) {
+        (Ok(root), Some(Ok(folder))) => folder.starts_with(root),
+        _ => false,
     }
 }
 

@@ -250,10 +250,13 @@ impl Stage<TestConfig> for Sum {
             .map(|(g, t)| (format!("total-{g}.txt"), format!("{t}\n").into_bytes()))
             .collect();
         Ok(Outputs {
-            frames: vec![Frame::new(
-                &TOTALS,
-                vec![("group", Column::Str(groups)), ("total", Column::F64(totals))],
-            )?],
+            frames: vec![
+                Frame::new(
+                    &TOTALS,
+                    vec![("group", Column::Str(groups)), ("total", Column::F64(totals))],
+                )?
+                .into(),
+            ],
             files,
         })
     }
@@ -1142,6 +1145,70 @@ fn a_stray_file_in_a_partition_folder_is_stale_and_a_rerun_removes_it() {
     assert!(!stray.exists());
     assert_eq!(s.snapshot(), before);
     assert!(s.stale().is_empty(), "{:?}", s.stale());
+}
+
+#[test]
+fn a_damaged_record_never_leads_a_run_or_gc_outside_the_data_folder() {
+    let s = Study::new("outside");
+    s.run();
+    // Files of the user's beside the data folder, and a folder inside it
+    // that is a link to them.
+    let outside = s.dir.join("outside");
+    fs::create_dir_all(&outside).unwrap();
+    let victims: Vec<PathBuf> = ["a.txt", "b.txt", "c.txt"]
+        .iter()
+        .map(|n| outside.join(n))
+        .collect();
+    for v in &victims {
+        fs::write(v, b"keep").unwrap();
+    }
+    std::os::unix::fs::symlink(&outside, s.data().join("lnk")).unwrap();
+    let record_path = manifest::record_path(&s.data(), "sum", "");
+    let with_outputs = |paths: &[String]| -> String {
+        let mut r: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(&record_path).unwrap()).unwrap();
+        let outputs = r["outputs"].as_array_mut().unwrap();
+        let first = outputs[0].clone();
+        for p in paths {
+            let mut e = first.clone();
+            e["path"] = serde_json::Value::String(p.clone());
+            outputs.push(e);
+        }
+        serde_json::to_string_pretty(&r).unwrap()
+    };
+    let exists = || victims.iter().all(|v| v.exists());
+
+    // A record naming a file through the link: a rerun that no longer
+    // writes it leaves it.
+    fs::write(&record_path, with_outputs(&["lnk/a.txt".to_string()])).unwrap();
+    s.write_config(&CONFIG.replace("factor = 1.0", "factor = 2.0"));
+    s.run();
+    assert!(exists(), "a run removed a file through a link");
+
+    // A record naming a path out of the folder is damaged: stale, saying
+    // so, and nothing it names is read or removed.
+    let out_paths = [victims[1].display().to_string(), "../outside/c.txt".to_string()];
+    fs::write(&record_path, with_outputs(&out_paths)).unwrap();
+    let out = s
+        .child(&["-v", "status"], &[])
+        .stdout(Stdio::piped())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("is no path inside the data folder"), "{text}");
+    s.run();
+    assert!(exists(), "a run removed a file out of the data folder");
+
+    // gc of a record the config no longer has leaves them too.
+    let old = s.data().join("_manifest/old/record.json");
+    fs::create_dir_all(old.parent().unwrap()).unwrap();
+    let mut all = out_paths.to_vec();
+    all.push("lnk/a.txt".into());
+    fs::write(&old, with_outputs(&all)).unwrap();
+    let out = s.child(&["gc"], &[]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!old.exists());
+    assert!(exists(), "gc removed a file out of the data folder");
 }
 
 #[test]

@@ -96,8 +96,12 @@ pub(super) fn write_outputs(
     }
     if let Some(prev) = previous {
         for e in &prev.outputs {
-            if !entries.iter().any(|o| o.path == e.path) {
-                let _ = fs::remove_file(to.data.join(&e.path));
+            let p = to.data.join(&e.path);
+            if !entries.iter().any(|o| o.path == e.path)
+                && manifest::plain_relative(&e.path)
+                && manifest::really_inside(to.data, &p)
+            {
+                let _ = fs::remove_file(p);
             }
         }
     }

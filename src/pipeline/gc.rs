@@ -74,9 +74,12 @@ impl<C: PipelineConfig> Session<'_, C> {
                 && let Ok(text) = fs::read_to_string(&f)
                 && let Ok(r) = serde_json::from_str::<manifest::Record>(&text)
             {
-                for e in &r.outputs {
+                for e in r.outputs.iter().filter(|e| manifest::plain_relative(&e.path)) {
                     let p = self.data.join(&e.path);
-                    if !expected.contains(&p) && inside(&self.data, &p) && p.symlink_metadata().is_ok() {
+                    if !expected.contains(&p)
+                        && manifest::really_inside(&self.data, &p)
+                        && p.symlink_metadata().is_ok()
+                    {
                         files.insert(p);
                     }
                 }
@@ -125,14 +128,6 @@ impl Garbage {
         }
         Ok(removed)
     }
-}
-
-/// Whether `p`, a path built under `data`, stays inside it (no `..`).
-fn inside(data: &Path, p: &Path) -> bool {
-    p.starts_with(data)
-        && !p
-            .components()
-            .any(|c| matches!(c, std::path::Component::ParentDir))
 }
 
 /// Every file (anything but a folder) under `root`, links not followed,

@@ -371,7 +371,11 @@ pub struct Outputs {
 
 impl From<Vec<Frame>> for Outputs {
     fn from(frames: Vec<Frame>) -> Self {
-        frames.into_iter().map(crate::table::Table::from).collect::<Vec<_>>().into()
+        frames
+            .into_iter()
+            .map(crate::table::Table::from)
+            .collect::<Vec<_>>()
+            .into()
     }
 }
 

@@ -526,7 +526,6 @@ impl Frame {
     }
 }
 
-
 /// A spec made at run time (for tables whose columns depend on the data,
 /// like the report's summaries). Leaked like the cached specs: a process
 /// makes a handful.
@@ -721,7 +720,10 @@ impl TableWriter {
 #[derive(Debug)]
 pub enum Table {
     Rows(Frame),
-    Encoded { spec: &'static TableSpec, bytes: Vec<u8> },
+    Encoded {
+        spec: &'static TableSpec,
+        bytes: Vec<u8>,
+    },
 }
 
 impl Table {

@@ -330,6 +330,34 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
         "{err}"
     );
     assert!(!out_path.exists());
+    // So is a column of strings with no rows, by its type.
+    let empty = dir.join("empty.parquet");
+    let spec = table::dynamic_spec(
+        "st",
+        &[
+            ("x".into(), table::DType::Str, false),
+            ("y".into(), table::DType::I64, false),
+            ("speed".into(), table::DType::I64, false),
+        ],
+    );
+    let frame = table::Frame::new(
+        spec,
+        vec![
+            ("x", table::Column::Str(vec![])),
+            ("y", table::Column::I64(vec![])),
+            ("speed", table::Column::I64(vec![])),
+        ],
+    )
+    .unwrap();
+    fs::write(&empty, table::encode(&frame)).unwrap();
+    let run = predict_run(config, data, &empty, &out_path);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("empty.parquet: column `x` is a string column; expected numbers"),
+        "{err}"
+    );
+    assert!(!out_path.exists());
 }
 
 /// Writes `name` in `dir` and returns its path.

@@ -151,14 +151,7 @@ fn null(t: &UserTable, name: &str, i: usize, expected: &str) -> anyhow::Error {
 /// The error for a column that is not numeric: its first value that is no
 /// number, with its line or row.
 pub(crate) fn not_numeric(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Error {
-    let i = c.first_non_number();
-    anyhow::anyhow!(
-        "{}: {}: column `{name}` is {} (a {} column); expected {expected}",
-        t.origin,
-        t.place(i),
-        c.show(i),
-        c.type_name()
-    )
+    anyhow::anyhow!("{}: {}", t.origin, t.not_numeric(name, c, expected))
 }
 
 /// A numeric column as finite floats.

@@ -1123,15 +1123,7 @@ fn csv_numeric(
             match c {
                 UserColumn::Int(v) => Ok(Numbers::Int(v.iter().flatten().copied().collect())),
                 UserColumn::Float(v) => Ok(Numbers::Float(v.iter().flatten().copied().collect())),
-                other => {
-                    let i = other.first_non_number();
-                    Err(input(format!(
-                        "{}: column `{n}` is {} (a {} column); expected {expected}",
-                        t.place(i),
-                        other.show(i),
-                        other.type_name()
-                    )))
-                }
+                other => Err(input(t.not_numeric(n, other, expected))),
             }
         })
         .collect()

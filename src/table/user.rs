@@ -61,14 +61,17 @@ impl UserColumn {
     }
 
     /// The first row of a column that should be numeric whose value is no
-    /// number (nor empty): where it went wrong (0 when every value is one).
-    pub fn first_non_number(&self) -> usize {
-        (0..self.len())
-            .find(|&i| {
-                !self.is_null(i)
-                    && !matches!(self, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok()))
-            })
-            .unwrap_or(0)
+    /// number (nor empty): where it went wrong. `None` when every value is
+    /// one (numbers as text), when there are no rows, and for a column of
+    /// another type (a date), which is wrong by its type alone.
+    fn first_non_number(&self) -> Option<usize> {
+        if matches!(self, UserColumn::Other(..)) {
+            return None;
+        }
+        (0..self.len()).find(|&i| {
+            !self.is_null(i)
+                && !matches!(self, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok()))
+        })
     }
 
     pub fn is_null(&self, i: usize) -> bool {
@@ -100,6 +103,20 @@ impl UserTable {
 
     pub fn names(&self) -> Vec<&str> {
         self.columns.iter().map(|(n, _)| n.as_str()).collect()
+    }
+
+    /// Why column `name`, `c`, which is not numbers, is refused: its first
+    /// value that is no number, at its line or row, or else its type.
+    pub fn not_numeric(&self, name: &str, c: &UserColumn, expected: &str) -> String {
+        match c.first_non_number() {
+            Some(i) => format!(
+                "{}: column `{name}` is {} (a {} column); expected {expected}",
+                self.place(i),
+                c.show(i),
+                c.type_name()
+            ),
+            None => format!("column `{name}` is a {} column; expected {expected}", c.type_name()),
+        }
     }
 
     /// Where row `i` is: `line 12` of a CSV file, `row 10` of a Parquet file.

@@ -180,16 +180,39 @@ pub fn load_with_sets<C: DeserializeOwned>(
         message,
         line_text: None,
     };
-    let text = read(path)?;
+    let file = read(path)?;
     // The file as it is must parse (its errors point at its own lines).
-    parse::<toml::Table>(path, &text)?;
-    let (text, lines) = apply_sets(&text, sets).map_err(file_error)?;
+    parse::<toml::Table>(path, &file)?;
+    let (text, origin) = apply_sets(&file, sets).map_err(file_error)?;
+    // An error is told at the file's own line and column, or, where an
+    // override wrote the text, against that override.
     let blame = |mut e: ConfigError| {
-        if let Some(set) = e
-            .position
-            .and_then(|(line, _)| lines.iter().find(|l| l.0 == line))
-        {
-            e.message = format!("{} (from --set {})", e.message, set.1);
+        let Some((line, column)) = e.position else {
+            return e;
+        };
+        let offset = line_starts(&text)
+            .nth(line - 1)
+            .map(|start| {
+                text[start..]
+                    .char_indices()
+                    .nth(column - 1)
+                    .map_or(text.len(), |(i, _)| start + i)
+            })
+            .unwrap_or(text.len());
+        let at = origin.get(offset.min(origin.len().saturating_sub(1))).copied();
+        match at {
+            Some(Origin::Set(k)) => {
+                let (key, value) = &sets[k];
+                e.message = format!("{} (from --set {key}={value})", e.message);
+                e.position = None;
+                e.line_text = None;
+            }
+            Some(Origin::File(o)) => {
+                let (line, column) = line_column(&file, o);
+                e.position = Some((line, column));
+                e.line_text = Some(file.lines().nth(line - 1).unwrap_or("").to_string());
+            }
+            None => {}
         }
         e
     };
@@ -198,16 +221,25 @@ pub fn load_with_sets<C: DeserializeOwned>(
     Ok(cfg)
 }
 
+/// Where a byte of the overridden text came from: the file's byte at this
+/// offset, or override number `k`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Origin {
+    File(usize),
+    Set(usize),
+}
+
 /// Applies `key=value` overrides to a TOML text: the value replaces the
 /// key's value where the file has it (dotted keys reach into tables, and
 /// into inline tables), or is added under its table's header, or in a new
 /// table at the end. A value that is not TOML is taken as a string
-/// (`--set model.calibration=nearest`). Returns the text and, per
-/// override, the 1-based line it wrote with `key=value`.
-pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<(usize, String)>), String> {
+/// (`--set model.calibration=nearest`). Returns the text and, per byte,
+/// where it came from, so that an error is told against the file's own
+/// line or against the override that wrote it.
+pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<Origin>), String> {
+    let mut origin: Vec<Origin> = (0..text.len()).map(Origin::File).collect();
     let mut text = text.to_string();
-    let mut offsets: Vec<(usize, String)> = Vec::new();
-    for (key, value) in sets {
+    for (k, (key, value)) in sets.iter().enumerate() {
         let parts: Vec<&str> = key.split('.').collect();
         let bare = |p: &str| {
             !p.is_empty()
@@ -232,7 +264,14 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
             let Some((_, v)) = table.iter().find(|(k, _)| k.get_ref() == part) else {
                 break;
             };
+            let is_table = matches!(v.get_ref(), toml::de::DeValue::Table(_));
             if depth + 1 == parts.len() {
+                // A section (`[model]`) is not one value to replace.
+                if is_table && !text[v.span()].trim_start().starts_with('{') {
+                    return Err(format!(
+                        "--set {key}={value}: `{key}` is a table in the file; set one of its keys ({key}.KEY=VALUE)"
+                    ));
+                }
                 found = Some(v.span());
                 break;
             }
@@ -246,65 +285,66 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
                 }
             }
         }
-        let before = text.len();
-        let inserted = found.is_none();
-        let at = match found {
-            Some(span) => {
-                text.replace_range(span.clone(), &value_text);
-                span.start
-            }
+        let mut splice = |text: &mut String, range: std::ops::Range<usize>, with: &str| {
+            text.replace_range(range.clone(), with);
+            origin.splice(range, std::iter::repeat_n(Origin::Set(k), with.len()));
+        };
+        match found {
+            Some(span) => splice(&mut text, span, &value_text),
             None => {
                 let (section, leaf) = parts.split_at(parts.len() - 1);
                 let line = format!("{} = {value_text}\n", leaf[0]);
-                let header = format!("[{}]", section.join("."));
+                let header = line_starts(&text).find(|&i| is_header(&text[i..], section));
                 if section.is_empty() {
                     // Top-level keys come before the first table.
-                    let at = text
-                        .match_indices('\n')
-                        .map(|(i, _)| i + 1)
-                        .chain(std::iter::once(0))
-                        .filter(|&i| text[i..].trim_start().starts_with('['))
-                        .min()
+                    let at = line_starts(&text)
+                        .find(|&i| text[i..].trim_start().starts_with('['))
                         .unwrap_or(text.len());
-                    text.insert_str(at, &line);
-                    at
-                } else if let Some(h) = text
-                    .match_indices(&header)
-                    .map(|(i, _)| i)
-                    .find(|&i| i == 0 || text[..i].ends_with('\n'))
-                {
-                    let at = text[h..].find('\n').map_or(text.len(), |e| h + e + 1);
-                    if at == text.len() && !text.ends_with('\n') {
-                        text.push('\n');
-                    }
                     let at = at.min(text.len());
-                    text.insert_str(at, &line);
-                    at
+                    splice(&mut text, at..at, &line);
+                } else if let Some(h) = header {
+                    let end = text[h..].find('\n').map_or(text.len(), |e| h + e + 1);
+                    let line = if end == text.len() && !text.ends_with('\n') {
+                        format!("\n{line}")
+                    } else {
+                        line
+                    };
+                    splice(&mut text, end..end, &line);
                 } else {
-                    if !text.ends_with('\n') {
-                        text.push('\n');
-                    }
-                    text.push_str(&format!("\n{header}\n"));
-                    let at = text.len();
-                    text.push_str(&line);
-                    at
+                    let sep = if text.is_empty() || text.ends_with('\n') {
+                        ""
+                    } else {
+                        "\n"
+                    };
+                    let block = format!("{sep}\n[{}]\n{line}", section.join("."));
+                    let end = text.len();
+                    splice(&mut text, end..end, &block);
                 }
             }
-        };
-        // Earlier overrides' places after this edit move with it.
-        let grown = text.len() as isize - before as isize;
-        for (o, _) in &mut offsets {
-            if *o > at || (inserted && *o == at) {
-                *o = (*o as isize + grown) as usize;
-            }
         }
-        offsets.push((at, format!("{key}={value}")));
     }
-    let lines = offsets
-        .into_iter()
-        .map(|(at, set)| (text[..at].matches('\n').count() + 1, set))
-        .collect();
-    Ok((text, lines))
+    Ok((text, origin))
+}
+
+/// The offsets at which `text`'s lines start.
+fn line_starts(text: &str) -> impl Iterator<Item = usize> + '_ {
+    std::iter::once(0).chain(text.match_indices('\n').map(|(i, _)| i + 1))
+}
+
+/// Whether the line at the start of `line` is the header of table
+/// `section` (`[a.b]`, spaces allowed around the brackets and dots, a
+/// comment after it).
+fn is_header(line: &str, section: &[&str]) -> bool {
+    let line = line.split('\n').next().unwrap_or("");
+    let line = line.split('#').next().unwrap_or("").trim();
+    let Some(inner) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) else {
+        return false;
+    };
+    if inner.starts_with('[') {
+        return false;
+    }
+    let names: Vec<&str> = inner.split('.').map(str::trim).collect();
+    names == section
 }
 
 /// The configuration file being loaded, for errors found after parsing.
@@ -535,7 +575,7 @@ mod tests {
     #[test]
     fn sets_replace_add_and_quote() {
         let text = "seed = 1 # the seed\n[section]\np = 0.5\nruns = 3\n[other]\nt = { a = 1, b = 2 }\n";
-        let (out, lines) = apply_sets(
+        let (out, origin) = apply_sets(
             text,
             &set(&[
                 ("section.runs", "7"),
@@ -559,16 +599,37 @@ mod tests {
         assert_eq!(v["new"]["x"].as_array().map(Vec::len), Some(2));
         // The comment on the replaced line survives.
         assert!(out.starts_with("seed = 9 # the seed\n"), "{out}");
-        // Each override's line holds its key.
-        for (line, kv) in &lines {
-            let key = kv.split('=').next().unwrap().rsplit('.').next().unwrap();
-            assert!(
-                out.lines().nth(line - 1).unwrap().contains(key),
-                "{kv} at {line} in {out}"
-            );
+        // Every byte is the file's (at its own offset) or an override's.
+        assert_eq!(origin.len(), out.len());
+        for (i, o) in origin.iter().enumerate() {
+            if let Origin::File(f) = o {
+                assert_eq!(out.as_bytes()[i], text.as_bytes()[*f], "byte {i}");
+            }
         }
+        let written = |k: usize| -> String {
+            origin
+                .iter()
+                .zip(out.bytes())
+                .filter(|(o, _)| **o == Origin::Set(k))
+                .map(|(_, b)| b as char)
+                .collect()
+        };
+        assert_eq!(written(0), "7");
+        assert_eq!(written(4), "top = true\n");
+        assert_eq!(written(5), "\n[new]\nx = [1, 2]\n");
         assert!(apply_sets(text, &set(&[("section.p.q", "1")])).is_err());
         assert!(apply_sets(text, &set(&[("bad key", "1")])).is_err());
+        // A section is no value to replace.
+        let e = apply_sets(text, &set(&[("section", "5")])).unwrap_err();
+        assert!(e.contains("`section` is a table in the file"), "{e}");
+        // A header may have spaces; a later override may replace an
+        // earlier one's text, multibyte values too.
+        let spaced = "seed = 1\n[ section ] # here\np = 0.5\n";
+        let (out, _) = apply_sets(spaced, &set(&[("section.runs", "2")])).unwrap();
+        assert_eq!(out, "seed = 1\n[ section ] # here\nruns = 2\np = 0.5\n");
+        let (out, origin) = apply_sets(text, &set(&[("other.t.b", "7"), ("other.t", "\"€€\"")])).unwrap();
+        assert!(out.contains("t = \"€€\""), "{out}");
+        assert_eq!(origin.len(), out.len());
     }
 
     #[test]
@@ -587,6 +648,24 @@ mod tests {
         let e = load(&[("section.runz", "2")]).unwrap_err().to_string();
         assert!(
             e.contains("unknown field `runz`") && e.contains("--set section.runz=2"),
+            "{e}"
+        );
+        // A new section is the override's, not a line past the file's end.
+        let e = load(&[("foo.bar", "1")]).unwrap_err().to_string();
+        assert!(
+            e.contains("unknown field `foo`") && e.contains("(from --set foo.bar=1)") && !e.contains(":6:"),
+            "{e}"
+        );
+        // An error elsewhere is told at the file's own line, whatever the
+        // overrides inserted above it.
+        std::fs::write(&path, "seed = 1\n[section]\np = 0.5\nruns = 0\n").unwrap();
+        let e = load(&[("section.extra_is_unknown", "1"), ("seed", "2")])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("(from --set section.extra_is_unknown=1)"), "{e}");
+        let e = load(&[("seed", "2")]).unwrap_err().to_string();
+        assert!(
+            e.contains("pipeline.toml:4:8:") && e.contains("at least 1"),
             "{e}"
         );
         let _ = std::fs::remove_dir_all(&dir);

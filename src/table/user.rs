@@ -115,7 +115,10 @@ impl UserTable {
                 c.show(i),
                 c.type_name()
             ),
-            None => format!("column `{name}` is a {} column; expected {expected}", c.type_name()),
+            None => format!(
+                "column `{name}` is a {} column; expected {expected}",
+                c.type_name()
+            ),
         }
     }
 

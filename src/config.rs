@@ -112,7 +112,8 @@ fn plain(message: &str) -> String {
             let ty = rest
                 .strip_prefix(" as i128, expected ")
                 .or_else(|| rest.strip_prefix(", expected "))?;
-            Some((value, range(ty)?))
+            // A type of ours says what it takes in words already.
+            Some((value, range(ty).unwrap_or_else(|| ty.to_string())))
         });
     match parsed {
         Some((value, allowed)) => format!("{value} is not allowed here: expected {allowed}"),
@@ -526,6 +527,17 @@ mod tests {
         // Other messages are kept.
         let e = err("seed = \"x\"\nsmall = 1\n");
         assert!(e.contains("invalid type: string \"x\", expected u64"), "{e}");
+        // A type of ours keeps its own words for what it takes.
+        let e = parse::<Demo>(
+            Path::new("p.toml"),
+            "seed = 1\n[section]\np = 0.5\nruns = 99999999999999999999\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("99999999999999999999 is not allowed here: expected a whole number of at least 1"),
+            "{e}"
+        );
     }
 
     #[derive(Debug, Deserialize)]

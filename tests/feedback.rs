@@ -603,6 +603,28 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         &["feedback.csv: no label column", "input.columns.label"],
     );
 
+    // A feedback config with a misspelt kind, or a value out of range, is
+    // read as a feedback config, and the fault named at its line.
+    for (from, to, says) in [
+        (
+            "study = \"feedback\"",
+            "study = \"Feedback\"",
+            "unknown variant `Feedback`",
+        ),
+        (
+            "top = 15",
+            "top = 99999999999999999999",
+            "99999999999999999999 is not allowed here: expected a whole number of at least 1",
+        ),
+    ] {
+        let c = small_study(&dir.0, states, fb, "");
+        fs::write(&c, fs::read_to_string(&c).unwrap().replace(from, to)).unwrap();
+        let out = blindspots(&c, &data, &["ingest"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains("study.toml:") && err.contains(says), "{err}");
+    }
+
     // A wrong key in the config is named with its line.
     let c = small_study(&dir.0, states, fb, "\n[input.colums]\nkey = \"k\"\n");
     let out = blindspots(&c, &data, &["run"]);

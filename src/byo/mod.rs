@@ -429,7 +429,7 @@ fn config_path(args: &[std::ffi::OsString]) -> PathBuf {
 }
 
 /// The study kind of the config file the command line names: `Feedback`
-/// when the file says `study = "feedback"`. Anything else (no file, a file
+/// when the file says `study = "feedback"` (in any case). Anything else (no file, a file
 /// that does not parse, no `study` key) is the paper's study, whose loading
 /// then reports the problem in full.
 pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
@@ -440,10 +440,16 @@ pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
     if !meta.is_file() || meta.len() > 16 << 20 {
         return StudyKind::Paper;
     }
-    let feedback = std::fs::read_to_string(&path)
-        .ok()
-        .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
-        .is_some_and(|t| t.get("study").and_then(|v| v.as_str()) == Some("feedback"));
+    // Read lexically, so that a value out of range elsewhere (an integer
+    // past i64) does not hide the kind; a misspelt `Feedback` is taken for
+    // one, and its loading names the spelling.
+    let text = std::fs::read_to_string(&path).unwrap_or_default();
+    let feedback = toml::de::DeTable::parse(&text).is_ok_and(|t| {
+        t.get_ref().iter().any(|(k, v)| {
+            k.get_ref() == "study"
+                && matches!(v.get_ref(), toml::de::DeValue::String(s) if s.eq_ignore_ascii_case("feedback"))
+        })
+    });
     if feedback {
         StudyKind::Feedback
     } else {

@@ -1340,7 +1340,10 @@ impl Growing<'_, '_> {
                 if best.as_ref().is_none_or(|b| cost < b.cost) {
                     let v = &data.values[f];
                     let (lo, hi) = (v[bins[k].0 as usize], v[bins[k + 1].0 as usize]);
-                    let mut threshold = 0.5 * (lo + hi);
+                    // Halves first, as scikit-learn: `lo + hi` overflows
+                    // to infinity near f64::MAX (and is the same midpoint
+                    // everywhere else).
+                    let mut threshold = lo / 2.0 + hi / 2.0;
                     if threshold <= lo {
                         // Adjacent floats: the midpoint rounded down onto `lo`.
                         threshold = hi;

@@ -104,6 +104,13 @@ fn thresholds_are_midpoints_of_the_nodes_values() {
     // Values 3 (unseen) and 7 go left, 7.5 goes right.
     assert_eq!(t.predict(&[3.0]), 0.0);
     assert_eq!(t.predict(&[7.5]), 1.0);
+    // Near f64::MAX the midpoint is still between the values (`lo + hi`
+    // would be infinite, and every row would go left).
+    let (lo, hi) = (1e308, 1.5e308);
+    let r = rows(vec![lo, hi, lo, hi], 1, vec![false, true, false, true]);
+    let t = tree_all(&r, &one_tree(TreeParams::DEFAULT), MaxFeatures::All, 0);
+    assert_eq!(t.nodes[0].threshold, 1.25e308);
+    assert_eq!((t.predict(&[lo]), t.predict(&[hi])), (0.0, 1.0));
 }
 
 #[test]

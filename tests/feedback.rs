@@ -691,6 +691,17 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         );
     }
 
+    // So is a key named like a column predict writes beside it.
+    let c = small_study(&dir.0, states, fb, "\n[input.columns]\nkey = \"row\"\n");
+    refused(
+        &c,
+        &data,
+        &[
+            "study.toml:",
+            "the key cannot be named `row`: `predict` writes a column `row`",
+        ],
+    );
+
     // Labels all of one kind run, with a warning, and a model that asks
     // nowhere has a query rate of 0 (not -0, which prints as "-0.000").
     let c = small_study(&dir.0, states, "key,label\na,0\nb,0\nc,0\na,0\n", "");

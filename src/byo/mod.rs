@@ -94,6 +94,9 @@ pub struct ColumnNames {
     pub blind: Option<String>,
 }
 
+/// The columns `predict` writes beside the key and the features.
+const PREDICT_COLUMNS: [&str; 4] = ["row", "valid", "p_blind", "blind_spot"];
+
 /// The default names of a user's key column (ours, crowd-kit's), first
 /// found first.
 pub const KEY_NAMES: [&str; 2] = ["key", "task"];
@@ -137,7 +140,7 @@ impl ColumnNames {
         if name == "sim_state_id" {
             return Some("the states table has a column of that name".into());
         }
-        if ["row", "valid", "p_blind", "blind_spot"].contains(&name) {
+        if PREDICT_COLUMNS.contains(&name) {
             return Some(format!("`predict` writes a column `{name}` beside the features"));
         }
         None
@@ -230,6 +233,15 @@ impl PipelineConfig for FeedbackConfig {
                     ),
                 ));
             }
+        }
+        // predict's output keeps the states' key beside columns of its own.
+        if let Some(k) = &self.input.columns.key
+            && PREDICT_COLUMNS.contains(&k.as_str())
+        {
+            return Err(src.error_at(
+                "input.columns.key",
+                format!("the key cannot be named `{k}`: `predict` writes a column `{k}` beside the key; rename that column in your files (and here)"),
+            ));
         }
         let n = self.sample.budgets.count();
         if n == 0 || n > crate::study::MAX_BUDGETS {

@@ -17,7 +17,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::{
-    Array, ArrayRef, BooleanArray, Float64Array, Int32Array, Int64Array, RecordBatch, StringArray,
+    Array, ArrayRef, BooleanArray, Float64Array, Int32Array, Int64Array, LargeStringArray, RecordBatch,
+    StringArray, StringViewArray,
 };
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
@@ -43,6 +44,16 @@ impl DType {
             DType::F64 => DataType::Float64,
             DType::Bool => DataType::Boolean,
             DType::Str => DataType::Utf8,
+        }
+    }
+
+    /// Whether a file's column of Arrow type `t` is read as this type: its
+    /// own, and for strings each of Arrow's three layouts (Polars writes
+    /// large or view strings).
+    fn reads(self, t: &DataType) -> bool {
+        match self {
+            DType::Str => matches!(t, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View),
+            _ => *t == self.arrow(),
         }
     }
 
@@ -940,7 +951,14 @@ fn append(a: &dyn Array, out: &mut Column) {
         Column::F64(v) => v.extend_from_slice(cast::<Float64Array>(a).values()),
         Column::OptF64(v) => v.extend(cast::<Float64Array>(a).iter()),
         Column::Bool(v) => v.extend(cast::<BooleanArray>(a).values().iter()),
-        Column::Str(v) => v.extend(cast::<StringArray>(a).iter().map(|s| s.unwrap_or("").to_string())),
+        Column::Str(v) => {
+            let text = |s: Option<&str>| s.unwrap_or("").to_string();
+            match a.data_type() {
+                DataType::LargeUtf8 => v.extend(cast::<LargeStringArray>(a).iter().map(text)),
+                DataType::Utf8View => v.extend(cast::<StringViewArray>(a).iter().map(text)),
+                _ => v.extend(cast::<StringArray>(a).iter().map(text)),
+            }
+        }
         Column::StrRuns(_) => unreachable!("decoded strings are Str"),
     }
 }
@@ -1199,7 +1217,7 @@ fn check_schema(path: &Path, schema: &Schema, spec: &'static TableSpec) -> Resul
                     expected: cs.dtype.name(),
                 });
             }
-            Ok(f) if f.data_type() != &cs.dtype.arrow() => {
+            Ok(f) if !cs.dtype.reads(f.data_type()) => {
                 return Err(TableError::WrongType {
                     path: path.to_path_buf(),
                     table: spec.name,
@@ -1249,6 +1267,32 @@ mod tests {
         );
         assert_eq!(type_name(&DataType::LargeUtf8), "String");
         assert_eq!(type_name(&DataType::Int16), "Int16");
+    }
+
+    #[test]
+    fn strings_are_read_in_each_of_arrows_layouts() {
+        // Polars writes large or view strings; a table rewritten by it is
+        // still the tool's.
+        static TAGS: TableSpec = TableSpec {
+            name: "tags",
+            doc: "tags",
+            columns: &[col("tag", DType::Str, "a tag")],
+        };
+        let arrays: [ArrayRef; 3] = [
+            Arc::new(StringArray::from(vec!["a", "b"])),
+            Arc::new(LargeStringArray::from(vec!["a", "b"])),
+            Arc::new(StringViewArray::from(vec!["a", "b"])),
+        ];
+        for a in arrays {
+            let schema = Arc::new(Schema::new(vec![Field::new("tag", a.data_type().clone(), false)]));
+            let batch = RecordBatch::try_new(schema.clone(), vec![a]).unwrap();
+            let mut buf = Vec::new();
+            let mut w = ArrowWriter::try_new(&mut buf, schema, None).unwrap();
+            w.write(&batch).unwrap();
+            w.close().unwrap();
+            let f = decode(Path::new("t.parquet"), &buf, &TAGS).unwrap();
+            assert_eq!(f.str("tag"), ["a", "b"]);
+        }
     }
 
     static DEMO: TableSpec = TableSpec {

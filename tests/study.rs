@@ -481,6 +481,16 @@ fn check_predict(data: &Path) {
             "{}",
             stderr(&res)
         );
+        // --states must be a regular file: a device would be read for ever.
+        let mut c: Vec<&str> = args.to_vec();
+        c.extend(["--states", "/dev/zero", "--out", &cout_s]);
+        let res = blindspots(&fixture("small.toml"), data, &c, None);
+        assert_eq!(res.status.code(), Some(2), "{}", stderr(&res));
+        assert!(
+            stderr(&res).contains("/dev/zero: not a regular file"),
+            "{}",
+            stderr(&res)
+        );
     }
     // --out never replaces the input, a pipeline table, or a device: a
     // link to /dev/null, so that a failure replaces the link, not the

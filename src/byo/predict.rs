@@ -18,7 +18,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
     check_model_partition(super::status(cfg, data, ui)?, FeedbackConfig::KEYS, ui, &part)?;
     let names = &cfg.input.features;
     let model = load_model(data, &part, names.len(), a)?;
-    let bytes = std::fs::read(&a.states).with_context(|| format!("cannot read {}", a.states.display()))?;
+    let bytes = table::read_input_file(&a.states)?;
     let t = table::read_user_table(&a.states, &bytes, &super::ingest::text_columns(cfg, false))?;
     let mut cols: Vec<Vec<Option<f64>>> = Vec::with_capacity(names.len());
     for n in names {

@@ -46,10 +46,7 @@ mod tables;
 
 pub use fresh::StaleReason;
 
-/// The largest external input file a stage reads (Q tables and visit counts
-/// of the domains here are kilobytes; the cap keeps a wrong path from
-/// filling memory).
-pub const MAX_INPUT_FILE: u64 = 1 << 30;
+pub use crate::table::MAX_INPUT_FILE;
 pub use gc::Garbage;
 pub use session::{LOCK_TIMEOUT, Session, Status};
 pub use snakefile::{Filesystem, SnakefileOptions};
@@ -516,18 +513,7 @@ impl<C: PipelineConfig> Ctx<'_, C> {
                 path.display()
             );
         }
-        let meta = fs::metadata(path).with_context(|| format!("cannot read {}", path.display()))?;
-        if !meta.is_file() {
-            bail!("{}: not a regular file; expected a file", path.display());
-        }
-        if meta.len() > MAX_INPUT_FILE {
-            bail!(
-                "{}: {} bytes; an input file may hold at most {MAX_INPUT_FILE} bytes (1 GiB)",
-                path.display(),
-                meta.len()
-            );
-        }
-        fs::read(path).with_context(|| format!("cannot read {}", path.display()))
+        Ok(crate::table::read_input_file(path)?)
     }
 
     /// `(index, count)` when this run computes only shard `index` of

@@ -840,6 +840,34 @@ pub fn read_columns(
     decode_bytes(path, bytes::Bytes::from(bytes), spec, columns)
 }
 
+/// The most bytes a file the user names may hold (1 GiB): a table of
+/// states or labels, a Q table, a visit log.
+pub const MAX_INPUT_FILE: u64 = 1 << 30;
+
+/// Reads a file the user names: a regular file (a device or a FIFO would
+/// be read for ever) of at most [`MAX_INPUT_FILE`] bytes.
+pub fn read_input_file(path: &Path) -> Result<Vec<u8>, TableError> {
+    let io = |reason| TableError::Io {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let meta = fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(TableError::Input(format!(
+            "{}: not a regular file; expected a file",
+            path.display()
+        )));
+    }
+    if meta.len() > MAX_INPUT_FILE {
+        return Err(TableError::Input(format!(
+            "{}: {} bytes; an input file may hold at most {MAX_INPUT_FILE} bytes (1 GiB)",
+            path.display(),
+            meta.len()
+        )));
+    }
+    fs::read(path).map_err(io)
+}
+
 /// The number of rows of a Parquet file, from its footer alone.
 pub fn row_count(path: &Path) -> Result<u64, TableError> {
     let file = fs::File::open(path).map_err(|reason| TableError::Io {
@@ -1015,10 +1043,7 @@ impl Numbers {
 /// `*.csv` is read as CSV (`read_user_table`), each column typed by its
 /// values.
 pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<Numbers>, TableError> {
-    let bytes = fs::read(path).map_err(|reason| TableError::Io {
-        path: path.to_path_buf(),
-        reason,
-    })?;
+    let bytes = read_input_file(path)?;
     if is_csv(path) {
         return csv_numeric(path, &bytes, names, expected);
     }

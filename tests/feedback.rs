@@ -667,6 +667,28 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         &data,
         &["feedback.parquet: row 2: column `label` is \"yes\"; expected 0 or 1"],
     );
+    // A Parquet key is read as a CSV field is: spaces around it are no part
+    // of it, and a blank one is empty.
+    let frame = table::Frame::new(
+        spec,
+        vec![
+            (
+                "key",
+                table::Column::Str(vec![" a ".into(), "b".into(), "   ".into(), "a".into()]),
+            ),
+            (
+                "label",
+                table::Column::Str(vec!["1".into(), "0".into(), "1".into(), "1".into()]),
+            ),
+        ],
+    )
+    .unwrap();
+    fs::write(&pq, table::encode(&frame)).unwrap();
+    refused(
+        &c,
+        &data,
+        &["feedback.parquet: row 2: column `key` is empty"],
+    );
     // So in a CSV file, where one such value makes the column strings.
     let c = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,yes\na,1\n", "");
     refused(

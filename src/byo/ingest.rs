@@ -30,7 +30,8 @@ impl Stage<FeedbackConfig> for Ingest {
     }
     fn version(&self) -> u32 {
         // 2: CSV keys and observers kept as text (`01` and `1` are two).
-        // 3: observers numbered in natural order (`o2` before `o10`).
+        // 3: observers numbered in natural order (`o2` before `o10`);
+        // Parquet keys and observers trimmed, a blank one refused.
         3
     }
     fn partition_keys(&self) -> &'static [&'static str] {
@@ -227,7 +228,12 @@ fn names(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::R
     (0..c.len())
         .map(|i| match c {
             _ if c.is_null(i) => Err(null(t, name, i, expected)),
-            UserColumn::Str(v) => Ok(v[i].clone().expect("not null")),
+            // As a CSV field is read: spaces around it are no part of it,
+            // and a blank one is empty.
+            UserColumn::Str(v) => match v[i].as_deref().map(str::trim) {
+                Some(s) if !s.is_empty() => Ok(s.to_string()),
+                _ => Err(null(t, name, i, expected)),
+            },
             UserColumn::Int(v) => Ok(v[i].expect("not null").to_string()),
             other => bail!(
                 "{}: {}: column `{name}` is {} (a {} column); expected {expected}",

@@ -355,6 +355,21 @@ pub struct Source<'a> {
 }
 
 impl Source<'_> {
+    /// An error at the dotted `key` unless its value `v` is a finite number
+    /// above 0 (`positive`) or at least 0.
+    pub fn finite(&self, key: &str, v: f64, positive: bool) -> Result<(), ConfigError> {
+        let ok = v.is_finite() && if positive { v > 0.0 } else { v >= 0.0 };
+        if ok {
+            return Ok(());
+        }
+        let expected = if positive {
+            "a finite number above 0"
+        } else {
+            "a finite number of at least 0"
+        };
+        Err(self.error_at(key, format!("{key} = {v}: expected {expected}")))
+    }
+
     /// An error pointing at the byte range `span` of the file (from a
     /// `toml::Spanned` value), or at the file alone when `span` is `None`.
     pub fn error(&self, span: Option<std::ops::Range<usize>>, message: String) -> ConfigError {

@@ -684,11 +684,7 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     )
     .unwrap();
     fs::write(&pq, table::encode(&frame)).unwrap();
-    refused(
-        &c,
-        &data,
-        &["feedback.parquet: row 2: column `key` is empty"],
-    );
+    refused(&c, &data, &["feedback.parquet: row 2: column `key` is empty"]);
     // So in a CSV file, where one such value makes the column strings.
     let c = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,yes\na,1\n", "");
     refused(

@@ -1074,7 +1074,17 @@ fn bad_configuration_is_rejected_with_its_position() {
         (
             "claim_k = 1.0",
             "claim_k = -1.0",
-            "report.claim_k = -1: expected a number >= 0",
+            "report.claim_k = -1: expected a finite number of at least 0",
+        ),
+        (
+            "claim_k = 1.0",
+            "claim_k = inf",
+            "report.claim_k = inf: expected a finite number of at least 0",
+        ),
+        (
+            "tol = 1e-5",
+            "tol = inf",
+            "aggregate.tol = inf: expected a finite number above 0",
         ),
         (
             "claim_k = 1.0",

@@ -297,15 +297,7 @@ impl PipelineConfig for FeedbackConfig {
                 format!("`aggregate.methods` lists {} twice", m[i]),
             ));
         }
-        if self.aggregate.tol.is_nan() || self.aggregate.tol <= 0.0 {
-            return Err(src.error_at(
-                "aggregate.tol",
-                format!(
-                    "aggregate.tol = {}: expected a positive number",
-                    self.aggregate.tol
-                ),
-            ));
-        }
+        src.finite("aggregate.tol", self.aggregate.tol, true)?;
         if self.aggregate.max_iter.0 > crate::study::MAX_ITER {
             return Err(src.error_at(
                 "aggregate.max_iter",

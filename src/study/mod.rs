@@ -484,12 +484,7 @@ impl PipelineConfig for StudyConfig {
         }
         let r = &self.report;
         for (key, v) in [("claim_k", r.claim_k), ("wide_margin", r.wide_margin)] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(src.error_at(
-                    &format!("report.{key}"),
-                    format!("report.{key} = {v}: expected a number >= 0"),
-                ));
-            }
+            src.finite(&format!("report.{key}"), v, false)?;
         }
         if let Some(b) = r.table_budget
             && !budgets.contains(&b.0)
@@ -551,15 +546,7 @@ impl PipelineConfig for StudyConfig {
                 "`aggregate.methods` is empty: list some of \"ds\", \"mv\", \"al\"".into(),
             ));
         }
-        if self.aggregate.tol.is_nan() || self.aggregate.tol <= 0.0 {
-            return Err(src.error_at(
-                "aggregate.tol",
-                format!(
-                    "aggregate.tol = {}: expected a positive number",
-                    self.aggregate.tol
-                ),
-            ));
-        }
+        src.finite("aggregate.tol", self.aggregate.tol, true)?;
         if self.oracle.oracles.is_empty() {
             return Err(src.error_at(
                 "oracle.oracles",

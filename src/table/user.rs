@@ -370,8 +370,17 @@ fn split_records(text: &str) -> Result<Records, (usize, String)> {
         let mut rec = Vec::new();
         let mut field = String::new();
         let mut quoted = false;
+        // The field's closing quote has passed: only spaces may follow.
+        let mut closed = false;
         loop {
-            match chars.next() {
+            let c = chars.next();
+            if closed && !matches!(c, None | Some(',' | '\n' | '\r' | ' ' | '\t')) {
+                return Err((
+                    line,
+                    "text after the closing quote of a field; quote the whole field".into(),
+                ));
+            }
+            match c {
                 None => {
                     if quoted {
                         return Err((start, "a quoted field is not closed".into()));
@@ -385,15 +394,31 @@ fn split_records(text: &str) -> Result<Records, (usize, String)> {
                         field.push('"');
                     } else {
                         quoted = false;
+                        closed = true;
                     }
                 }
-                Some('"') if field.is_empty() => quoted = true,
+                // Spaces before the opening quote are no part of the field.
+                Some('"') if field.trim().is_empty() && !closed => {
+                    field.clear();
+                    quoted = true;
+                }
+                // Line breaks in a quoted field count as lines: LF, CRLF and
+                // a lone CR, as between records.
                 Some('\n') if quoted => {
                     line += 1;
                     field.push('\n');
                 }
+                Some('\r') if quoted => {
+                    if chars.peek() != Some(&'\n') {
+                        line += 1;
+                    }
+                    field.push('\r');
+                }
                 Some(c) if quoted => field.push(c),
-                Some(',') => rec.push(std::mem::take(&mut field)),
+                Some(',') => {
+                    closed = false;
+                    rec.push(std::mem::take(&mut field));
+                }
                 // A record ends at LF, CRLF or a lone CR (old Mac files).
                 Some('\r') if chars.peek() == Some(&'\n') => {}
                 Some('\n' | '\r') => {
@@ -560,6 +585,21 @@ mod tests {
         assert!(e.contains("line 2: a quoted field is not closed"), "{e}");
         let e = csv("a,a\n1,2\n").unwrap_err().to_string();
         assert!(e.contains("column `a` appears twice"), "{e}");
+        // Text after a closing quote is an error, not glued on (`"a"b`);
+        // spaces around a quoted field are allowed.
+        let e = csv("name,b\n\"a\"b,1\n").unwrap_err().to_string();
+        assert!(
+            e.contains("line 2: text after the closing quote of a field"),
+            "{e}"
+        );
+        let t = csv("name,b\n  \"a, z\"  ,1\n").unwrap();
+        assert_eq!(
+            t.column("name"),
+            Some(&UserColumn::Str(vec![Some("a, z".into())]))
+        );
+        // Lines are counted in quoted fields by every line ending.
+        let e = csv("name,b\r\"x\ry\",1\r1,2,3\r").unwrap_err().to_string();
+        assert!(e.contains("line 4: 3 fields"), "{e}");
         let e = csv("").unwrap_err().to_string();
         assert!(e.contains("expected a header line"), "{e}");
         let e = csv("key;label\na;1\n").unwrap_err().to_string();

@@ -583,6 +583,20 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         &["states.csv: line 3: column `x` is \"one\"", "expected a number"],
     );
 
+    // An integer the model's floats cannot hold exactly (2^53 + 1 would be
+    // the state 2^53) is refused.
+    let c = small_study(
+        &dir.0,
+        "key,x,y,speed\na,0,0,0\nb,9007199254740993,0,0\nc,2,0,1\n",
+        fb,
+        "",
+    );
+    refused(
+        &c,
+        &data,
+        &["states.csv: line 3: column `x` is 9007199254740993, too large to be held exactly"],
+    );
+
     let c = small_study(&dir.0, "key,x,y,speed\na,0,0,0\na,1,0,0\n", fb, "");
     refused(
         &c,

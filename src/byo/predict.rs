@@ -31,7 +31,11 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
             )
         })?;
         cols.push(match c {
-            UserColumn::Int(v) => v.iter().map(|x| x.map(|x| x as f64)).collect(),
+            UserColumn::Int(v) => v
+                .iter()
+                .enumerate()
+                .map(|(i, x)| x.map(|x| super::ingest::exact(&t, n, i, x)).transpose())
+                .collect::<anyhow::Result<_>>()?,
             UserColumn::Float(v) => v.clone(),
             other => {
                 return Err(super::ingest::not_numeric(

@@ -59,12 +59,21 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
 pub fn parse_reference_visits<D: Domain>(source: &D, text: &str) -> Result<Vec<u64>, String> {
     let mut counts = vec![0u64; source.n_states()];
     let mut seen = vec![false; counts.len()];
+    // Counts are stored as Int64, and their sum makes the weights.
+    let mut total: i64 = 0;
     for (n, line) in numbered_lines(text) {
         let (id, rest) = parse_state(source, n, line)?;
         let c = rest.trim();
-        counts[id] = c
-            .parse()
-            .map_err(|_| format!("line {n}: expected a non-negative integer count, found `{c}`"))?;
+        let count: i64 = c.parse().ok().filter(|&v: &i64| v >= 0).ok_or_else(|| {
+            format!(
+                "line {n}: expected a non-negative integer count (at most {}), found `{c}`",
+                i64::MAX
+            )
+        })?;
+        total = total
+            .checked_add(count)
+            .ok_or_else(|| format!("line {n}: the counts so far add up to more than {}", i64::MAX))?;
+        counts[id] = count as u64;
         if std::mem::replace(&mut seen[id], true) {
             return Err(format!(
                 "line {n}: expected one line per state, found a second for {:?}",
@@ -79,6 +88,11 @@ pub fn parse_reference_visits<D: Domain>(source: &D, text: &str) -> Result<Vec<u
             seen.iter().filter(|&&s| s).count(),
             source.state(i)
         ));
+    }
+    if total == 0 {
+        return Err(
+            "every count is 0; expected visit counts with a positive sum (they weigh the states)".into(),
+        );
     }
     Ok(counts)
 }

@@ -112,6 +112,23 @@ fn parse_errors_name_the_line() {
         err.starts_with("line 2: expected a non-negative integer count"),
         "{err}"
     );
+    // Counts are Int64, their sum too, and it must be positive.
+    let big = format!("[0, 0, 0],{}\n[0, 0, 50],{}\n{visits}", i64::MAX, 1);
+    let err = parse_reference_visits(&c, &big).unwrap_err();
+    assert!(
+        err.starts_with("line 2: the counts so far add up to more than"),
+        "{err}"
+    );
+    let err = parse_reference_visits(&c, "[0, 0, 0],18446744073709551615\n").unwrap_err();
+    assert!(
+        err.starts_with("line 1: expected a non-negative integer count"),
+        "{err}"
+    );
+    let zeros: String = (0..c.n_states())
+        .map(|s| format!("{:?},0\n", c.state(s)))
+        .collect();
+    let err = parse_reference_visits(&c, &zeros).unwrap_err();
+    assert!(err.starts_with("every count is 0"), "{err}");
     let half: String = visits.lines().take(450).map(|l| format!("{l}\n")).collect();
     let err = parse_reference_visits(&c, &half).unwrap_err();
     assert!(

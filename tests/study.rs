@@ -481,6 +481,16 @@ fn check_predict(data: &Path) {
             "{}",
             stderr(&res)
         );
+        // A CSV row that is no state is named by its line.
+        fs::write(&csv, "fruit_y,player_x,fruit_x\n0,0,0\n\n50,12.5,0\n").unwrap();
+        let res = blindspots(&fixture("small.toml"), data, &c, None);
+        assert_eq!(res.status.code(), Some(2), "{}", stderr(&res));
+        assert!(
+            stderr(&res)
+                .contains("states.csv: line 4: (player_x 12.5, fruit_x 0, fruit_y 50) is not a state"),
+            "{}",
+            stderr(&res)
+        );
         // --states must be a regular file: a device would be read for ever.
         let mut c: Vec<&str> = args.to_vec();
         c.extend(["--states", "/dev/zero", "--out", &cout_s]);

@@ -185,7 +185,8 @@ fn predict_with<D: Domain>(
 
     let names = source.component_names();
     let expected = format!("the {} state components {}", source.name(), names.join(", "));
-    let cols = table::read_numeric(&a.states, names, &expected)?;
+    let mut read = table::read_numeric(&a.states, names, &expected)?;
+    let cols = std::mem::take(&mut read.columns);
     let n = cols.first().map_or(0, table::Numbers::len);
     let mut x = vec![0.0; names.len()];
     let (mut p, mut blind, mut ids, mut valid) = (
@@ -208,8 +209,9 @@ fn predict_with<D: Domain>(
         let Some(id) = comps.and_then(|c| source.state_id(&c)) else {
             if !a.allow_unknown {
                 bail!(
-                    "{}: row {i}: {} is not a state of the {} simulator ({}); give the simulator's states, or pass --allow-unknown to mark such rows valid = false",
+                    "{}: {}: {} is not a state of the {} simulator ({}); give the simulator's states, or pass --allow-unknown to mark such rows valid = false",
                     a.states.display(),
+                    read.place(i),
                     describe_state(names, &x),
                     source.name(),
                     lattice(source)

@@ -1042,10 +1042,14 @@ impl Numbers {
 /// `expected` says in errors what the columns are for. A file named
 /// `*.csv` is read as CSV (`read_user_table`), each column typed by its
 /// values.
-pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<Numbers>, TableError> {
+pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<NumericTable, TableError> {
     let bytes = read_input_file(path)?;
     if is_csv(path) {
-        return csv_numeric(path, &bytes, names, expected);
+        let (columns, lines) = csv_numeric(path, &bytes, names, expected)?;
+        return Ok(NumericTable {
+            columns,
+            lines: Some(lines),
+        });
     }
     let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
         path: path.to_path_buf(),
@@ -1112,7 +1116,27 @@ pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<Vec<N
         }
         rows += b.num_rows();
     }
-    Ok(out)
+    Ok(NumericTable {
+        columns: out,
+        lines: None,
+    })
+}
+
+/// The columns [`read_numeric`] read, and where each row is in the file.
+pub struct NumericTable {
+    pub columns: Vec<Numbers>,
+    /// Each row's line in a CSV file; `None` for Parquet.
+    lines: Option<Vec<usize>>,
+}
+
+impl NumericTable {
+    /// Where row `i` is: `line 12` of a CSV file, `row 10` of a Parquet file.
+    pub fn place(&self, i: usize) -> String {
+        match &self.lines {
+            Some(l) => format!("line {}", l[i]),
+            None => format!("row {i}"),
+        }
+    }
 }
 
 /// A Parquet column's type as users see it in Polars (`String`, not
@@ -1148,10 +1172,11 @@ fn csv_numeric(
     bytes: &[u8],
     names: &[&str],
     expected: &str,
-) -> Result<Vec<Numbers>, TableError> {
+) -> Result<(Vec<Numbers>, Vec<usize>), TableError> {
     let t = read_user_table(path, bytes, &[])?;
     let input = |m: String| TableError::Input(format!("{}: {m}", path.display()));
-    names
+    let lines = (0..t.n_rows).map(|i| t.line(i)).collect();
+    let columns = names
         .iter()
         .map(|&n| {
             let c = t
@@ -1169,7 +1194,8 @@ fn csv_numeric(
                 other => Err(input(t.not_numeric(n, other, expected))),
             }
         })
-        .collect()
+        .collect::<Result<_, _>>()?;
+    Ok((columns, lines))
 }
 
 /// Appends an integer or float array to `out` (its kind chosen from the

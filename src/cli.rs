@@ -105,7 +105,7 @@ struct Global {
 
 #[derive(Args, Debug)]
 struct PartitionArgs {
-    /// Only partitions with this key=value (repeatable; e.g. domain=catcher)
+    /// Only partitions with this key=value (e.g. domain=catcher); repeatable: values of one key are alternatives (-p type=R-A -p type=C), different keys must all match
     #[arg(long = "partition", short = 'p', value_name = "KEY=VALUE", value_parser = parse_filter)]
     filters: Vec<(String, String)>,
     /// Rerun the selected partitions even when they are fresh

@@ -645,6 +645,25 @@ fn bad_config_and_bad_arguments_exit_2_with_the_position() {
         !s.data().join("values").exists(),
         "nothing written on a rejected run"
     );
+    // One key's values are alternatives; one that matches nothing is
+    // still named.
+    let out = s
+        .child(&["run", "--stage", "gen", "-p", "group=a", "-p", "group=z"], &[])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--partition group=z: no partition matches"), "{err}");
+    let out = s
+        .child(
+            &["-v", "run", "--stage", "gen", "-p", "group=a", "-p", "group=b"],
+            &[],
+        )
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("gen: 2 of 2 partitions ran"), "{err}");
 }
 
 #[test]

@@ -124,10 +124,15 @@ impl Partition {
     }
 
     /// True when every filter whose key this partition has agrees with it.
+    /// Whether the partition passes `-p key=value` filters: for every key
+    /// it has among them, its value is one of that key's values (so
+    /// `-p type=R-A -p type=C` selects both types). Keys it lacks do not
+    /// restrict it.
     pub fn matches(&self, filters: &[(String, String)]) -> bool {
-        filters
-            .iter()
-            .all(|(fk, fv)| self.0.iter().find(|(k, _)| k == fk).is_none_or(|(_, v)| v == fv))
+        self.0.iter().all(|(k, v)| {
+            let mut given = filters.iter().filter(|(fk, _)| fk == k).peekable();
+            given.peek().is_none() || given.any(|(_, fv)| fv == v)
+        })
     }
 
     /// A new partition made of this one's values for `keys`, in that order.

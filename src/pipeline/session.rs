@@ -684,9 +684,12 @@ impl<C: PipelineConfig> Session<'_, C> {
                     did_you_mean(key, &keys),
                 );
             }
-            let matched = plan
-                .iter()
-                .any(|(i, parts, _)| having.contains(i) && !parts.is_empty());
+            let matched = plan.iter().any(|(i, parts, _)| {
+                having.contains(i)
+                    && parts
+                        .iter()
+                        .any(|p| p.0.iter().any(|(k, v)| k == key && v == value))
+            });
             if !matched {
                 let mut values: Vec<String> = having
                     .iter()

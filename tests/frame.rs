@@ -664,6 +664,28 @@ fn bad_config_and_bad_arguments_exit_2_with_the_position() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
     assert!(err.contains("gen: 2 of 2 partitions ran"), "{err}");
+
+    // A run filtered to group a after a change to both groups brings a up
+    // to date, but not `sum`, which would add a's new squares to b's old
+    // ones: it is skipped, and said so.
+    s.run();
+    s.write_config(&CONFIG.replace("n = 2000", "n = 2001"));
+    let out = s.child(&["run", "-p", "group=a"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("skipped 1 partition(s) that read stale partitions -p leaves out: sum (all) (it reads square group=b)"),
+        "{err}"
+    );
+    let stale = s.stale();
+    assert!(stale.iter().any(|p| p.starts_with("sum")), "{stale:?}");
+    assert!(
+        !stale
+            .iter()
+            .any(|p| p.starts_with("gen group=a") || p.starts_with("square group=a")),
+        "{stale:?}"
+    );
+    assert_eq!(s.run(), vec!["gen group=b", "square group=b", "sum (all)"]);
 }
 
 #[test]

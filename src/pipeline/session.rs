@@ -507,8 +507,86 @@ impl<C: PipelineConfig> Session<'_, C> {
                 plan.extend(upstream.into_iter().map(|(i, parts)| (i, parts, false)));
                 plan.sort_by_key(|(i, ..)| *i);
             }
+        } else if !sel.filters.is_empty() {
+            self.skip_behind(&mut plan);
         }
         Ok(plan)
+    }
+
+    /// Whether partition `key` is stale, or reads one that is, however far
+    /// up: what it holds is not what the config makes. Memoised in `seen`.
+    fn behind(&self, key: &(usize, Partition), seen: &mut BTreeMap<(usize, Partition), bool>) -> bool {
+        if let Some(&b) = seen.get(key) {
+            return b;
+        }
+        let stage = self.pipeline.stages[key.0].as_ref();
+        let inputs = inputs_of(stage, self.cfg, &key.1);
+        let b = matches!(self.check(stage, &key.1, &inputs), Check::Stale(_))
+            || inputs.into_iter().any(|input| match input {
+                Input::Table { table, partition } => {
+                    self.behind(&(self.pipeline.producer(table), partition), seen)
+                }
+                Input::File(_) => false,
+            });
+        seen.insert(key.clone(), b);
+        b
+    }
+
+    /// A run that `-p` filters leaves partitions of its stages out; one it
+    /// keeps that reads a stale partition left out would compute from stale
+    /// inputs (the report from one domain's new metrics and another's old
+    /// ones). Such partitions, and what reads them in turn, are dropped from
+    /// the plan, and said so (once per process: the plan is made twice).
+    fn skip_behind(&self, plan: &mut [(usize, Vec<Partition>, bool)]) {
+        static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+        let planned: BTreeSet<(usize, Partition)> = plan
+            .iter()
+            .flat_map(|(i, parts, _)| parts.iter().map(move |p| (*i, p.clone())))
+            .collect();
+        let mut stale: BTreeMap<(usize, Partition), bool> = BTreeMap::new();
+        let mut behind: BTreeSet<(usize, Partition)> = BTreeSet::new();
+        let mut skipped: Vec<String> = Vec::new();
+        for (i, parts, _) in plan.iter_mut() {
+            let stage = self.pipeline.stages[*i].as_ref();
+            parts.retain(|p| {
+                let mut reads: Vec<String> = inputs_of(stage, self.cfg, p)
+                    .into_iter()
+                    .filter_map(|input| match input {
+                        Input::Table { table, partition } => Some((self.pipeline.producer(table), partition)),
+                        Input::File(_) => None,
+                    })
+                    .filter(|key| {
+                        behind.contains(key) || (!planned.contains(key) && self.behind(key, &mut stale))
+                    })
+                    .map(|(j, q)| format!("{} {q}", self.pipeline.stages[j].name()))
+                    .collect();
+                // A partition read for two of its tables counts once.
+                reads.sort();
+                reads.dedup();
+                if reads.is_empty() {
+                    return true;
+                }
+                behind.insert((*i, p.clone()));
+                skipped.push(format!(
+                    "{} {p} (it reads {}{})",
+                    stage.name(),
+                    reads[0],
+                    if reads.len() > 1 {
+                        format!(" and {} more", reads.len() - 1)
+                    } else {
+                        String::new()
+                    }
+                ));
+                false
+            });
+        }
+        if !skipped.is_empty() && !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            self.ui.warn(&format!(
+                "skipped {} partition(s) that read stale partitions -p leaves out: {}; widen -p, or run without it",
+                skipped.len(),
+                skipped.join("; ")
+            ));
+        }
     }
 
     /// The partitions an isolated selection reads from directly that are

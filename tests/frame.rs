@@ -1097,6 +1097,53 @@ fn a_held_lock_names_its_holder_and_is_waited_for_at_most_the_timeout() {
 }
 
 #[test]
+fn a_run_never_builds_on_what_another_configs_run_rewrote_meanwhile() {
+    // Run B (this config) must rerun square group=a, and waits for its lock
+    // (held here) after planning; meanwhile run A, with another n, rewrites
+    // gen group=a. B then stops rather than square A's values.
+    let s = Study::new("rewritten");
+    s.run();
+    fs::remove_file(s.file("squares", "group=a")).unwrap();
+    let dir = s.data().join("_manifest/square/group=a");
+    let lock = fs::File::open(dir.join("lock")).unwrap();
+    lock.lock().unwrap();
+    let mut b = s.child(&["run"], &[]).spawn().unwrap();
+    let mut err_b = b.stderr.take().unwrap();
+    // B says it waits once it has planned and reached the lock.
+    let mut said = Vec::new();
+    let mut byte = [0u8; 1];
+    use std::io::Read;
+    while !String::from_utf8_lossy(&said).contains("waiting for square group=a") {
+        assert_eq!(
+            err_b.read(&mut byte).unwrap(),
+            1,
+            "{}",
+            String::from_utf8_lossy(&said)
+        );
+        said.push(byte[0]);
+    }
+    let a = s
+        .child(&["--set", "generate.n=2001", "gen", "-p", "group=a"], &[])
+        .output()
+        .unwrap();
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    drop(lock);
+    let status = b.wait().unwrap();
+    err_b.read_to_end(&mut said).unwrap();
+    let err = String::from_utf8_lossy(&said);
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("square group=a: it reads gen group=a, which is not what this config makes"),
+        "{err}"
+    );
+    assert!(!s.file("squares", "group=a").exists());
+    // Once A is done, B's config runs through (square's bytes come out as
+    // before, so sum stays fresh).
+    assert_eq!(s.run(), vec!["gen group=a", "square group=a"]);
+    assert!(s.stale().is_empty());
+}
+
+#[test]
 fn a_symlink_out_of_the_data_folder_is_refused_and_nothing_written_through_it() {
     // A table folder and the manifest folder, each a symlink to a folder
     // outside --data: the run refuses, naming the link, and writes nothing

@@ -648,7 +648,14 @@ impl<C: PipelineConfig> Session<'_, C> {
                     (Some(ShardMode::Run { index, count }), true) => {
                         self.run_shard(stage, part, index, count, &progress)
                     }
-                    (mode, _) => self.run_partition(stage, part, force, mode.filter(|_| selected), &progress),
+                    (mode, _) => self.run_partition(
+                        stage,
+                        part,
+                        force,
+                        mode.filter(|_| selected),
+                        !sel.isolated,
+                        &progress,
+                    ),
                 };
                 progress.finish();
                 if work.contains_key(&key) {
@@ -795,6 +802,7 @@ impl<C: PipelineConfig> Session<'_, C> {
         part: &Partition,
         force: bool,
         mode: Option<ShardMode>,
+        check_upstream: bool,
         progress: &Progress,
     ) -> anyhow::Result<bool> {
         let label = format!("{} {part}", stage.name());
@@ -835,6 +843,30 @@ impl<C: PipelineConfig> Session<'_, C> {
                     let why: Vec<String> = reasons.iter().map(ToString::to_string).collect();
                     self.ui.detail(&format!("stale  {label}: {}", why.join("; ")));
                 }
+            }
+        }
+        // What it reads must be what this config makes: in data-flow order
+        // it is, unless another process (another config's run on the same
+        // folder) rewrote it meanwhile. (An isolated folder holds no
+        // records of what its inputs read, so their freshness is not
+        // judged here.)
+        if check_upstream {
+            let behind: Vec<String> = inputs
+                .iter()
+                .filter_map(|input| match input {
+                    Input::Table { table, partition } => Some((self.pipeline.producer(table), partition)),
+                    Input::File(_) => None,
+                })
+                .filter(|(j, q)| {
+                    let up = self.pipeline.stages[*j].as_ref();
+                    matches!(self.check(up, q, &inputs_of(up, self.cfg, q)), Check::Stale(_))
+                })
+                .map(|(j, q)| format!("{} {q}", self.pipeline.stages[j].name()))
+                .collect();
+            if let Some(first) = behind.first() {
+                bail!(
+                    "{label}: it reads {first}, which is not what this config makes (another process may have run it with other settings meanwhile); stopped rather than build on it: run again once the other process has finished"
+                );
             }
         }
         let started = Instant::now();

@@ -1517,9 +1517,9 @@ fn gc_never_removes_the_outputs_of_a_run_in_progress() {
 #[test]
 fn a_run_over_max_memory_is_refused_before_anything_runs() {
     // gen's estimate is 2 MB a partition (n = 2000), over the base of
-    // 16 MiB: 20.8 MB with both partitions at once, 18.8 MB one at a time.
+    // 48 MiB: 54.3 MB with both partitions at once, 52.3 MB one at a time.
     let s = Study::new("memory");
-    let limit = ["--max-memory", "19MiB"];
+    let limit = ["--max-memory", "51MiB"];
     let out = s
         .child(&[&limit[..], &["run"]].concat(), &[("RAYON_NUM_THREADS", "2")])
         .output()
@@ -1527,7 +1527,7 @@ fn a_run_over_max_memory_is_refused_before_anything_runs() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
-        err.contains("this run needs about 20 MiB at its peak, more than --max-memory 19 MiB: stage gen runs 2 partition(s) at once, the largest needing about 1.9 MiB"),
+        err.contains("this run needs about 52 MiB at its peak, more than --max-memory 51 MiB: stage gen runs 2 partition(s) at once, the largest needing about 1.9 MiB"),
         "{err}"
     );
     assert!(
@@ -1544,7 +1544,7 @@ fn a_run_over_max_memory_is_refused_before_anything_runs() {
         .output()
         .unwrap();
     assert!(
-        String::from_utf8_lossy(&dry.stdout).contains("5 partitions would run; peak memory about 20 MiB (stage gen, 2 partition(s) at once), more than --max-memory 19 MiB"),
+        String::from_utf8_lossy(&dry.stdout).contains("5 partitions would run; peak memory about 52 MiB (stage gen, 2 partition(s) at once), more than --max-memory 51 MiB"),
         "{}",
         String::from_utf8_lossy(&dry.stdout)
     );

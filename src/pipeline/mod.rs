@@ -846,8 +846,11 @@ pub struct Peak {
 pub const DEFAULT_WORK: u64 = 100_000_000;
 
 /// What the process itself holds whatever runs: code, the configuration,
-/// the thread pool (measured at 9–12 MB on the study's small stages).
-pub const BASE_MEMORY: u64 = 16 << 20;
+/// the thread pool (measured at 9–12 MB on the study's small stages), the
+/// report's drawing (30 MB for the quick study's report alone), and what
+/// the allocator keeps of earlier stages (the quick study's whole run
+/// peaks at 41 MiB, its largest stage alone at 29 MiB).
+pub const BASE_MEMORY: u64 = 48 << 20;
 
 /// A byte count for people: "1.4 GiB", "310 MiB", "12 KiB".
 pub fn human_bytes(b: u64) -> String {

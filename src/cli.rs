@@ -171,7 +171,7 @@ struct StatusArgs {
 
 #[derive(Args, Debug)]
 struct TablesArgs {
-    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, unreadable_files, glob,
+    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, unreadable_files, glob, schema_keys,
     /// columns: [{name, type, nullable}]}
     #[arg(long)]
     json: bool,
@@ -557,8 +557,16 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
                 if verbose { "" } else { ": -v names them" }
             ),
         };
+        let per = if r.schema_keys.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "  (columns differ by {}: one at a time)",
+                r.schema_keys.join(" × ")
+            )
+        };
         outln!(
-            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}{unreadable}",
+            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}{per}{unreadable}",
             r.table,
             r.stage,
             format!("{}/{}", r.written, r.partitions),

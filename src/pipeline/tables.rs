@@ -27,8 +27,12 @@ pub struct TableInfo {
     /// Those files (relative to the data folder), each with why it cannot
     /// be read.
     pub unreadable_files: Vec<(String, String)>,
-    /// A glob of its files, relative to the data folder.
+    /// A glob of its files, relative to the data folder, that Polars can
+    /// scan as one table: where the files' columns differ by partition
+    /// (state components per domain), those of one value of `schema_keys`.
     pub glob: String,
+    /// The partition keys the files' columns depend on (empty: one schema).
+    pub schema_keys: Vec<String>,
     /// Its columns as its spec declares them (the same source as
     /// data/README.md).
     pub columns: Vec<ColumnInfo>,
@@ -51,10 +55,10 @@ impl<C: PipelineConfig> Session<'_, C> {
         for stage in self.pipeline.stages() {
             let parts = stage.partitions(self.cfg);
             for t in stage.writes() {
-                let files: Vec<PathBuf> = parts
+                let files: Vec<(&super::Partition, PathBuf)> = parts
                     .iter()
-                    .map(|p| table_path(&self.data, t, p))
-                    .filter(|f| f.is_file())
+                    .map(|p| (p, table_path(&self.data, t, p)))
+                    .filter(|(_, f)| f.is_file())
                     .collect();
                 let mut info = TableInfo {
                     table: t.name.to_string(),
@@ -72,6 +76,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                     } else {
                         format!("{}/**/*.parquet", t.name)
                     },
+                    schema_keys: Vec::new(),
                     columns: t
                         .columns
                         .iter()
@@ -82,10 +87,14 @@ impl<C: PipelineConfig> Session<'_, C> {
                         })
                         .collect(),
                 };
-                for f in &files {
+                let mut schemas: Vec<(&super::Partition, Vec<String>)> = Vec::new();
+                for (p, f) in &files {
                     info.bytes += f.metadata().map_or(0, |m| m.len());
-                    match table::row_count(f) {
-                        Ok(n) => info.rows += n,
+                    match table::footer(f) {
+                        Ok((n, names)) => {
+                            info.rows += n;
+                            schemas.push((p, names));
+                        }
                         Err(e) => {
                             info.unreadable += 1;
                             let at = f.strip_prefix(&self.data).unwrap_or(f);
@@ -94,11 +103,41 @@ impl<C: PipelineConfig> Session<'_, C> {
                         }
                     }
                 }
+                let keys = stage.partition_keys();
+                if let Some(n) = schema_prefix(&schemas, keys) {
+                    let first = schemas[0].0;
+                    let fixed: Vec<String> = keys[..n]
+                        .iter()
+                        .map(|k| format!("{k}={}", first.get(k)))
+                        .collect();
+                    let rest = if n == keys.len() {
+                        "part-0.parquet"
+                    } else {
+                        "**/*.parquet"
+                    };
+                    info.glob = format!("{}/{}/{rest}", t.name, fixed.join("/"));
+                    info.schema_keys = keys[..n].iter().map(|k| k.to_string()).collect();
+                }
                 out.push(info);
             }
         }
         out
     }
+}
+
+/// How many of the leading partition `keys` the files' columns depend on,
+/// when they differ at all: the fewest whose values fix the columns.
+fn schema_prefix(schemas: &[(&super::Partition, Vec<String>)], keys: &[&str]) -> Option<usize> {
+    if schemas.iter().all(|(_, s)| *s == schemas[0].1) {
+        return None;
+    }
+    (1..=keys.len()).find(|&n| {
+        let mut by: std::collections::BTreeMap<Vec<&str>, &Vec<String>> = std::collections::BTreeMap::new();
+        schemas.iter().all(|(p, s)| {
+            let at: Vec<&str> = keys[..n].iter().map(|k| p.get(k)).collect();
+            *by.entry(at).or_insert(s) == s
+        })
+    })
 }
 
 /// A table's description as this pipeline writes it. A spec shared by both

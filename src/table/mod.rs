@@ -868,8 +868,9 @@ pub fn read_input_file(path: &Path) -> Result<Vec<u8>, TableError> {
     fs::read(path).map_err(io)
 }
 
-/// The number of rows of a Parquet file, from its footer alone.
-pub fn row_count(path: &Path) -> Result<u64, TableError> {
+/// The number of rows of a Parquet file and its column names, from its
+/// footer alone.
+pub fn footer(path: &Path) -> Result<(u64, Vec<String>), TableError> {
     let file = fs::File::open(path).map_err(|reason| TableError::Io {
         path: path.to_path_buf(),
         reason,
@@ -878,7 +879,13 @@ pub fn row_count(path: &Path) -> Result<u64, TableError> {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
-    Ok(builder.metadata().file_metadata().num_rows().max(0) as u64)
+    let names = builder
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| f.name().clone())
+        .collect();
+    Ok((builder.metadata().file_metadata().num_rows().max(0) as u64, names))
 }
 
 /// Decodes Parquet bytes (named `path` in errors) against `spec`.

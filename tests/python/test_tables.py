@@ -192,6 +192,19 @@ def test_every_file_of_every_table_has_exactly_its_declared_schema(data):
             assert frame.height > 0 or may_be_empty, where
 
 
+def test_every_glob_tables_offers_scans_as_one_table(data):
+    """`tables` offers a glob per table that Polars reads as it is; where
+    the columns differ by domain (state components), the glob is one
+    domain's and says which keys the columns depend on."""
+    for t in declared_tables(data):
+        frame = pl.scan_parquet(str(data / t["glob"]), hive_partitioning=True).collect()
+        assert frame.height > 0 or t["table"] in ("ds_params", "oil"), t["table"]
+        has_states = any(c["name"] == "<state components>" for c in t["columns"])
+        assert bool(t["schema_keys"]) == has_states, t["table"]
+        for k in t["schema_keys"]:
+            assert frame[k].n_unique() == 1, (t["table"], k)
+
+
 def test_claim_verdicts_follow_from_the_numbers_the_report_prints(data):
     """On the real report of the test study: each claim part's verdict is
     what its printed numbers give (every difference above what it needs,

@@ -98,7 +98,7 @@ struct Global {
     /// Print only warnings and errors
     #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
-    /// Also print every partition that is fresh, and why others are stale
+    /// More detail: every partition as it runs and why others are stale (run, status), what each table holds (tables), every file (gc)
     #[arg(short, long, global = true)]
     verbose: bool,
 }
@@ -280,7 +280,9 @@ fn parse_memory(s: &str) -> Result<MaxMemory, String> {
 fn parse_filter(s: &str) -> Result<(String, String), String> {
     match s.split_once('=') {
         Some((k, v)) if !k.is_empty() && !v.is_empty() => Ok((k.to_string(), v.to_string())),
-        _ => Err(format!("expected KEY=VALUE (e.g. domain=catcher), got `{s}`")),
+        _ => Err(format!(
+            "expected KEY=VALUE (e.g. -p domain=catcher, --set model.n_configs=5), got `{s}`"
+        )),
     }
 }
 
@@ -401,8 +403,8 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
                      current partition wrote (a stray part-1.parquet, the tables of a dropped domain), the \
                      manifest records of partitions the config no longer has and the outputs they list, then \
                      the folders left empty. Nothing else under --data is touched, links are removed as links, \
-                     and temporary files of a write in progress are kept. Run it when no run is writing the \
-                     folder; --dry-run lists what would go.",
+                     and temporary files of a write in progress are kept. It waits while a run writes the \
+                     folder (and a run waits for it); --dry-run lists what would go.",
                 ),
         ));
     for (i, stage) in pipeline.stages().iter().enumerate() {
@@ -634,13 +636,17 @@ fn gc<C: PipelineConfig>(
             width = verb.len()
         );
     }
-    let mb = garbage.bytes as f64 / 1e6;
+    let (files, size) = (
+        crate::ui::count(n, "file"),
+        crate::pipeline::human_bytes(garbage.bytes),
+    );
     if dry_run {
-        outln!("{n} files ({mb:.1} MB) would be removed; run `gc` without --dry-run to remove them");
+        outln!("{files} ({size}) would be removed; run `gc` without --dry-run to remove them");
     } else {
         let folders = garbage.remove(&session.data)?;
         ui.info(&format!(
-            "removed {n} files ({mb:.1} MB) and {folders} empty folders"
+            "removed {files} ({size}) and {}",
+            crate::ui::count(folders, "empty folder")
         ));
     }
     Ok(Exit::Success)
@@ -882,8 +888,8 @@ fn dispatch<C: PipelineConfig>(
         format!(", peak memory {}", crate::pipeline::human_bytes(b))
     });
     ui.info(&format!(
-        "{} partitions ran, {} fresh ({:.2} s{peak})",
-        summary.ran.len(),
+        "{} ran, {} fresh ({:.2} s{peak})",
+        crate::ui::count(summary.ran.len(), "partition"),
         summary.fresh,
         started.elapsed().as_secs_f64()
     ));

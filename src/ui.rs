@@ -98,6 +98,15 @@ impl Ui {
     }
 }
 
+/// `n` and a noun, plural unless `n` is 1: `1 partition`, `3 partitions`.
+pub fn count(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
 /// `text` cut to `width` characters, with `…` where it was cut (for one
 /// line of a message).
 pub fn clip(text: &str, width: usize) -> String {

@@ -674,7 +674,7 @@ fn bad_config_and_bad_arguments_exit_2_with_the_position() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
     assert!(
-        err.contains("skipped 1 partition(s) that read stale partitions -p leaves out: sum (all) (it reads square group=b)"),
+        err.contains("skipped 1 partition that read stale partitions -p leaves out: sum (all) (it reads square group=b)"),
         "{err}"
     );
     let stale = s.stale();
@@ -748,7 +748,7 @@ fn status_exit_code_and_json() {
     for line in [
         "stale  gen        2 of 2 partitions",
         "         2 × never run  (e.g. group=a)",
-        "stale  sum        1 of 1 partitions",
+        "stale  sum        1 of 1 partition",
         "5 of 5 partitions stale",
     ] {
         assert!(out.contains(line), "{line:?} not in {out}");

@@ -582,8 +582,8 @@ impl<C: PipelineConfig> Session<'_, C> {
         }
         if !skipped.is_empty() && !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
             self.ui.warn(&format!(
-                "skipped {} partition(s) that read stale partitions -p leaves out: {}; widen -p, or run without it",
-                skipped.len(),
+                "skipped {} that read stale partitions -p leaves out: {}; widen -p, or run without it",
+                crate::ui::count(skipped.len(), "partition"),
                 skipped.join("; ")
             ));
         }
@@ -685,10 +685,10 @@ impl<C: PipelineConfig> Session<'_, C> {
             }
             if !ran_here.is_empty() {
                 self.ui.info(&format!(
-                    "stage  {}: {} of {} partitions ran ({:.1} s)",
+                    "stage  {}: {} of {} ran ({:.1} s)",
                     stage.name(),
                     ran_here.len(),
-                    parts.len(),
+                    crate::ui::count(parts.len(), "partition"),
                     started.elapsed().as_secs_f64()
                 ));
             }

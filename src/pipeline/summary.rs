@@ -75,9 +75,9 @@ pub fn status_lines(rows: &[Status]) -> Vec<String> {
             continue;
         }
         lines.push(format!(
-            "stale  {stage:<10} {} of {} partitions",
+            "stale  {stage:<10} {} of {}",
             stale_here.len(),
-            of_stage.len()
+            crate::ui::count(of_stage.len(), "partition")
         ));
         // Reason kinds by first appearance, with their partitions.
         let mut groups: Vec<(String, usize, &str)> = Vec::new();
@@ -187,14 +187,14 @@ mod tests {
         assert_eq!(
             status_lines(&rows),
             [
-                "stale  train      1 of 1 partitions",
+                "stale  train      1 of 1 partition",
                 "         input states.csv changed  (k=1)",
                 "stale  fit        2 of 3 partitions",
                 "         2 × settings changed: model.calibration: \"not_exceeding\" → \"nearest\"  (e.g. k=1)",
                 "stale  evaluate   2 of 2 partitions",
                 "         2 × upstream fit is stale  (e.g. k=1)",
                 "         input models changed  (k=1)",
-                "stale  report     1 of 1 partitions",
+                "stale  report     1 of 1 partition",
                 "         output report missing  (all)",
                 "stale  gen        2 of 2 partitions",
                 "         2 × unexpected file in values (a rerun or gc removes it; -v names it)  (e.g. k=1)",

@@ -155,11 +155,11 @@ pub(crate) fn load_model(
         let mut budgets: Vec<i32> = all.keys().map(|k| k.budget).collect();
         budgets.dedup();
         bail!(
-            "{origin}: no model for run {} budget {}; budgets are {:?} and runs 0..{}",
+            "{origin}: no model for run {} budget {}; budgets are {:?} and runs 0 to {}",
             a.run,
             a.budget,
             budgets,
-            all.keys().map(|k| k.run).max().map_or(0, |r| r + 1)
+            all.keys().map(|k| k.run).max().unwrap_or(0)
         );
     }
     let fitted = all.fitted(key)?;

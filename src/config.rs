@@ -117,7 +117,14 @@ fn plain(message: &str) -> String {
         });
     match parsed {
         Some((value, allowed)) => format!("{value} is not allowed here: expected {allowed}"),
-        None => message.to_string(),
+        // Any other value where a number was expected: the type in words.
+        None => match message.rsplit_once(", expected ") {
+            Some((head, ty)) if range(ty).is_some() || ty == "f64" || ty == "f32" => {
+                let words = range(ty).unwrap_or_else(|| "a number".into());
+                format!("{head}, expected {words}")
+            }
+            _ => message.to_string(),
+        },
     }
 }
 
@@ -539,9 +546,22 @@ mod tests {
             ),
             "{e}"
         );
-        // Other messages are kept.
+        // Other values where a number belongs: the type in words too.
         let e = err("seed = \"x\"\nsmall = 1\n");
-        assert!(e.contains("invalid type: string \"x\", expected u64"), "{e}");
+        assert!(
+            e.contains("invalid type: string \"x\", expected a whole number from 0 to 18446744073709551615"),
+            "{e}"
+        );
+        let e = err("seed = 1\nsmall = true\n");
+        assert!(
+            e.contains(
+                "invalid type: boolean `true`, expected a whole number from -2147483648 to 2147483647"
+            ),
+            "{e}"
+        );
+        // Other messages are kept.
+        let e = err("seed = 1\n");
+        assert!(e.contains("missing field `small`"), "{e}");
         // A type of ours keeps its own words for what it takes.
         let e = parse::<Demo>(
             Path::new("p.toml"),

@@ -645,6 +645,14 @@ fn bad_config_and_bad_arguments_exit_2_with_the_position() {
         !s.data().join("values").exists(),
         "nothing written on a rejected run"
     );
+    // A misspelt stage gets a suggestion.
+    let out = s.child(&["run", "--stage", "squar"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("no stage named `squar`; stages are: gen, square, sum; did you mean `square`?"),
+        "{err}"
+    );
     // One key's values are alternatives; one that matches nothing is
     // still named.
     let out = s

@@ -201,14 +201,11 @@ impl<C: PipelineConfig> Session<'_, C> {
             return Ok((0..self.pipeline.stages.len()).collect());
         };
         let i = self.pipeline.index(name).with_context(|| {
+            let names: Vec<&str> = self.pipeline.stages.iter().map(|s| s.name()).collect();
             format!(
-                "no stage named `{name}`; stages are: {}",
-                self.pipeline
-                    .stages
-                    .iter()
-                    .map(|s| s.name())
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                "no stage named `{name}`; stages are: {}{}",
+                names.join(", "),
+                did_you_mean(name, &names)
             )
         })?;
         Ok(if sel.downstream {

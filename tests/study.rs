@@ -570,8 +570,10 @@ fn check_predict(data: &Path) {
     let res = blindspots(&changed_cfg, data, &full, None);
     assert!(res.status.success(), "{}", stderr(&res));
     assert!(
-        stderr(&res).contains("the model is stale (calibrate ")
-            && stderr(&res).contains("settings changed: calibration"),
+        stderr(&res)
+            .contains("the model domain=catcher/oracle=strict/type=R-A/method=ds is stale (calibrate: ")
+            && stderr(&res).contains("settings changed: calibration")
+            && stderr(&res).matches("is stale").count() == 1,
         "{}",
         stderr(&res)
     );

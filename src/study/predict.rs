@@ -112,13 +112,20 @@ pub(crate) fn check_model_partition(
             );
         }
     }
-    for r in rows.iter().filter(|r| r.partition == path && !r.fresh) {
-        let why: Vec<String> = r.reasons.iter().take(2).map(ToString::to_string).collect();
+    // One warning, with each stale stage's first reasons.
+    let stale: Vec<String> = rows
+        .iter()
+        .filter(|r| r.partition == path && !r.fresh)
+        .map(|r| {
+            let why: Vec<String> = r.reasons.iter().take(2).map(ToString::to_string).collect();
+            let more = if r.reasons.len() > 2 { "; …" } else { "" };
+            format!("{}: {}{more}", r.stage, why.join("; "))
+        })
+        .collect();
+    if !stale.is_empty() {
         ui.warn(&format!(
-            "the model is stale ({} {path}: {}{}); its decisions may not match the config: `blindspots calibrate` updates it",
-            r.stage,
-            why.join("; "),
-            if r.reasons.len() > 2 { "; …" } else { "" }
+            "the model {path} is stale ({}); its decisions may not be what the current config and tables make: `blindspots run` updates it",
+            stale.join("; ")
         ));
     }
     Ok(())

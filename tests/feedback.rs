@@ -290,6 +290,12 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
         panic!("a key column")
     };
     assert_eq!(keys[0].as_deref(), Some("x0-y0-s0"));
+    // Integer features stay integers.
+    assert!(
+        matches!(t.column("x"), Some(table::UserColumn::Int(_))),
+        "{:?}",
+        t.column("x")
+    );
     let Some(table::UserColumn::Bool(ask)) = t.column("blind_spot") else {
         panic!("blind_spot")
     };

@@ -113,9 +113,19 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         columns.push(Column::Str(shown.into_iter().flatten().collect()));
         specs.last_mut().expect("pushed").2 = false;
     }
+    // Each feature as it came: integers (without gaps) as Int64, as the
+    // paper study's predict writes them; else Float64, null where missing.
     for (name, col) in names.iter().zip(cols) {
-        specs.push((name.clone(), DType::F64, true));
-        columns.push(Column::OptF64(col));
+        let ints = matches!(t.column(name), Some(UserColumn::Int(_))) && col.iter().all(Option::is_some);
+        if ints {
+            specs.push((name.clone(), DType::I64, false));
+            columns.push(Column::I64(
+                col.iter().map(|x| x.expect("no gaps") as i64).collect(),
+            ));
+        } else {
+            specs.push((name.clone(), DType::F64, true));
+            columns.push(Column::OptF64(col));
+        }
     }
     specs.extend([
         ("valid".to_string(), DType::Bool, false),

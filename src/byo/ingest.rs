@@ -447,7 +447,9 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     let observer: Vec<i32> = observer_names.iter().map(|o| index[o.as_str()]).collect();
     let observers: Vec<String> = observers.into_iter().map(str::to_string).collect();
     let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&a, &b| time[a].total_cmp(&time[b]));
+    // -0 and 0 are one time (total_cmp alone puts -0 first), so their
+    // labels keep file order.
+    order.sort_by(|&a, &b| (time[a] + 0.0).total_cmp(&(time[b] + 0.0)));
     let pick = |v: &[i32]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
     let pickb = |v: &[bool]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
     Ok(Feedback {

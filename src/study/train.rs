@@ -246,7 +246,10 @@ fn compare(q: &[f64], vi: &[f64], na: usize) -> (f64, f64, f64) {
 fn import_q<D: Domain>(ctx: &Ctx<'_, StudyConfig>, d: &D, path: &Path) -> anyhow::Result<Vec<f64>> {
     let bytes = ctx.read_file(path)?;
     let origin = path.display().to_string();
-    if path.extension().is_some_and(|e| e == "parquet") {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("parquet"))
+    {
         let frame = table::decode(path, &bytes, spec_for(&tables::Q, d))?;
         q_from_frame(d, &frame, &origin)
     } else {

@@ -619,6 +619,13 @@ fn gc<C: PipelineConfig>(
     let n = garbage.files.len();
     // Without the lock (no manifest folder) nothing is removed: nothing
     // there is the tool's, and a run may be starting.
+    if !session.data.exists() {
+        ui.info(&format!(
+            "nothing to remove: {} does not exist (nothing was written there)",
+            session.data.display()
+        ));
+        return Ok(Exit::Success);
+    }
     if n == 0 || held.is_none() {
         ui.info("nothing to remove: every file under the data folder's tables and records is the config's");
         return Ok(Exit::Success);
@@ -717,6 +724,12 @@ fn dispatch<C: PipelineConfig>(
                 );
             } else {
                 print_tables(&rows, &global.data, global.verbose);
+                if !global.data.exists() {
+                    ui.info(&format!(
+                        "{} does not exist: nothing was written there yet (`run` writes it)",
+                        global.data.display()
+                    ));
+                }
             }
             return Ok(Exit::Success);
         }

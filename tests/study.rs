@@ -921,6 +921,17 @@ fn check_compare(one: &Path, two: &Path) {
     let res = blindspots(&small, one, &["compare", empty.to_str().unwrap()], None);
     assert_eq!(res.status.code(), Some(2));
     assert!(stderr(&res).contains("table2.parquet"), "{}", stderr(&res));
+    // A feedback study's folder is named as such.
+    let feedback = one.parent().unwrap().join("feedback-data");
+    fs::create_dir_all(feedback.join("_manifest")).unwrap();
+    fs::write(feedback.join("_manifest/study"), "feedback\n").unwrap();
+    let res = blindspots(&small, one, &["compare", feedback.to_str().unwrap()], None);
+    assert_eq!(res.status.code(), Some(2));
+    assert!(
+        stderr(&res).contains("holds the tables of a feedback study"),
+        "{}",
+        stderr(&res)
+    );
     // This study's report must be fresh under the config given.
     let res = blindspots(
         &small,

@@ -84,7 +84,7 @@ fn read(path: &Path, name: &str, columns: &[(&str, DType, bool)]) -> anyhow::Res
     let names: Vec<&str> = columns.iter().map(|c| c.0).collect();
     table::read_columns(path, spec, Some(&names)).with_context(|| {
         format!(
-            "{}: not a report table of this tool (run `blindspots report` for that study first)",
+            "{}: not a report table of this tool (run `blindspots report` for that study first, with its own config)",
             path.display()
         )
     })
@@ -325,6 +325,20 @@ pub fn compare(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &CompareArgs) -> anyh
         bail!(
             "{}: not a folder (expected another study's --data folder)",
             a.other.display()
+        );
+    }
+    let marker = a
+        .other
+        .join(crate::manifest::FOLDER)
+        .join(crate::manifest::STUDY_MARKER);
+    if let Ok(kind) = std::fs::read_to_string(&marker)
+        && kind.trim() != "paper"
+    {
+        bail!(
+            "{}: holds the tables of a {} study ({} says so); compare puts two paper studies' Tables 2 and 3 side by side",
+            a.other.display(),
+            kind.trim(),
+            marker.display()
         );
     }
     check_fresh(cfg, data, ui)?;

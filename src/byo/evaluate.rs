@@ -11,6 +11,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use anyhow::Context;
 use rayon::prelude::*;
 
 use super::FeedbackConfig;
@@ -114,52 +115,67 @@ impl Stage<FeedbackConfig> for Evaluate {
         let w = &states.weight;
         let all = vec![true; space.n_states];
         // Per cell, every state's P (kept for the largest budget's scores).
+        let evaluate_cell = |key: &CellKey, m: &crate::model::Model| -> (Row, Vec<f64>) {
+            let p: Vec<f64> = (0..space.n_states)
+                .map(|s| m.predict_proba(space.features(s)))
+                .collect();
+            let ask: Vec<bool> = p.iter().map(|&x| x >= m.threshold).collect();
+            let seen: Vec<bool> = {
+                let mut v = vec![false; space.n_states];
+                for &s in labelled.get(key).into_iter().flatten() {
+                    v[s as usize] = true;
+                }
+                v
+            };
+            let (prior, rate, n_holdout) = holdout.get(key).copied().unwrap_or((None, None, 0));
+            let scored = truth.as_ref().map(|t| {
+                let unseen: Vec<bool> = seen.iter().map(|s| !s).collect();
+                (
+                    metrics(&p, &ask, t, w, &all),
+                    metrics(&p, &ask, t, w, &seen).f1,
+                    metrics(&p, &ask, t, w, &unseen).f1,
+                )
+            });
+            let row = Row {
+                key: *key,
+                n_labelled: seen.iter().filter(|&&s| s).count() as i32,
+                threshold: m.threshold,
+                cv_f1: cv.get(key).copied().flatten(),
+                prior,
+                rate,
+                n_holdout,
+                predicted_share: p.iter().zip(w).map(|(p, w)| p * w).sum(),
+                // From 0.0: an empty f64 sum is -0.0, shown as "-0.000".
+                query_rate: ask
+                    .iter()
+                    .zip(w)
+                    .filter(|(a, _)| **a)
+                    .fold(0.0, |s, (_, w)| s + w),
+                f1: scored.as_ref().and_then(|s| s.0.f1),
+                precision: scored.as_ref().and_then(|s| s.0.precision),
+                recall: scored.as_ref().and_then(|s| s.0.recall),
+                f1_labelled: scored.as_ref().and_then(|s| s.1),
+                f1_unlabelled: scored.as_ref().and_then(|s| s.2),
+            };
+            (row, if key.budget == largest { p } else { Vec::new() })
+        };
+        // The models a batch of cells at a time (see `Models::each`), each
+        // batch's cells at once; the tables in the cells' order.
+        let mut by_key: BTreeMap<CellKey, (Row, Vec<f64>)> = BTreeMap::new();
+        models.each_calibrated(64, |batch| {
+            let done: Vec<(CellKey, (Row, Vec<f64>))> = batch
+                .into_par_iter()
+                .map(|(key, m)| (key, evaluate_cell(&key, &m)))
+                .collect();
+            by_key.extend(done);
+            Ok(())
+        })?;
         let rows: Vec<(Row, Vec<f64>)> = keys
-            .par_iter()
-            .map(|key| {
-                let m = models.model(*key)?;
-                let p: Vec<f64> = (0..space.n_states)
-                    .map(|s| m.predict_proba(space.features(s)))
-                    .collect();
-                let ask: Vec<bool> = p.iter().map(|&x| x >= m.threshold).collect();
-                let seen: Vec<bool> = {
-                    let mut v = vec![false; space.n_states];
-                    for &s in labelled.get(key).into_iter().flatten() {
-                        v[s as usize] = true;
-                    }
-                    v
-                };
-                let (prior, rate, n_holdout) = holdout.get(key).copied().unwrap_or((None, None, 0));
-                let scored = truth.as_ref().map(|t| {
-                    let unseen: Vec<bool> = seen.iter().map(|s| !s).collect();
-                    (
-                        metrics(&p, &ask, t, w, &all),
-                        metrics(&p, &ask, t, w, &seen).f1,
-                        metrics(&p, &ask, t, w, &unseen).f1,
-                    )
-                });
-                let row = Row {
-                    key: *key,
-                    n_labelled: seen.iter().filter(|&&s| s).count() as i32,
-                    threshold: m.threshold,
-                    cv_f1: cv.get(key).copied().flatten(),
-                    prior,
-                    rate,
-                    n_holdout,
-                    predicted_share: p.iter().zip(w).map(|(p, w)| p * w).sum(),
-                    // From 0.0: an empty f64 sum is -0.0, shown as "-0.000".
-                    query_rate: ask
-                        .iter()
-                        .zip(w)
-                        .filter(|(a, _)| **a)
-                        .fold(0.0, |s, (_, w)| s + w),
-                    f1: scored.as_ref().and_then(|s| s.0.f1),
-                    precision: scored.as_ref().and_then(|s| s.0.precision),
-                    recall: scored.as_ref().and_then(|s| s.0.recall),
-                    f1_labelled: scored.as_ref().and_then(|s| s.1),
-                    f1_unlabelled: scored.as_ref().and_then(|s| s.2),
-                };
-                Ok((row, if key.budget == largest { p } else { Vec::new() }))
+            .iter()
+            .map(|k| {
+                by_key
+                    .remove(k)
+                    .with_context(|| format!("no model for {k}; rerun `blindspots fit`"))
             })
             .collect::<anyhow::Result<_>>()?;
         let evaluation = evaluation_frame(&rows)?;

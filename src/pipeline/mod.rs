@@ -482,6 +482,16 @@ impl<C: PipelineConfig> Ctx<'_, C> {
         partition: &Partition,
         columns: Option<&[&str]>,
     ) -> anyhow::Result<Frame> {
+        Ok(table::read_columns(
+            &self.input_path(table, partition)?,
+            table,
+            columns,
+        )?)
+    }
+
+    /// The file of a declared input table, for reading it a batch at a time
+    /// ([`table::TableReader`]).
+    pub fn input_path(&self, table: &'static TableSpec, partition: &Partition) -> anyhow::Result<PathBuf> {
         let declared = self.inputs.iter().any(|i| {
             matches!(i, Input::Table { table: t, partition: p } if t.name == table.name && p == partition)
         });
@@ -492,11 +502,7 @@ impl<C: PipelineConfig> Ctx<'_, C> {
                 table.name
             );
         }
-        Ok(table::read_columns(
-            &table_path(self.data, table, partition),
-            table,
-            columns,
-        )?)
+        Ok(table_path(self.data, table, partition))
     }
 
     /// Where a table's file for one partition lives (for error messages).

@@ -11,6 +11,7 @@ use super::store::read_calibrated;
 use super::{CellKey, Method, StudyConfig, oracle, tables};
 use crate::domain::Domain;
 use crate::evaluate::{self as ev, Agent};
+use crate::model::Model;
 use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
 use crate::table::{Column, Frame, TableSpec};
 
@@ -124,42 +125,53 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
         .collect();
     let keys: Vec<CellKey> = models.keys().copied().collect();
     let seed = ctx.seed();
+    let evaluate_cell = |key: &CellKey, m: &Model| -> CellEval {
+        let p: Vec<f64> = features.iter().map(|x| m.predict_proba(x)).collect();
+        let pred: Vec<bool> = p.iter().map(|&p| p >= m.threshold).collect();
+        let none = vec![false; n_sim];
+        let seen_cell = seen.get(key).unwrap_or(&none);
+        let metrics = ev::subset_scores(&p, &pred, &o.sim_blind, &visits, seen_cell);
+        let oil = if with_oil {
+            AGENTS
+                .iter()
+                .map(|&a| {
+                    // The same seed for every agent: all three play the
+                    // same episodes.
+                    let mut rng = seed.with_u64(key.budget as u64).with_u64(key.run as u64).rng();
+                    let r = ev::oil_agent(
+                        target,
+                        &o.projection,
+                        &o.pi_sim,
+                        &o.pi_real,
+                        a,
+                        &pred,
+                        episodes,
+                        max_steps,
+                        &mut rng,
+                    );
+                    (a, r)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        CellEval { metrics, oil }
+    };
+    // The models a batch of cells at a time (see `Models::each`), each
+    // batch's cells at once; the tables in key order.
+    let mut by_key: std::collections::BTreeMap<CellKey, CellEval> = Default::default();
+    models.each_calibrated(64, |batch| {
+        let done: Vec<(CellKey, CellEval)> = batch
+            .into_par_iter()
+            .map(|(key, m)| (key, evaluate_cell(&key, &m)))
+            .collect();
+        by_key.extend(done);
+        Ok(())
+    })?;
     let cells: Vec<CellEval> = keys
-        .par_iter()
-        .map(|key| {
-            let m = models.model(*key)?;
-            let p: Vec<f64> = features.iter().map(|x| m.predict_proba(x)).collect();
-            let pred: Vec<bool> = p.iter().map(|&p| p >= m.threshold).collect();
-            let none = vec![false; n_sim];
-            let seen_cell = seen.get(key).unwrap_or(&none);
-            let metrics = ev::subset_scores(&p, &pred, &o.sim_blind, &visits, seen_cell);
-            let oil = if with_oil {
-                AGENTS
-                    .iter()
-                    .map(|&a| {
-                        // The same seed for every agent: all three play the
-                        // same episodes.
-                        let mut rng = seed.with_u64(key.budget as u64).with_u64(key.run as u64).rng();
-                        let r = ev::oil_agent(
-                            target,
-                            &o.projection,
-                            &o.pi_sim,
-                            &o.pi_real,
-                            a,
-                            &pred,
-                            episodes,
-                            max_steps,
-                            &mut rng,
-                        );
-                        (a, r)
-                    })
-                    .collect()
-            } else {
-                Vec::new()
-            };
-            Ok(CellEval { metrics, oil })
-        })
-        .collect::<anyhow::Result<_>>()?;
+        .iter()
+        .map(|k| by_key.remove(k).expect("every model was evaluated"))
+        .collect();
 
     let rows = || {
         keys.iter()

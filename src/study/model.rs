@@ -699,11 +699,23 @@ impl<C: ModelStudy> Stage<C> for Calibrate {
         drop(space);
         let preps = read_prepared(ctx, &cells)?;
         let models = read_models(ctx, ctx.partition, n_features)?;
-        let mut cals = Vec::with_capacity(cells.len());
-        for (c, p) in cells.iter().zip(&preps) {
-            let m = models.fitted(c.key)?;
-            cals.push(model::calibrate_prepared(&c.rows, p, &m, rule));
-        }
+        // The forests a batch of cells at a time (see `Models::each`).
+        let at: BTreeMap<CellKey, usize> = cells.iter().enumerate().map(|(i, c)| (c.key, i)).collect();
+        let mut cals: Vec<Option<model::Calibration>> = vec![None; cells.len()];
+        models.each(64, |batch| {
+            for (key, m) in batch {
+                let i = *at
+                    .get(&key)
+                    .with_context(|| format!("a model for {key}, which the labels have no cell for"))?;
+                cals[i] = Some(model::calibrate_prepared(&cells[i].rows, &preps[i], &m, rule));
+            }
+            Ok(())
+        })?;
+        let cals: Vec<model::Calibration> = cells
+            .iter()
+            .zip(cals)
+            .map(|(c, cal)| cal.with_context(|| format!("no model for {}; rerun `blindspots fit`", c.key)))
+            .collect::<anyhow::Result<_>>()?;
         let keys: Vec<CellKey> = cells.iter().map(|c| c.key).collect();
         Ok(vec![store::thresholds_frame(&keys, &cals)?].into())
     }

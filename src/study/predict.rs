@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{Context, bail};
 
 use super::domains::DomainName;
-use super::store::models_from_frames;
+use super::store::models_from;
 use super::{CellKey, StudyConfig, tables};
 use crate::cli::{Exit, PredictArgs};
 use crate::domain::Domain;
@@ -150,10 +150,16 @@ pub(crate) fn load_model(
         Ok(table::read(&p, spec)?)
     };
     let models = read(&tables::MODELS)?;
-    let forest = read(&tables::FOREST)?;
     let thresholds = read(&tables::THRESHOLDS)?;
-    let origin = table_path(data, &tables::FOREST, part).display().to_string();
-    let all = models_from_frames(n_features, &models, forest, &origin)?;
+    let forest = table_path(data, &tables::FOREST, part);
+    if !forest.exists() {
+        bail!(
+            "{}: missing; run `blindspots run` (or `blindspots calibrate`) to fit the model first",
+            forest.display()
+        );
+    }
+    let origin = forest.display().to_string();
+    let all = models_from(n_features, &models, forest, &origin)?;
     let key = CellKey {
         budget: a.budget,
         run: a.run,

@@ -4,6 +4,7 @@
 //! `calibrate`, `evaluate` and `predict` (which read them back).
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 
@@ -163,85 +164,223 @@ impl ForestColumns {
     }
 }
 
-/// A partition's models as their tables hold them, each cell's forest
-/// built only when asked for ([`Models::fitted`]): the node table of an al
-/// partition holds ten million nodes and more, and as separate trees of
-/// every cell at once it would take as much memory again.
+/// A partition's models as their tables hold them. The forests are read
+/// from the `forest` table a batch of cells at a time, in the table's
+/// order ([`Models::each`]): the node table of an al partition holds ten
+/// million nodes and more, and neither it nor its trees are ever whole in
+/// memory.
 pub struct Models {
     n_features: usize,
+    /// The `forest` table's file, and its name in errors.
+    forest: PathBuf,
     origin: String,
-    forest: Frame,
-    /// Per cell: its kind, its rows of `forest`, its threshold once read.
-    cells: BTreeMap<CellKey, (ModelKind, std::ops::Range<usize>, Option<f64>)>,
+    /// The cells in the `models` table's order (which is the `forest`
+    /// table's): key, kind, threshold once read.
+    order: Vec<(CellKey, ModelKind, Option<f64>)>,
+    /// Where each cell is in `order`.
+    index: BTreeMap<CellKey, usize>,
 }
 
 impl Models {
+    /// The cells' keys, in key order.
     pub fn keys(&self) -> impl Iterator<Item = &CellKey> {
-        self.cells.keys()
+        self.index.keys()
     }
 
-    /// The fitted model of cell `key`, its trees checked.
+    /// Every cell's fitted model, its trees checked, `batch` cells at a
+    /// time in the tables' order, handed to `f`.
+    pub fn each(
+        &self,
+        batch: usize,
+        mut f: impl FnMut(Vec<(CellKey, Fitted)>) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let mut rows = ForestRows::open(&self.forest, &self.origin)?;
+        for cells in self.order.chunks(batch.max(1)) {
+            let mut out = Vec::with_capacity(cells.len());
+            for &(key, kind, _) in cells {
+                out.push((key, self.cell(&mut rows, key, kind)?));
+            }
+            f(out)?;
+        }
+        rows.finish()
+    }
+
+    /// [`Models::each`] of the calibrated models (from [`read_calibrated`]).
+    pub fn each_calibrated(
+        &self,
+        batch: usize,
+        mut f: impl FnMut(Vec<(CellKey, Model)>) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        self.each(batch, |cells| {
+            let models = cells
+                .into_iter()
+                .map(|(key, m)| {
+                    let t = self.order[self.index[&key]].2.with_context(|| {
+                        format!(
+                            "{}: no calibrated model for {key}; rerun `blindspots calibrate`",
+                            self.origin
+                        )
+                    })?;
+                    Ok((key, m.with_threshold(t)))
+                })
+                .collect::<anyhow::Result<_>>()?;
+            f(models)
+        })
+    }
+
+    /// The fitted model of cell `key` alone (the table is read up to it).
     pub fn fitted(&self, key: CellKey) -> anyhow::Result<Fitted> {
-        let (kind, rows, _) = self
-            .cells
+        let at = *self
+            .index
             .get(&key)
             .with_context(|| format!("{}: no model for {key}", self.origin))?;
-        let f = &self.forest;
-        let (tree, node) = (f.i32("tree"), f.i32("node"));
+        let mut rows = ForestRows::open(&self.forest, &self.origin)?;
+        for &(k, kind, _) in &self.order[..=at] {
+            let fitted = self.cell(&mut rows, k, kind)?;
+            if k == key {
+                return Ok(fitted);
+            }
+        }
+        unreachable!("`at` indexes `order`")
+    }
+
+    /// Cell `key`'s model, its trees the next rows of `rows`.
+    fn cell(&self, rows: &mut ForestRows, key: CellKey, kind: ModelKind) -> anyhow::Result<Fitted> {
+        let forest = rows.forest(key, self.n_features)?;
+        if forest.trees.is_empty() && !matches!(kind, ModelKind::Constant(_)) {
+            bail!(
+                "{}: no trees for {key}, a model with a forest ({})",
+                self.origin,
+                rows.next_row()?
+            );
+        }
+        Ok(Fitted {
+            forest,
+            kind,
+            params: None,
+        })
+    }
+}
+
+/// The `forest` table's rows in order, taken a cell at a time.
+struct ForestRows {
+    reader: crate::table::TableReader,
+    origin: String,
+    /// The batch being taken from, where in it, and its first row's index
+    /// in the table.
+    frame: Option<Frame>,
+    at: usize,
+    start: usize,
+}
+
+impl ForestRows {
+    fn open(path: &std::path::Path, origin: &str) -> anyhow::Result<ForestRows> {
+        Ok(ForestRows {
+            reader: crate::table::TableReader::open(path, &tables::FOREST, None)?,
+            origin: origin.to_string(),
+            frame: None,
+            at: 0,
+            start: 0,
+        })
+    }
+
+    /// Whether there is a next row, reading the next batch when the last
+    /// is used up.
+    fn ensure(&mut self) -> anyhow::Result<bool> {
+        while self.frame.as_ref().is_none_or(|f| self.at >= f.len()) {
+            if let Some(f) = self.frame.take() {
+                self.start += f.len();
+                self.at = 0;
+            }
+            match self.reader.next() {
+                Some(f) => self.frame = Some(f?),
+                None => return Ok(false),
+            }
+        }
+        Ok(true)
+    }
+
+    /// Cell `key`'s trees: the rows from here on that are its, which must
+    /// come tree by tree and node by node.
+    fn forest(&mut self, key: CellKey, n_features: usize) -> anyhow::Result<Forest> {
         let mut forest = Forest::default();
-        for i in rows.clone() {
-            let t = tree[i] as usize;
-            if tree[i] < 0 || t > forest.trees.len() {
-                bail!("{}: forest row {i}: tree {} out of order", self.origin, tree[i]);
+        while self.ensure()? {
+            let (f, at) = (self.frame.as_ref().expect("ensured"), self.at);
+            if f.i32("budget")[at] != key.budget || f.i32("run")[at] != key.run {
+                break;
+            }
+            let row = self.start + at;
+            let (tree, node) = (f.i32("tree")[at], f.i32("node")[at]);
+            let t = tree as usize;
+            if tree < 0 || t > forest.trees.len() {
+                bail!("{}: forest row {row}: tree {tree} out of order", self.origin);
             }
             if t == forest.trees.len() {
                 forest.trees.push(Tree { nodes: Vec::new() });
             }
             let nodes = &mut forest.trees[t].nodes;
-            if node[i] as usize != nodes.len() {
-                bail!("{}: forest row {i}: node {} out of order", self.origin, node[i]);
+            if node as usize != nodes.len() {
+                bail!("{}: forest row {row}: node {node} out of order", self.origin);
             }
             nodes.push(Node {
-                feature: f.i32("feature")[i],
-                threshold: f.f64("threshold")[i],
-                left: f.i32("left")[i],
-                right: f.i32("right")[i],
-                value: f.f64("value")[i],
+                feature: f.i32("feature")[at],
+                threshold: f.f64("threshold")[at],
+                left: f.i32("left")[at],
+                right: f.i32("right")[at],
+                value: f.f64("value")[at],
             });
+            self.at += 1;
         }
         for (t, tree) in forest.trees.iter_mut().enumerate() {
-            *tree = Tree::from_nodes(std::mem::take(&mut tree.nodes), self.n_features)
+            *tree = Tree::from_nodes(std::mem::take(&mut tree.nodes), n_features)
                 .with_context(|| format!("{}: {key} tree {t}", self.origin))?;
         }
-        Ok(Fitted {
-            forest,
-            kind: *kind,
-            params: None,
+        Ok(forest)
+    }
+
+    /// What the next row is, for errors.
+    fn next_row(&mut self) -> anyhow::Result<String> {
+        Ok(if self.ensure()? {
+            let (f, at) = (self.frame.as_ref().expect("ensured"), self.at);
+            format!(
+                "forest row {} is budget {} run {}: rows must come in the models table's order",
+                self.start + at,
+                f.i32("budget")[at],
+                f.i32("run")[at]
+            )
+        } else {
+            "the forest table ends before them".into()
         })
     }
 
-    /// The calibrated model of cell `key` (from [`read_calibrated`]).
-    pub fn model(&self, key: CellKey) -> anyhow::Result<Model> {
-        let t = self.cells.get(&key).and_then(|c| c.2).with_context(|| {
-            format!(
-                "{}: no calibrated model for {key}; rerun `blindspots calibrate`",
-                self.origin
-            )
-        })?;
-        Ok(self.fitted(key)?.with_threshold(t))
+    /// Every row was some cell's: rows left over belong to no model, or
+    /// came out of the models table's order.
+    fn finish(mut self) -> anyhow::Result<()> {
+        if self.ensure()? {
+            let (f, at) = (self.frame.as_ref().expect("ensured"), self.at);
+            bail!(
+                "{}: forest row {}: budget {} run {} has no model here (forest rows must come in the models table's order, a cell's together)",
+                self.origin,
+                self.start + at,
+                f.i32("budget")[at],
+                f.i32("run")[at]
+            );
+        }
+        Ok(())
     }
 }
 
 /// The fitted (not yet calibrated) models of a partition, by cell, from
-/// its `models` and `forest` tables: each cell's forest rows must be
-/// contiguous, and belong to a model.
-pub fn models_from_frames(
+/// its `models` table and its `forest` table's file (read later, a batch
+/// of cells at a time).
+pub fn models_from(
     n_features: usize,
     models: &Frame,
-    forest: Frame,
+    forest: PathBuf,
     origin: &str,
 ) -> anyhow::Result<Models> {
-    let mut cells = BTreeMap::new();
+    let mut order = Vec::with_capacity(models.len());
+    let mut index = BTreeMap::new();
     for i in 0..models.len() {
         let kind = match models.str("kind")[i].as_str() {
             "forest" => ModelKind::Forest,
@@ -255,37 +394,17 @@ pub fn models_from_frames(
             budget: models.i32("budget")[i],
             run: models.i32("run")[i],
         };
-        cells.insert(key, (kind, 0..0, None));
-    }
-    let (budget, run) = (forest.i32("budget"), forest.i32("run"));
-    let mut i = 0;
-    while i < forest.len() {
-        let key = CellKey {
-            budget: budget[i],
-            run: run[i],
-        };
-        let start = i;
-        while i < forest.len() && budget[i] == key.budget && run[i] == key.run {
-            i += 1;
+        if index.insert(key, order.len()).is_some() {
+            bail!("{origin}: models row {i}: a second model for {key}");
         }
-        let cell = cells.get_mut(&key).with_context(|| {
-            format!(
-                "{origin}: forest rows for budget {} run {} without a model",
-                key.budget, key.run
-            )
-        })?;
-        if !cell.1.is_empty() {
-            bail!(
-                "{origin}: forest row {start}: {key} again after other cells' rows; a cell's rows are together"
-            );
-        }
-        cell.1 = start..i;
+        order.push((key, kind, None));
     }
     Ok(Models {
         n_features,
-        origin: origin.to_string(),
         forest,
-        cells,
+        origin: origin.to_string(),
+        order,
+        index,
     })
 }
 
@@ -295,11 +414,10 @@ pub fn read_models<C: crate::pipeline::PipelineConfig>(
     n_features: usize,
 ) -> anyhow::Result<Models> {
     let models = ctx.read(&tables::MODELS, part)?;
-    let forest = ctx.read(&tables::FOREST, part)?;
-    models_from_frames(
+    models_from(
         n_features,
         &models,
-        forest,
+        ctx.input_path(&tables::FOREST, part)?,
         &ctx.path_of(&tables::FOREST, part).display().to_string(),
     )
 }
@@ -347,13 +465,118 @@ pub fn read_calibrated<C: crate::pipeline::PipelineConfig>(
             budget: t.i32("budget")[i],
             run: t.i32("run")[i],
         };
-        match models.cells.get_mut(&key) {
-            Some(c) if c.2.is_none() => c.2 = Some(t.f64("threshold")[i]),
+        match models.index.get(&key).map(|&at| &mut models.order[at].2) {
+            Some(c) if c.is_none() => *c = Some(t.f64("threshold")[i]),
             _ => bail!("{origin}: row {i}: a threshold for {key} without a model (or a second one)"),
         }
     }
-    if let Some(key) = models.cells.iter().find(|(_, c)| c.2.is_none()).map(|(k, _)| k) {
+    if let Some((key, ..)) = models.order.iter().find(|c| c.2.is_none()) {
         bail!("{origin}: no threshold for {key}; rerun `blindspots calibrate`");
     }
     Ok(models)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::table::{self, Column};
+
+    /// A `models` table of `cells` (all forests) and a `forest` file of
+    /// one-leaf trees, its rows for the cells in `rows`' order.
+    fn tables_of(cells: &[(i32, i32)], rows: &[(i32, i32, i32)], dir: &std::path::Path) -> Models {
+        let n = cells.len();
+        let mut params = ParamCols::default();
+        for _ in 0..n {
+            params.push(Some(&crate::model::TreeParams::DEFAULT));
+        }
+        let mut cols = vec![
+            ("run", Column::I32(cells.iter().map(|c| c.1).collect())),
+            ("budget", Column::I32(cells.iter().map(|c| c.0).collect())),
+            ("kind", Column::Str(vec!["forest".into(); n])),
+            ("constant", Column::Bool(vec![false; n])),
+        ];
+        cols.extend(params.columns());
+        cols.push(("cv_f1", Column::OptF64(vec![None; n])));
+        cols.push(("n_rows", Column::I32(vec![1; n])));
+        let models = Frame::new(&tables::MODELS, cols).unwrap();
+        let r = rows.len();
+        let forest = Frame::new(
+            &tables::FOREST,
+            vec![
+                ("run", Column::I32(rows.iter().map(|x| x.1).collect())),
+                ("budget", Column::I32(rows.iter().map(|x| x.0).collect())),
+                ("tree", Column::I32(rows.iter().map(|x| x.2).collect())),
+                ("node", Column::I32(vec![0; r])),
+                ("feature", Column::I32(vec![-1; r])),
+                ("threshold", Column::F64(vec![0.0; r])),
+                ("left", Column::I32(vec![-1; r])),
+                ("right", Column::I32(vec![-1; r])),
+                ("value", Column::F64((0..r).map(|i| i as f64 / 10.0).collect())),
+            ],
+        )
+        .unwrap();
+        std::fs::create_dir_all(dir).unwrap();
+        let path = dir.join("forest.parquet");
+        std::fs::write(&path, table::encode(&forest)).unwrap();
+        models_from(2, &models, path, "forest.parquet").unwrap()
+    }
+
+    #[test]
+    fn forests_are_read_a_batch_of_cells_at_a_time_in_table_order() {
+        let dir = std::env::temp_dir().join(format!("blindspots-store-{}", std::process::id()));
+        let cells = [(250, 0), (250, 1), (500, 0)];
+        let m = tables_of(
+            &cells,
+            &[(250, 0, 0), (250, 0, 1), (250, 1, 0), (500, 0, 0)],
+            &dir,
+        );
+        let mut seen = Vec::new();
+        m.each(2, |batch| {
+            seen.push(
+                batch
+                    .iter()
+                    .map(|(k, f)| (k.budget, k.run, f.forest.trees.len()))
+                    .collect::<Vec<_>>(),
+            );
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(seen, [vec![(250, 0, 2), (250, 1, 1)], vec![(500, 0, 1)]]);
+        // One cell alone, read up to it.
+        let f = m.fitted(CellKey { budget: 250, run: 1 }).unwrap();
+        assert_eq!(f.forest.predict_proba(&[0.0, 0.0]), 0.2);
+        // A cell's rows apart from each other, or rows of no model, are
+        // refused naming the row.
+        let m = tables_of(
+            &cells,
+            &[(250, 0, 0), (250, 1, 0), (250, 0, 1), (500, 0, 0)],
+            &dir,
+        );
+        let e = m.each(8, |_| Ok(())).unwrap_err().to_string();
+        assert!(
+            e.contains(
+                "no trees for budget 500 run 0, a model with a forest (forest row 2 is budget 250 run 0"
+            ),
+            "{e}"
+        );
+        let m = tables_of(&cells[..2], &[(250, 0, 0), (250, 1, 0), (500, 0, 0)], &dir);
+        let e = m.each(8, |_| Ok(())).unwrap_err().to_string();
+        assert!(
+            e.contains("forest row 2: budget 500 run 0 has no model here"),
+            "{e}"
+        );
+        // A forest model without trees is refused.
+        let m = tables_of(&cells, &[(250, 0, 0), (500, 0, 0)], &dir);
+        let e = m.each(8, |_| Ok(())).unwrap_err().to_string();
+        assert!(e.contains("no trees for budget 250 run 1"), "{e}");
+        let m = tables_of(&cells, &[(250, 0, 0), (250, 1, 0)], &dir);
+        let e = m.each(8, |_| Ok(())).unwrap_err().to_string();
+        assert!(
+            e.contains(
+                "no trees for budget 500 run 0, a model with a forest (the forest table ends before them)"
+            ),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

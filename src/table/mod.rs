@@ -908,58 +908,124 @@ fn decode_bytes(
     spec: &'static TableSpec,
     columns: Option<&[&str]>,
 ) -> Result<Frame, TableError> {
-    let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(corrupt)?;
-    let schema = builder.schema().clone();
-    check_schema(path, &schema, spec)?;
-    let n_rows = builder.metadata().file_metadata().num_rows().max(0) as usize;
-    let out_spec = match columns {
-        Some(names) => spec.project(names),
-        None => spec,
-    };
-    let indices: Vec<usize> = out_spec
-        .columns
-        .iter()
-        .map(|c| {
-            spec.columns
-                .iter()
-                .position(|d| d.name == c.name)
-                .expect("projected from spec")
-        })
-        .collect();
-    let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), indices);
-    let reader = builder.with_projection(mask).build().map_err(corrupt)?;
+    let reader = TableReader::new(path, bytes, spec, columns)?;
     // Batch by batch into the output columns, so that the decoded Arrow
     // batches and the frame are never both whole in memory.
-    let mut out: Vec<Column> = out_spec
+    let mut out: Vec<Column> = reader
+        .spec
         .columns
         .iter()
-        .map(|cs| empty_column(cs, n_rows))
+        .map(|cs| empty_column(cs, reader.n_rows))
         .collect();
+    let out_spec = reader.spec;
     for b in reader {
-        let b = b.map_err(|e| TableError::Corrupt {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        for (i, cs) in out_spec.columns.iter().enumerate() {
-            let a = b.column(i).as_ref();
-            if !cs.nullable && a.null_count() > 0 {
-                return Err(TableError::UnexpectedNull {
-                    path: path.to_path_buf(),
-                    table: spec.name,
-                    column: cs.name.to_string(),
-                });
-            }
-            append(a, &mut out[i]);
+        for (into, from) in out.iter_mut().zip(b?.columns) {
+            into.append(from);
         }
     }
     Frame::new(
         out_spec,
         out_spec.columns.iter().map(|c| c.name).zip(out).collect(),
     )
+}
+
+/// A table read a batch of rows at a time (some thousands), for tables too
+/// large to hold whole as rows: each item a frame of the next rows, its
+/// schema checked first as [`read`] checks it.
+pub struct TableReader {
+    path: PathBuf,
+    /// The table's spec, and the columns read (`spec.project`).
+    full: &'static TableSpec,
+    pub spec: &'static TableSpec,
+    pub n_rows: usize,
+    batches: parquet::arrow::arrow_reader::ParquetRecordBatchReader,
+}
+
+impl TableReader {
+    /// Reads the file at `path` as table `spec` (the columns named, or all).
+    pub fn open(
+        path: &Path,
+        spec: &'static TableSpec,
+        columns: Option<&[&str]>,
+    ) -> Result<TableReader, TableError> {
+        let bytes = fs::read(path).map_err(|reason| TableError::Io {
+            path: path.to_path_buf(),
+            reason,
+        })?;
+        TableReader::new(path, bytes::Bytes::from(bytes), spec, columns)
+    }
+
+    fn new(
+        path: &Path,
+        bytes: bytes::Bytes,
+        spec: &'static TableSpec,
+        columns: Option<&[&str]>,
+    ) -> Result<TableReader, TableError> {
+        let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        };
+        let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(corrupt)?;
+        check_schema(path, builder.schema(), spec)?;
+        let n_rows = builder.metadata().file_metadata().num_rows().max(0) as usize;
+        let out_spec = match columns {
+            Some(names) => spec.project(names),
+            None => spec,
+        };
+        let indices: Vec<usize> = out_spec
+            .columns
+            .iter()
+            .map(|c| {
+                spec.columns
+                    .iter()
+                    .position(|d| d.name == c.name)
+                    .expect("projected from spec")
+            })
+            .collect();
+        let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), indices);
+        let batches = builder.with_projection(mask).build().map_err(corrupt)?;
+        Ok(TableReader {
+            path: path.to_path_buf(),
+            full: spec,
+            spec: out_spec,
+            n_rows,
+            batches,
+        })
+    }
+}
+
+impl Iterator for TableReader {
+    type Item = Result<Frame, TableError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let b = match self.batches.next()? {
+            Ok(b) => b,
+            Err(e) => {
+                return Some(Err(TableError::Corrupt {
+                    path: self.path.clone(),
+                    message: e.to_string(),
+                }));
+            }
+        };
+        let mut columns = Vec::with_capacity(self.spec.columns.len());
+        for (i, cs) in self.spec.columns.iter().enumerate() {
+            let a = b.column(i).as_ref();
+            if !cs.nullable && a.null_count() > 0 {
+                return Some(Err(TableError::UnexpectedNull {
+                    path: self.path.clone(),
+                    table: self.full.name,
+                    column: cs.name.to_string(),
+                }));
+            }
+            let mut c = empty_column(cs, a.len());
+            append(a, &mut c);
+            columns.push(c);
+        }
+        Some(Ok(Frame {
+            spec: self.spec,
+            columns,
+        }))
+    }
 }
 
 /// An empty column of `cs`'s type, with room for `n` values.
@@ -1325,6 +1391,58 @@ mod tests {
         );
         assert_eq!(type_name(&DataType::LargeUtf8), "String");
         assert_eq!(type_name(&DataType::Int16), "Int16");
+    }
+
+    #[test]
+    fn a_table_written_in_pieces_is_the_table_written_at_once() {
+        // Across row-group boundaries, and whatever the pieces: the bytes
+        // depend on the rows alone (fit and a shard merge rely on it).
+        static NUMS: TableSpec = TableSpec {
+            name: "nums",
+            doc: "numbers",
+            columns: &[col("i", DType::I32, "a number"), col("x", DType::F64, "a value")],
+        };
+        let n = 2 * ROW_GROUP_ROWS + 12_345;
+        let frame = |from: usize, to: usize| {
+            Frame::new(
+                &NUMS,
+                vec![
+                    ("i", Column::I32((from..to).map(|i| (i % 1000) as i32).collect())),
+                    ("x", Column::F64((from..to).map(|i| i as f64 * 0.5).collect())),
+                ],
+            )
+            .unwrap()
+        };
+        let whole = encode(&frame(0, n));
+        let cuts = [
+            0,
+            1,
+            ROW_GROUP_ROWS - 1,
+            ROW_GROUP_ROWS + 7,
+            2 * ROW_GROUP_ROWS,
+            n,
+        ];
+        let mut w = TableWriter::new(&NUMS);
+        for c in cuts.windows(2) {
+            w.push(frame(c[0], c[1])).unwrap();
+        }
+        assert!(w.finish().into_bytes() == whole, "the pieces' bytes differ");
+        let groups = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(whole.clone()))
+            .unwrap()
+            .metadata()
+            .num_row_groups();
+        assert_eq!(groups, 3);
+        let back = decode(Path::new("t.parquet"), &whole, &NUMS).unwrap();
+        assert_eq!(back.len(), n);
+        assert_eq!(back.i32("i")[n - 1], ((n - 1) % 1000) as i32);
+        // A frame of another table is refused.
+        let mut w = TableWriter::new(&NUMS);
+        let other = Frame::new(
+            dynamic_spec("other", &[("i".into(), DType::I32, false)]),
+            vec![("i", Column::I32(vec![1]))],
+        )
+        .unwrap();
+        assert!(w.push(other).is_err());
     }
 
     #[test]

@@ -13,7 +13,7 @@ use super::{StudyConfig, oracle, tables};
 use crate::domain::Domain;
 use crate::feedback::{self, Observation, OracleView, Preimages};
 use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
-use crate::table::{Column, Frame, TableSpec};
+use crate::table::{Column, Frame, Table, TableSpec, TableWriter};
 
 pub struct Collect;
 
@@ -77,7 +77,7 @@ fn collect<D: Domain>(
     kind: feedback::FeedbackType,
     source: &D,
     target: &D,
-) -> anyhow::Result<Vec<Frame>> {
+) -> anyhow::Result<Vec<Table>> {
     let o = oracle::load(ctx, source, target, ctx.partition.get("oracle"))?;
     let split_part = Partition::new(&[("domain", source.name())]);
     let splits = splits_from_frame(
@@ -101,26 +101,33 @@ fn collect<D: Domain>(
         .collect();
     let seed = ctx.seed();
     let bar = ctx.cells(cells.len());
-    let draws: Vec<Vec<Observation>> = cells
-        .par_iter()
-        .map(|&(budget, run)| {
-            let mut out = Vec::with_capacity(budget as usize + 100);
-            let mut rng = seed.with_u64(budget).with_u64(run as u64).rng();
-            feedback::collect(
-                target,
-                &view,
-                kind,
-                budget as usize,
-                &splits[run],
-                max_steps,
-                &mut rng,
-                &mut out,
-            );
-            bar.inc();
-            out
-        })
-        .collect();
-    Ok(vec![observations_frame(source, &cells, &draws)?])
+    // A batch of cells at a time, their rows encoded as soon as a row group
+    // fills: a partition's observations (millions of rows) are never all in
+    // memory, and the bytes are those of one write of them all.
+    let mut table = TableWriter::new(spec_for(&tables::OBSERVATIONS, source));
+    for batch in cells.chunks(64) {
+        let draws: Vec<Vec<Observation>> = batch
+            .par_iter()
+            .map(|&(budget, run)| {
+                let mut out = Vec::with_capacity(budget as usize + 100);
+                let mut rng = seed.with_u64(budget).with_u64(run as u64).rng();
+                feedback::collect(
+                    target,
+                    &view,
+                    kind,
+                    budget as usize,
+                    &splits[run],
+                    max_steps,
+                    &mut rng,
+                    &mut out,
+                );
+                bar.inc();
+                out
+            })
+            .collect();
+        table.push(observations_frame(source, batch, &draws)?)?;
+    }
+    Ok(vec![table.finish()])
 }
 
 fn observations_frame<D: Domain>(

@@ -107,7 +107,8 @@ impl Stage<StudyConfig> for Aggregate {
 /// input, and decoding it once instead of three times is most of this
 /// stage's time. An entry is reused only while the file's stat (size,
 /// times, inode) is unchanged, so a rewritten file is always read again;
-/// the few most recent tables are kept.
+/// the most recent tables are kept, one per thread (partitions run one per
+/// thread at a time, in the order that keeps a type's methods together).
 fn read_observations(
     ctx: &Ctx<'_, StudyConfig>,
     spec: &'static TableSpec,
@@ -116,7 +117,7 @@ fn read_observations(
     use std::sync::{Arc, Mutex};
     type Key = (std::path::PathBuf, crate::manifest::Stat);
     static CACHE: Mutex<Vec<(Key, Arc<Frame>)>> = Mutex::new(Vec::new());
-    const KEEP: usize = 4;
+    let keep = rayon::current_num_threads().max(2);
     let path = ctx.path_of(spec, part);
     let key = crate::manifest::Stat::of(&path).ok().map(|s| (path.clone(), s));
     if let Some(k) = &key {
@@ -133,7 +134,7 @@ fn read_observations(
     if let Some(k) = key {
         let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
         cache.push((k, frame.clone()));
-        if cache.len() > KEEP {
+        if cache.len() > keep {
             cache.remove(0);
         }
     }

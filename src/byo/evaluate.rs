@@ -12,7 +12,6 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use anyhow::Context;
-use rayon::prelude::*;
 
 use super::FeedbackConfig;
 use super::tables::{EVALUATION, STATE_SCORES, STATES, TRUTH, read_states, read_truth};
@@ -159,17 +158,8 @@ impl Stage<FeedbackConfig> for Evaluate {
             };
             (row, if key.budget == largest { p } else { Vec::new() })
         };
-        // The models a batch of cells at a time (see `Models::each`), each
-        // batch's cells at once; the tables in the cells' order.
-        let mut by_key: BTreeMap<CellKey, (Row, Vec<f64>)> = BTreeMap::new();
-        models.each_calibrated(64, |batch| {
-            let done: Vec<(CellKey, (Row, Vec<f64>))> = batch
-                .into_par_iter()
-                .map(|(key, m)| (key, evaluate_cell(&key, &m)))
-                .collect();
-            by_key.extend(done);
-            Ok(())
-        })?;
+        // The tables in the cells' order.
+        let mut by_key = models.map_calibrated(evaluate_cell)?;
         let rows: Vec<(Row, Vec<f64>)> = keys
             .iter()
             .map(|k| {

@@ -3,8 +3,6 @@
 //! oracle-in-the-loop episodes for the ds models with the always-query and
 //! never-query baselines. The metrics and OIL code is `crate::evaluate`.
 
-use rayon::prelude::*;
-
 use super::domains::{DomainName, spec_for};
 use super::model::read_visit_weights;
 use super::store::read_calibrated;
@@ -157,17 +155,8 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
         };
         CellEval { metrics, oil }
     };
-    // The models a batch of cells at a time (see `Models::each`), each
-    // batch's cells at once; the tables in key order.
-    let mut by_key: std::collections::BTreeMap<CellKey, CellEval> = Default::default();
-    models.each_calibrated(64, |batch| {
-        let done: Vec<(CellKey, CellEval)> = batch
-            .into_par_iter()
-            .map(|(key, m)| (key, evaluate_cell(&key, &m)))
-            .collect();
-        by_key.extend(done);
-        Ok(())
-    })?;
+    // The tables in key order.
+    let mut by_key = models.map_calibrated(evaluate_cell)?;
     let cells: Vec<CellEval> = keys
         .iter()
         .map(|k| by_key.remove(k).expect("every model was evaluated"))

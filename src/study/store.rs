@@ -228,6 +228,28 @@ impl Models {
         })
     }
 
+    /// `f` of every calibrated model, by cell: a batch of cells at a time
+    /// ([`Models::each_calibrated`]), each batch's cells at once.
+    pub fn map_calibrated<T: Send>(
+        &self,
+        f: impl Fn(&CellKey, &Model) -> T + Sync,
+    ) -> anyhow::Result<BTreeMap<CellKey, T>> {
+        use rayon::prelude::*;
+        let mut by_key = BTreeMap::new();
+        self.each_calibrated(64, |batch| {
+            let done: Vec<(CellKey, T)> = batch
+                .into_par_iter()
+                .map(|(key, m)| {
+                    let t = f(&key, &m);
+                    (key, t)
+                })
+                .collect();
+            by_key.extend(done);
+            Ok(())
+        })?;
+        Ok(by_key)
+    }
+
     /// The fitted model of cell `key` alone (the table is read up to it).
     pub fn fitted(&self, key: CellKey) -> anyhow::Result<Fitted> {
         let at = *self

@@ -833,11 +833,7 @@ pub fn read_columns(
     spec: &'static TableSpec,
     columns: Option<&[&str]>,
 ) -> Result<Frame, TableError> {
-    let bytes = fs::read(path).map_err(|reason| TableError::Io {
-        path: path.to_path_buf(),
-        reason,
-    })?;
-    decode_bytes(path, bytes::Bytes::from(bytes), spec, columns)
+    TableReader::open(path, spec, columns)?.whole()
 }
 
 /// The most bytes a file the user names may hold (1 GiB): a table of
@@ -908,25 +904,7 @@ fn decode_bytes(
     spec: &'static TableSpec,
     columns: Option<&[&str]>,
 ) -> Result<Frame, TableError> {
-    let reader = TableReader::new(path, bytes, spec, columns)?;
-    // Batch by batch into the output columns, so that the decoded Arrow
-    // batches and the frame are never both whole in memory.
-    let mut out: Vec<Column> = reader
-        .spec
-        .columns
-        .iter()
-        .map(|cs| empty_column(cs, reader.n_rows))
-        .collect();
-    let out_spec = reader.spec;
-    for b in reader {
-        for (into, from) in out.iter_mut().zip(b?.columns) {
-            into.append(from);
-        }
-    }
-    Frame::new(
-        out_spec,
-        out_spec.columns.iter().map(|c| c.name).zip(out).collect(),
-    )
+    TableReader::new(path, bytes, spec, columns)?.whole()
 }
 
 /// A table read a batch of rows at a time (some thousands), for tables too
@@ -991,6 +969,26 @@ impl TableReader {
             n_rows,
             batches,
         })
+    }
+}
+
+impl TableReader {
+    /// Every remaining row as one frame, batch by batch into its columns,
+    /// so that the decoded Arrow batches and the frame are never both
+    /// whole in memory.
+    pub fn whole(self) -> Result<Frame, TableError> {
+        let spec = self.spec;
+        let mut out: Vec<Column> = spec
+            .columns
+            .iter()
+            .map(|cs| empty_column(cs, self.n_rows))
+            .collect();
+        for b in self {
+            for (into, from) in out.iter_mut().zip(b?.columns) {
+                into.append(from);
+            }
+        }
+        Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(out).collect())
     }
 }
 

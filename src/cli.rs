@@ -613,7 +613,7 @@ fn gc<C: PipelineConfig>(
 ) -> anyhow::Result<Exit> {
     // No run may write while the garbage is found and removed: a run's
     // outputs are not in its record until it ends.
-    let held = session.hold_for_gc()?;
+    let held = session.hold_for_gc(dry_run)?;
     session.refuse_foreign_files()?;
     let garbage = session.garbage();
     let n = garbage.files.len();
@@ -854,7 +854,11 @@ fn dispatch<C: PipelineConfig>(
         let plan = session.dry_run(&selection)?;
         let total: usize = plan.iter().map(|(_, would, _)| would.len()).sum();
         for (stage, would, of) in plan.iter().filter(|(_, would, _)| !would.is_empty()) {
-            outln!("would run  {stage:<10} {} of {of} partitions", would.len());
+            outln!(
+                "would run  {stage:<10} {} of {}",
+                would.len(),
+                crate::ui::count(*of, "partition")
+            );
             let shown = if global.verbose {
                 would.len()
             } else {

@@ -694,6 +694,22 @@ fn bad_config_and_bad_arguments_exit_2_with_the_position() {
         "{stale:?}"
     );
     assert_eq!(s.run(), vec!["gen group=b", "square group=b", "sum (all)"]);
+    // So where a stage selection covers what it reads: square's group b is
+    // its own stage's, outside the filter.
+    s.write_config(&CONFIG.replace("n = 2000", "n = 2002"));
+    let out = s
+        .child(
+            &["run", "--stage", "square", "--downstream", "-p", "group=a"],
+            &[],
+        )
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("skipped 1 partition that read stale partitions -p leaves out: sum (all) (it reads square group=b)"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -1141,7 +1157,7 @@ fn a_run_never_builds_on_what_another_configs_run_rewrote_meanwhile() {
     let err = String::from_utf8_lossy(&said);
     assert_eq!(status.code(), Some(2), "{err}");
     assert!(
-        err.contains("square group=a: it reads gen group=a, which is not what this config makes"),
+        err.contains("square group=a: it reads gen group=a, which is stale (not what this config makes"),
         "{err}"
     );
     assert!(!s.file("squares", "group=a").exists());
@@ -1513,6 +1529,16 @@ fn gc_never_removes_the_outputs_of_a_run_in_progress() {
     );
     drop(lock);
     assert!(gc.wait().unwrap().success());
+    // A dry run of gc removes nothing, and does not close the gate: a run
+    // that comes while it waits goes ahead.
+    let lock = fs::File::open(s.data().join("_manifest/folder.lock")).unwrap();
+    lock.lock_shared().unwrap();
+    let mut dry = s.child(&["-q", "gc", "--dry-run"], &[]).spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let out = s.child(&["run", "--lock-timeout", "1"], &[]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    drop(lock);
+    assert!(dry.wait().unwrap().success());
     let out = s.child(&["-q", "run"], &[]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 

@@ -158,12 +158,15 @@ pub(super) const GATE_LOCK: &str = "gc.lock";
 
 /// Takes the data folder's lock, shared (`exclusive = false`, a run) or
 /// exclusive (`gc`), waiting for at most `timeout` (for the gate, and
-/// again for the folder) while a holder of the other kind has it. On a
-/// folder where the lock files cannot be created (a read-only one),
-/// nothing can be written either, so no lock is needed.
+/// again for the folder) while a holder of the other kind has it. With
+/// `gate` false (`gc --dry-run`, which removes nothing) the gate is not
+/// closed, so runs that come after it do not wait for it. On a folder
+/// where the lock files cannot be created (a read-only one), nothing can
+/// be written either, so no lock is needed.
 pub(super) fn folder(
     data: &Path,
     exclusive: bool,
+    gate: bool,
     program: &str,
     timeout: Duration,
     ui: &Ui,
@@ -197,7 +200,11 @@ pub(super) fn folder(
     };
     // The gate is held exclusively only by gc, so whoever waits for it
     // waits for gc; a run lets go of it once it has the folder.
-    let gate = take(GATE_LOCK, exclusive, "gc")?;
+    let gate = if gate {
+        take(GATE_LOCK, exclusive, "gc")?
+    } else {
+        None
+    };
     let folder = take(FOLDER_LOCK, exclusive, if exclusive { "a run" } else { "gc" })?;
     let mut files: Vec<fs::File> = folder.into_iter().collect();
     if exclusive {

@@ -123,7 +123,6 @@ impl Partition {
             .unwrap_or_else(|| panic!("partition {} has no key `{key}`", self.path()))
     }
 
-    /// True when every filter whose key this partition has agrees with it.
     /// Whether the partition passes `-p key=value` filters: for every key
     /// it has among them, its value is one of that key's values (so
     /// `-p type=R-A -p type=C` selects both types). Keys it lacks do not

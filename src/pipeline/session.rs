@@ -318,10 +318,12 @@ impl<C: PipelineConfig> Session<'_, C> {
     }
 
     /// Holds the data folder for `gc`: waits while any run holds it, and
-    /// keeps runs from starting until the lock is dropped. `None` where
+    /// keeps runs from starting until the lock is dropped (a `dry_run`
+    /// does not close the gate: runs that come after it do not wait for
+    /// it, and it may wait behind them). `None` where
     /// the tool has no manifest folder: nothing of its is there to collect,
     /// and gc creates nothing there, not even the lock.
-    pub fn hold_for_gc(&self) -> anyhow::Result<Option<lock::FolderLock>> {
+    pub fn hold_for_gc(&self, dry_run: bool) -> anyhow::Result<Option<lock::FolderLock>> {
         if !self.data.join(manifest::FOLDER).is_dir() {
             return Ok(None);
         }
@@ -333,6 +335,7 @@ impl<C: PipelineConfig> Session<'_, C> {
         lock::folder(
             &self.data,
             true,
+            !dry_run,
             self.pipeline.program(),
             self.lock_timeout,
             self.ui,
@@ -369,6 +372,7 @@ impl<C: PipelineConfig> Session<'_, C> {
         let _folder = lock::folder(
             &self.data,
             false,
+            true,
             self.pipeline.program(),
             self.lock_timeout,
             self.ui,
@@ -504,7 +508,10 @@ impl<C: PipelineConfig> Session<'_, C> {
                 plan.extend(upstream.into_iter().map(|(i, parts)| (i, parts, false)));
                 plan.sort_by_key(|(i, ..)| *i);
             }
-        } else if !sel.filters.is_empty() {
+        }
+        // Also where a stage selection covers what it reads from: its own
+        // stages' partitions outside the filter are not covered.
+        if !sel.filters.is_empty() && !sel.isolated {
             self.skip_behind(&mut plan);
         }
         Ok(plan)
@@ -862,7 +869,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                 .collect();
             if let Some(first) = behind.first() {
                 bail!(
-                    "{label}: it reads {first}, which is not what this config makes (another process may have run it with other settings meanwhile); stopped rather than build on it: run again once the other process has finished"
+                    "{label}: it reads {first}, which is stale (not what this config makes: another process may have rewritten it, with other settings, meanwhile); stopped rather than build on it: run again (once any other run on this folder has finished)"
                 );
             }
         }

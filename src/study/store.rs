@@ -327,31 +327,53 @@ impl ForestRows {
     fn forest(&mut self, key: CellKey, n_features: usize) -> anyhow::Result<Forest> {
         let mut forest = Forest::default();
         while self.ensure()? {
-            let (f, at) = (self.frame.as_ref().expect("ensured"), self.at);
-            if f.i32("budget")[at] != key.budget || f.i32("run")[at] != key.run {
+            let f = self.frame.as_ref().expect("ensured");
+            // The batch's columns once, not by name per row.
+            let (budget, run, tree, node) = (f.i32("budget"), f.i32("run"), f.i32("tree"), f.i32("node"));
+            let (feature, threshold, left, right, value) = (
+                f.i32("feature"),
+                f.f64("threshold"),
+                f.i32("left"),
+                f.i32("right"),
+                f.f64("value"),
+            );
+            let mut at = self.at;
+            while at < f.len() && budget[at] == key.budget && run[at] == key.run {
+                let row = self.start + at;
+                let t = tree[at] as usize;
+                if tree[at] < 0 || t > forest.trees.len() {
+                    bail!(
+                        "{}: forest row {row}: tree {} out of order",
+                        self.origin,
+                        tree[at]
+                    );
+                }
+                if t == forest.trees.len() {
+                    forest.trees.push(Tree { nodes: Vec::new() });
+                }
+                let nodes = &mut forest.trees[t].nodes;
+                if node[at] as usize != nodes.len() {
+                    bail!(
+                        "{}: forest row {row}: node {} out of order",
+                        self.origin,
+                        node[at]
+                    );
+                }
+                nodes.push(Node {
+                    feature: feature[at],
+                    threshold: threshold[at],
+                    left: left[at],
+                    right: right[at],
+                    value: value[at],
+                });
+                at += 1;
+            }
+            let ended = at < f.len();
+            self.at = at;
+            if ended {
+                // The next row is another cell's.
                 break;
             }
-            let row = self.start + at;
-            let (tree, node) = (f.i32("tree")[at], f.i32("node")[at]);
-            let t = tree as usize;
-            if tree < 0 || t > forest.trees.len() {
-                bail!("{}: forest row {row}: tree {tree} out of order", self.origin);
-            }
-            if t == forest.trees.len() {
-                forest.trees.push(Tree { nodes: Vec::new() });
-            }
-            let nodes = &mut forest.trees[t].nodes;
-            if node as usize != nodes.len() {
-                bail!("{}: forest row {row}: node {node} out of order", self.origin);
-            }
-            nodes.push(Node {
-                feature: f.i32("feature")[at],
-                threshold: f.f64("threshold")[at],
-                left: f.i32("left")[at],
-                right: f.i32("right")[at],
-                value: f.f64("value")[at],
-            });
-            self.at += 1;
         }
         for (t, tree) in forest.trees.iter_mut().enumerate() {
             *tree = Tree::from_nodes(std::mem::take(&mut tree.nodes), n_features)

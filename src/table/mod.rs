@@ -843,11 +843,7 @@ pub const MAX_INPUT_FILE: u64 = 1 << 30;
 /// Reads a file the user names: a regular file (a device or a FIFO would
 /// be read for ever) of at most [`MAX_INPUT_FILE`] bytes.
 pub fn read_input_file(path: &Path) -> Result<Vec<u8>, TableError> {
-    let io = |reason| TableError::Io {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let meta = fs::metadata(path).map_err(io)?;
+    let meta = fs::metadata(path).map_err(io_error(path))?;
     if !meta.is_file() {
         return Err(TableError::Input(format!(
             "{}: not a regular file; expected a file",
@@ -861,16 +857,21 @@ pub fn read_input_file(path: &Path) -> Result<Vec<u8>, TableError> {
             meta.len()
         )));
     }
-    fs::read(path).map_err(io)
+    fs::read(path).map_err(io_error(path))
+}
+
+/// The error for an I/O failure on `path`, for `map_err`.
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TableError + '_ {
+    move |reason| TableError::Io {
+        path: path.to_path_buf(),
+        reason,
+    }
 }
 
 /// The number of rows of a Parquet file and its column names, from its
 /// footer alone.
 pub fn footer(path: &Path) -> Result<(u64, Vec<String>), TableError> {
-    let file = fs::File::open(path).map_err(|reason| TableError::Io {
-        path: path.to_path_buf(),
-        reason,
-    })?;
+    let file = fs::File::open(path).map_err(io_error(path))?;
     let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| TableError::Corrupt {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -895,16 +896,7 @@ fn decode_columns(
     spec: &'static TableSpec,
     columns: Option<&[&str]>,
 ) -> Result<Frame, TableError> {
-    decode_bytes(path, bytes::Bytes::copy_from_slice(bytes), spec, columns)
-}
-
-fn decode_bytes(
-    path: &Path,
-    bytes: bytes::Bytes,
-    spec: &'static TableSpec,
-    columns: Option<&[&str]>,
-) -> Result<Frame, TableError> {
-    TableReader::new(path, bytes, spec, columns)?.whole()
+    TableReader::new(path, bytes::Bytes::copy_from_slice(bytes), spec, columns)?.whole()
 }
 
 /// A table read a batch of rows at a time (some thousands), for tables too
@@ -926,10 +918,7 @@ impl TableReader {
         spec: &'static TableSpec,
         columns: Option<&[&str]>,
     ) -> Result<TableReader, TableError> {
-        let bytes = fs::read(path).map_err(|reason| TableError::Io {
-            path: path.to_path_buf(),
-            reason,
-        })?;
+        let bytes = fs::read(path).map_err(io_error(path))?;
         TableReader::new(path, bytes::Bytes::from(bytes), spec, columns)
     }
 

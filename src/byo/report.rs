@@ -30,7 +30,8 @@ impl Stage<FeedbackConfig> for Report {
     }
     fn version(&self) -> u32 {
         // 2: says when runs share their labels.
-        2
+        // 3: a figure over one run has no standard error.
+        3
     }
     fn headline(&self) -> Option<&'static str> {
         Some("REPORT.md")

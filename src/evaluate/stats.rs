@@ -6,7 +6,10 @@
 //! error of 0 rather than `None`, so a single-run smoke study still has a
 //! mean to print. A reader comparing with `k` standard errors (see
 //! `claims`) therefore gets a plain comparison of means from one run, which
-//! is the honest reading of one sample. Values are expected finite; a NaN
+//! is the honest reading of one sample. The report does that only in a study
+//! of one run: where one cell has a single defined run among several, it
+//! prints "(1 run)" for the missing standard error, writes none to its
+//! tables, and leaves the claims that compare the cell unchecked. Values are expected finite; a NaN
 //! would propagate (`metrics` never produces one: undefined is `None`).
 
 use serde::{Deserialize, Serialize};

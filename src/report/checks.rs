@@ -3,7 +3,9 @@
 //! (one part per domain, oracle, subset and comparison), so the report shows
 //! exactly which numbers were compared and how each came out. A claim is
 //! "reproduced" when every part that has data holds; parts without data are
-//! listed as unchecked, never counted as holding. Where the paper publishes
+//! listed as unchecked, never counted as holding, and so are parts comparing
+//! a number that rests on one run in a study of several (it has no standard
+//! error; a study of one run compares its means plainly). Where the paper publishes
 //! the numbers a part compares, the same check is also run on the paper's
 //! numbers (plain form, no standard errors), so a reader sees whether the
 //! paper itself supports that part.
@@ -38,8 +40,7 @@ struct Part {
     oracle: String,
     subset: String,
     comparison: String,
-    /// `None`: some number it compares has no data.
-    verdict: Option<Verdict>,
+    verdict: Result<Verdict, Unchecked>,
     /// The same check on the paper's numbers, where it publishes them.
     paper: Option<bool>,
     /// Shown but not counted towards the claim's verdict.
@@ -53,8 +54,43 @@ const CLAIMS: [&str; 4] = [
     "The model earns more reward than never-query while querying far less than always-query",
 ];
 
-fn est(s: Option<Stat>) -> Option<Estimate> {
-    s.map(|s| s.est)
+/// Why a part has no verdict.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Unchecked {
+    /// Some number it compares has no data.
+    NoData,
+    /// Some number it compares rests on one run of a study of several: it
+    /// has no standard error, and its `± 0` would decide the part as if it
+    /// were certain.
+    OneRun,
+}
+
+impl Unchecked {
+    fn words(self) -> &'static str {
+        match self {
+            Unchecked::NoData => "no data",
+            Unchecked::OneRun => "one run",
+        }
+    }
+}
+
+/// The numbers a part compares, as the claim functions take them: `Err`
+/// when one is missing, or rests on one run while the study has more
+/// (`runs`). In a study of one run every number is one run, and the means
+/// are compared plainly (their standard errors are 0).
+fn usable<const N: usize>(stats: [Option<Stat>; N], runs: usize) -> Result<[Estimate; N], Unchecked> {
+    let mut out = [Estimate::new(0.0, 0.0); N];
+    let mut why = None;
+    for (o, s) in out.iter_mut().zip(stats) {
+        match s {
+            None => why = Some(Unchecked::NoData),
+            Some(s) if s.n < 2 && runs >= 2 => {
+                why.get_or_insert(Unchecked::OneRun);
+            }
+            Some(s) => *o = s.est,
+        }
+    }
+    why.map_or(Ok(out), Err)
 }
 
 fn word(holds: bool) -> &'static str {
@@ -63,6 +99,7 @@ fn word(holds: bool) -> &'static str {
 
 pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) {
     let k = st.claim_k;
+    let runs = ix.size().0;
     let mut parts: Vec<Part> = Vec::new();
     let part = |claim, d: &str, o: &str, sub: &str, cmp: String, v, p| Part {
         claim,
@@ -82,18 +119,19 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
         else {
             continue;
         };
-        let f1 = |o: &str, t: &str, m: &str, sub: &str| est(ix.f1(d, o, t, m, sub, b));
+        let f1 = |o: &str, t: &str, m: &str, sub: &str| ix.f1(d, o, t, m, sub, b);
         // 1. DS vs MV and AL on seen states.
         for (t, margin) in [("R-AM", st.wide_margin), ("D-AM", 0.0)] {
             for o in ORACLES {
-                let v = match (
-                    f1(o, t, "ds", "seen"),
-                    f1(o, t, "mv", "seen"),
-                    f1(o, t, "al", "seen"),
-                ) {
-                    (Some(ds), Some(mv), Some(al)) => Some(ds_beats_mv_and_al_se(ds, mv, al, margin, k)),
-                    _ => None,
-                };
+                let v = usable(
+                    [
+                        f1(o, t, "ds", "seen"),
+                        f1(o, t, "mv", "seen"),
+                        f1(o, t, "al", "seen"),
+                    ],
+                    runs,
+                )
+                .map(|[ds, mv, al]| ds_beats_mv_and_al_se(ds, mv, al, margin, k));
                 let cmp = format!("{t} at budget {b}: DS − MV and DS − AL > {margin}");
                 parts.push(part(1, d, o, "seen", cmp, v, None));
             }
@@ -102,10 +140,8 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
         for o in ORACLES {
             for sub in ["seen", "unseen"] {
                 for (r, tr) in [("R-A", "D-A"), ("R-AM", "D-AM"), ("R-A", "C")] {
-                    let v = match (f1(o, r, "ds", sub), f1(o, tr, "ds", sub)) {
-                        (Some(a), Some(c)) => Some(drops_with_bias_se(a, c, k)),
-                        _ => None,
-                    };
+                    let v = usable([f1(o, r, "ds", sub), f1(o, tr, "ds", sub)], runs)
+                        .map(|[a, c]| drops_with_bias_se(a, c, k));
                     let p = paper::table2(d, r, o, sub)
                         .zip(paper::table2(d, tr, o, sub))
                         .map(|(a, c)| drops_with_bias(a, c).holds);
@@ -117,10 +153,8 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
         // 3. Strict vs lenient.
         for sub in ["seen", "unseen"] {
             for t in ["R-A", "R-AM", "D-A", "D-AM", "C"] {
-                let v = match (f1("strict", t, "ds", sub), f1("lenient", t, "ds", sub)) {
-                    (Some(a), Some(c)) => Some(drops_with_lenient_se(a, c, k)),
-                    _ => None,
-                };
+                let v = usable([f1("strict", t, "ds", sub), f1("lenient", t, "ds", sub)], runs)
+                    .map(|[a, c]| drops_with_lenient_se(a, c, k));
                 let p = paper::table2(d, t, "strict", sub)
                     .zip(paper::table2(d, t, "lenient", sub))
                     .map(|(a, c)| drops_with_lenient(a, c).holds);
@@ -149,17 +183,24 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                 .map_or(1.0, |v| v.0.query_pct.est.mean / 100.0);
             for t in ix.oil_types(d) {
                 let m = ix.oil_model(d, o, t, b);
-                let v = match (m, nq) {
-                    (Some(m), Some(nq)) => Some(model_beats_never_and_queries_less_se(
-                        m.reward.est,
-                        Estimate::new(m.query_pct.est.mean / 100.0, m.query_pct.est.sem / 100.0),
-                        nq.reward.est,
+                let v = usable(
+                    [
+                        m.map(|m| m.reward),
+                        m.map(|m| m.query_pct),
+                        nq.map(|nq| nq.reward),
+                    ],
+                    runs,
+                )
+                .map(|[reward, query_pct, nq_reward]| {
+                    model_beats_never_and_queries_less_se(
+                        reward,
+                        Estimate::new(query_pct.mean / 100.0, query_pct.sem / 100.0),
+                        nq_reward,
                         aq_rate,
                         st.far_less_ratio,
                         k,
-                    )),
-                    _ => None,
-                };
+                    )
+                });
                 let p = paper::table3(d, t, o)
                     .zip(paper::table3(d, "NQ", o))
                     .map(|(m, n)| {
@@ -185,21 +226,37 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
         let c = i + 1;
         let mine: Vec<&Part> = parts.iter().filter(|p| p.claim == c).collect();
         let counted: Vec<&Part> = mine.iter().copied().filter(|p| !p.informational).collect();
-        let checked: Vec<&Verdict> = counted.iter().filter_map(|p| p.verdict.as_ref()).collect();
+        let checked: Vec<&Verdict> = counted.iter().filter_map(|p| p.verdict.as_ref().ok()).collect();
         let held = checked.iter().filter(|v| v.holds).count();
-        let unchecked = counted.len() - checked.len();
+        let without = |why| {
+            counted
+                .iter()
+                .filter(|p| p.verdict.as_ref().err() == Some(&why))
+                .count()
+        };
+        let unchecked: Vec<String> = [
+            (without(Unchecked::NoData), "without data"),
+            (without(Unchecked::OneRun), "on one run"),
+        ]
+        .into_iter()
+        .filter(|&(n, _)| n > 0)
+        .map(|(n, what)| format!("{n} {what}"))
+        .collect();
         let overall = if checked.is_empty() {
-            "not checked (no data)".to_string()
+            format!(
+                "not checked ({})",
+                if unchecked.is_empty() {
+                    "no data".into()
+                } else {
+                    unchecked.join(", ")
+                }
+            )
         } else {
             format!(
                 "{} ({held} of {} parts hold{})",
                 word(held == checked.len()),
                 checked.len(),
-                if unchecked > 0 {
-                    format!("; {unchecked} without data")
-                } else {
-                    String::new()
-                }
+                unchecked.iter().map(|u| format!("; {u}")).collect::<String>()
             )
         };
         let (runs, budgets) = ix.size();
@@ -227,11 +284,14 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                     p.oracle.clone(),
                     p.subset.clone(),
                     p.comparison.clone(),
-                    p.verdict.as_ref().map_or("no data".into(), |v| v.detail.clone()),
+                    match &p.verdict {
+                        Ok(v) => v.detail.clone(),
+                        Err(why) => why.words().into(),
+                    },
                     match (&p.verdict, p.informational) {
-                        (None, _) => DASH.to_string(),
-                        (Some(v), false) => word(v.holds).to_string(),
-                        (Some(v), true) => format!("({})", word(v.holds)),
+                        (Err(_), _) => DASH.to_string(),
+                        (Ok(v), false) => word(v.holds).to_string(),
+                        (Ok(v), true) => format!("({})", word(v.holds)),
                     },
                     p.paper.map_or(DASH.to_string(), |h| word(h).to_string()),
                 ]
@@ -261,8 +321,8 @@ pub(crate) fn claims(ix: &Index, st: &ReportSettings) -> (String, SummaryTable) 
                 Cell::Str(p.subset.clone()),
                 Cell::Str(p.comparison.clone()),
                 Cell::Str(match &p.verdict {
-                    None => "no data".into(),
-                    Some(v) => word(v.holds).into(),
+                    Err(why) => why.words().into(),
+                    Ok(v) => word(v.holds).into(),
                 }),
                 Cell::Str(p.verdict.as_ref().map_or(String::new(), |v| v.detail.clone())),
                 Cell::Str(p.paper.map_or(String::new(), |h| word(h).into())),

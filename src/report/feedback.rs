@@ -4,6 +4,7 @@
 
 use super::figures::{Pending, place};
 use super::md::{num, table};
+use super::summary::Stat;
 use super::plot::{self, Chart, LegendEntry, Panel, Series};
 use super::{Cell, Report, SummaryTable};
 use crate::evaluate::Estimate;
@@ -65,12 +66,13 @@ pub struct FeedbackReport {
     pub top: Vec<TopRow>,
 }
 
-fn est(xs: &[f64]) -> Option<Estimate> {
-    Estimate::of(xs)
+/// Mean ± standard error over the runs' values (`n` = runs).
+fn est(xs: &[f64]) -> Option<Stat> {
+    Estimate::of(xs).map(|est| Stat { est, n: xs.len() })
 }
 
-fn show(e: Option<Estimate>) -> String {
-    e.map_or("—".into(), |e| format!("{:.3} ± {:.3}", e.mean, e.sem))
+fn show(e: Option<Stat>) -> String {
+    super::md::est(e, 3)
 }
 
 fn float(x: Option<f64>) -> Cell {
@@ -82,7 +84,8 @@ pub fn build(r: &FeedbackReport) -> Report {
     let mut md = String::from("# Blind spots of your agent\n\n");
     md.push_str(&format!(
         "{} states, {} labels from {} observer{}; {} budgets ({}), {} run{} each; methods: {}. \
-         Every figure is a mean ± standard error over runs{}.\n\n",
+         Every figure is a mean ± standard error over runs{}; \"(1 run)\" marks one over a \
+         single run, which has no standard error.\n\n",
         r.n_states,
         r.n_labels,
         r.observers.len(),
@@ -140,10 +143,10 @@ pub fn build(r: &FeedbackReport) -> Report {
         data.push(vec![
             Cell::Str(o.name.clone()),
             Cell::Int(o.n_labels),
-            float(sens.map(|e| e.mean)),
-            float(sens.map(|e| e.sem)),
-            float(spec.map(|e| e.mean)),
-            float(spec.map(|e| e.sem)),
+            float(sens.map(|e| e.est.mean)),
+            float(sens.and_then(|e| e.sem())),
+            float(spec.map(|e| e.est.mean)),
+            float(spec.and_then(|e| e.sem())),
             float(o.true_pi_1_1),
             float(o.true_pi_0_0),
         ]);
@@ -204,21 +207,21 @@ pub fn build(r: &FeedbackReport) -> Report {
             let share: Vec<f64> = cell.iter().map(|e| e.predicted_share).collect();
             let (s, q, share) = (est(&score), est(&q), est(&share));
             if let Some(s) = s {
-                f1_pts.push((f64::from(b), s.mean, s.sem));
+                f1_pts.push((f64::from(b), s.est.mean, s.est.sem));
             }
             if let Some(q) = q {
-                q_pts.push((f64::from(b), q.mean, q.sem));
+                q_pts.push((f64::from(b), q.est.mean, q.est.sem));
             }
             rows.push(vec![m.clone(), b.to_string(), show(s), show(q), show(share)]);
             data.push(vec![
                 Cell::Str(m.clone()),
                 Cell::Int(b.into()),
-                float(s.map(|e| e.mean)),
-                float(s.map(|e| e.sem)),
-                float(q.map(|e| e.mean)),
-                float(q.map(|e| e.sem)),
-                float(share.map(|e| e.mean)),
-                float(share.map(|e| e.sem)),
+                float(s.map(|e| e.est.mean)),
+                float(s.and_then(|e| e.sem())),
+                float(q.map(|e| e.est.mean)),
+                float(q.and_then(|e| e.sem())),
+                float(share.map(|e| e.est.mean)),
+                float(share.and_then(|e| e.sem())),
             ]);
         }
         let line = |points| Series {

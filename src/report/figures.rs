@@ -72,7 +72,7 @@ fn str_cell(x: &str) -> Cell {
 }
 
 fn stat_cells(x: Stat) -> [Cell; 2] {
-    [Cell::Float(Some(x.est.mean)), Cell::Float(Some(x.est.sem))]
+    [Cell::Float(Some(x.est.mean)), Cell::Float(x.sem())]
 }
 
 /// A file stem part from a domain name: lower case, alphanumerics and `_`.

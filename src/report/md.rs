@@ -39,10 +39,14 @@ pub(crate) fn num(x: Option<f64>, decimals: usize) -> String {
     }
 }
 
-/// `mean ± sem`, or "—".
+/// `mean ± sem`, `mean (1 run)` where one run has no standard error, or
+/// "—".
 pub(crate) fn est(s: Option<Stat>, decimals: usize) -> String {
     match s {
-        Some(s) => format!("{:.d$} ± {:.d$}", s.est.mean, s.est.sem, d = decimals),
+        Some(s) => match s.sem() {
+            Some(sem) => format!("{:.d$} ± {sem:.d$}", s.est.mean, d = decimals),
+            None => format!("{:.d$} (1 run)", s.est.mean, d = decimals),
+        },
         None => DASH.to_string(),
     }
 }

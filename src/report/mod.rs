@@ -219,10 +219,16 @@ fn overview(ix: &summary::Index, n_metrics: usize, n_oil: usize, s: &ReportSetti
     };
     let (runs, budgets) = ix.size();
     let smaller = md::smaller_than_paper(runs, budgets).map_or(String::new(), |s| format!("{s}\n\n"));
+    let one = if runs >= 2 {
+        " and decides no claim"
+    } else {
+        " (in a study of one run, claims compare means)"
+    };
     format!(
         "{smaller}Generated from {n_metrics} classifier rows and {n_oil} oracle-in-the-loop rows \
          (domains: {}). Every number is a mean ± standard error over runs (sample standard \
-         deviation over √n; values within one run are averaged first, so n counts runs). \
+         deviation over √n; values within one run are averaged first, so n counts runs); \
+         \"(1 run)\" marks a number with a single defined run, which has no standard error{one}. \
          Tables and claim checks use {budget}. A claim holds when each difference exceeds \
          its margin plus k = {} combined standard errors, √(se₁² + se₂²).\n\n",
         if doms.is_empty() {

@@ -22,6 +22,14 @@ pub(crate) struct Stat {
     pub n: usize,
 }
 
+impl Stat {
+    /// The standard error, `None` over fewer than two runs: one run has no
+    /// spread to estimate, and its `Estimate`'s 0 would read as certainty.
+    pub fn sem(&self) -> Option<f64> {
+        (self.n >= 2).then_some(self.est.sem)
+    }
+}
+
 /// Mean over runs of the per-run means of the defined, finite values.
 pub(crate) fn over_runs(values: impl IntoIterator<Item = (i32, Option<f64>)>) -> Option<Stat> {
     let mut per_run: BTreeMap<i32, (f64, usize)> = BTreeMap::new();

@@ -240,7 +240,8 @@ fn table2_cells_by_hand() {
         &[("feedback", "R-AM"), ("oracle", "strict"), ("subset", "unseen")],
     );
     assert!(close(float(&hit[0][col(t2, "mean")]).unwrap(), 0.1));
-    assert!(close(float(&hit[0][col(t2, "sem")]).unwrap(), 0.0));
+    // One run at that budget: no standard error.
+    assert_eq!(float(&hit[0][col(t2, "sem")]), None);
 }
 
 #[test]
@@ -554,6 +555,76 @@ fn claims_reproduced_on_good_rows() {
         .find(|row| matches!(&row[col(t, "comparison")], Cell::Str(x) if x.starts_with("D-A model")))
         .unwrap();
     assert_eq!(p[col(t, "paper")], s("not reproduced"));
+}
+
+#[test]
+fn one_defined_run_has_no_standard_error_and_decides_no_claim() {
+    let doms = ["catcher", "flappy"];
+    let mut rows = metric_rows(&doms, GOOD);
+    // Catcher, strict, R-AM, MV on seen states at the table budget: only
+    // run 0 defined (F1 undefined in the other three).
+    let cell = |r: &MetricRow| {
+        r.domain == "catcher"
+            && r.oracle == "strict"
+            && r.feedback == "R-AM"
+            && r.subset == "seen"
+            && r.budget == 1000
+    };
+    for r in rows.iter_mut().filter(|r| cell(r) && r.method == "mv" && r.run > 0) {
+        r.f1 = None;
+    }
+    // And DS there too, so that Table 2 shows the cell.
+    for r in rows.iter_mut().filter(|r| cell(r) && r.method == "ds" && r.run > 0) {
+        r.f1 = None;
+    }
+    let r = build(&rows, &oil_rows(&doms, GOOD), &[], &settings());
+    // Table 2: the mean, "(1 run)" for the standard error, no `sem` in the
+    // table (rather than a 0 that reads as certainty), n = 1.
+    let ds = GOOD.ds + JITTER[0] + 1000.0 / 1e5;
+    assert!(
+        r.markdown.contains(&format!("| R-AM | {ds:.3} (1 run) [3 undef] |")),
+        "{}",
+        r.markdown
+    );
+    let t2 = table(&r, "table2");
+    let hit = find(
+        t2,
+        &[
+            ("domain", "catcher"),
+            ("feedback", "R-AM"),
+            ("oracle", "strict"),
+            ("subset", "seen"),
+        ],
+    );
+    assert!(close(float(&hit[0][col(t2, "mean")]).unwrap(), ds));
+    assert_eq!(float(&hit[0][col(t2, "sem")]), None);
+    assert_eq!(hit[0][col(t2, "n")], Cell::Int(1));
+    // Claim 1's Catcher strict R-AM part is left unchecked, and said to be.
+    let v = verdict(&r.markdown, 1);
+    assert!(v.contains("7 of 7 parts hold; 1 on one run"), "{v}");
+    let t = table(&r, "claims");
+    let parts: Vec<_> = t
+        .rows
+        .iter()
+        .filter(|row| {
+            row[col(t, "claim")] == Cell::Int(1)
+                && row[col(t, "domain")] == s("catcher")
+                && row[col(t, "oracle")] == s("strict")
+                && matches!(&row[col(t, "comparison")], Cell::Str(x) if x.starts_with("R-AM"))
+        })
+        .collect();
+    assert_eq!(parts.len(), 1);
+    assert_eq!(parts[0][col(t, "verdict")], s("one run"));
+    // Claim 2 compares DS on seen states of R-AM with D-AM: unchecked too.
+    assert!(verdict(&r.markdown, 2).contains("1 on one run"), "{}", verdict(&r.markdown, 2));
+    // A study of one run compares its means plainly: every part checked.
+    let one: Vec<MetricRow> = metric_rows(&doms, GOOD).into_iter().filter(|r| r.run == 0).collect();
+    let oil: Vec<OilRow> = oil_rows(&doms, GOOD).into_iter().filter(|r| r.run == 0).collect();
+    let r = build(&one, &oil, &[], &settings());
+    for c in 1..=4 {
+        assert!(!verdict(&r.markdown, c).contains("one run"), "claim {c}: {}", verdict(&r.markdown, c));
+    }
+    assert!(verdict(&r.markdown, 1).contains("8 of 8 parts hold"), "{}", verdict(&r.markdown, 1));
 }
 
 #[test]

@@ -21,7 +21,9 @@ impl Stage<StudyConfig> for Report {
     }
     fn version(&self) -> u32 {
         // 2: degenerate runs counted per cell; Figure 5; F1 by feedback type.
-        2
+        // 3: a cell of one defined run among several has no standard error
+        // and decides no claim.
+        3
     }
     fn headline(&self) -> Option<&'static str> {
         Some("REPORT.md")

@@ -229,7 +229,9 @@ def test_claim_verdicts_follow_from_the_numbers_the_report_prints(data):
         checked += 1
     assert checked >= claims.height // 2
     for c in sorted(claims["claim"].unique()):
-        parts = claims.filter((pl.col("claim") == c) & (pl.col("counted") == 1) & (pl.col("verdict") != "no data"))
+        # Parts without data, or resting on one run, have no verdict.
+        verdicts = ["reproduced", "not reproduced"]
+        parts = claims.filter((pl.col("claim") == c) & (pl.col("counted") == 1) & pl.col("verdict").is_in(verdicts))
         held = parts.filter(pl.col("verdict") == "reproduced").height
         word = "reproduced" if held == parts.height else "not reproduced"
         line = re.search(rf"### Claim {c}:.*?\*\*Verdict: (.*?)\*\*", report, re.S).group(1)

@@ -105,7 +105,7 @@ struct Global {
 
 #[derive(Args, Debug)]
 struct PartitionArgs {
-    /// Only partitions with this key=value (e.g. domain=catcher); repeatable: values of one key are alternatives (-p type=R-A -p type=C), different keys must all match
+    /// Only partitions with this key=value (e.g. domain=catcher; a feedback study: method=ds); repeatable: values of one key are alternatives (-p type=R-A -p type=C), different keys must all match
     #[arg(long = "partition", short = 'p', value_name = "KEY=VALUE", value_parser = parse_filter)]
     filters: Vec<(String, String)>,
     /// Rerun the selected partitions even when they are fresh
@@ -311,8 +311,9 @@ pub struct PredictArgs {
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
     /// Accept rows that are no state of the simulator (off its lattice, or not finite; a feedback
-    /// study: a feature empty or not finite): they get valid = false, sim_state_id = -1, p_blind
-    /// null and blind_spot = true (ask for help), instead of an error naming the first such row
+    /// study: a feature empty or not finite): they get valid = false, p_blind null and
+    /// blind_spot = true (ask for help), and in the paper's study sim_state_id = -1, instead of
+    /// an error naming the first such row
     #[arg(long)]
     pub allow_unknown: bool,
 }
@@ -885,10 +886,10 @@ fn dispatch<C: PipelineConfig>(
             match peak {
                 None => "nothing to run: all selected partitions are fresh".to_string(),
                 Some(p) => format!(
-                    "{total} partitions would run; peak memory about {} (stage {}, {} partition(s) at once){}",
+                    "{total} partitions would run; peak memory about {} (stage {}, {} at once){}",
                     crate::pipeline::human_bytes(p.bytes),
                     p.stage,
-                    p.at_once,
+                    crate::ui::count(p.at_once, "partition"),
                     match selection.max_memory {
                         Some(max) if p.bytes > max =>
                             format!(", more than --max-memory {}", crate::pipeline::human_bytes(max)),

@@ -21,7 +21,14 @@ fn main() -> ExitCode {
         };
     }));
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    match blindspots::byo::kind_of_args(&args) {
+    let kind = match blindspots::byo::kind_of_args(&args) {
+        Ok(kind) => kind,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return blindspots::cli::Exit::Error.into();
+        }
+    };
+    match kind {
         blindspots::byo::StudyKind::Feedback => run(
             blindspots::byo::pipeline_with_data(blindspots::byo::default_data(&args)),
             blindspots::byo::ABOUT,

@@ -636,6 +636,23 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
             "top = 99999999999999999999",
             "99999999999999999999 is not allowed here: expected a whole number of at least 1",
         ),
+        // A `study` naming neither study is named, not a later key.
+        (
+            "study = \"feedback\"",
+            "study = \"feedbak\"",
+            ":15:9: `study` is \"feedbak\": expected \"paper\"",
+        ),
+        (
+            "study = \"feedback\"",
+            "study = 1",
+            ":15:9: `study` is 1: expected \"paper\"",
+        ),
+        // No `study` at all, in a file with a feedback study's [input].
+        (
+            "study = \"feedback\"",
+            "",
+            "no `study` key, and an [input] table: a feedback study's file starts with study = \"feedback\"",
+        ),
     ] {
         let c = small_study(&dir.0, states, fb, "");
         fs::write(&c, fs::read_to_string(&c).unwrap().replace(from, to)).unwrap();
@@ -643,6 +660,23 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
         assert!(err.contains("study.toml:") && err.contains(says), "{err}");
+    }
+
+    // A run over --max-memory names the feedback study's own size
+    // settings; under the process's own need, only a larger limit helps.
+    let c = example().join("study.toml");
+    for (limit, says) in [
+        (
+            "50M",
+            "select fewer (-p key=value), shrink the study (sample.runs, sample.budgets), or raise --max-memory",
+        ),
+        ("1K", "the process itself needs about 48 MiB; raise --max-memory"),
+    ] {
+        let out = blindspots(&c, &data, &["--max-memory", limit, "run"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(says), "{limit}: {err}");
+        assert!(!data.join("states").exists(), "{err}");
     }
 
     // A wrong key in the config is named with its line.
@@ -820,8 +854,53 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     refused(
         &c,
         &data,
-        &["feedback.csv: no column `id` (input.columns.key); its columns are task, worker, label"],
+        &[
+            "feedback.csv: no key column (`id` (input.columns.key), or input.columns.feedback_key) and no feature column `x`",
+            "its columns are task, worker, label (if `task` is the key, set input.columns.feedback_key = \"task\")",
+        ],
     );
+    // Without the configured key column, labels name their states by their
+    // features, as without the default names.
+    let by_features = "x,y,speed,label\n0,0,0,1\n1,0,0,0\n2,0,1,1\n0,0,0,0\n";
+    let c = small_study(
+        &dir.0,
+        &id_states,
+        by_features,
+        "\n[input.columns]\nkey = \"id\"\n",
+    );
+    run_ok(&c, &data, &[]);
+    let matched = read(&data, labels_spec(), "method=ds");
+    let _ = fs::remove_dir_all(&data);
+    let c = small_study(&dir.0, states, "key,label\na,1\nb,0\nc,1\na,0\n", "");
+    run_ok(&c, &data, &[]);
+    assert_eq!(read(&data, labels_spec(), "method=ds"), matched);
+    let _ = fs::remove_dir_all(&data);
+    // A feature named `time` (or `episode`, `observer`, ...), in labels
+    // matched by their features, is the state's, not the label's time: the
+    // labels keep file order (sorted by it, the first two would differ).
+    let timed = "key,x,y,time\na,0,0,2\nb,1,0,1\nc,2,0,0\n";
+    let features = |c: &Path| {
+        let text = fs::read_to_string(c).unwrap().replace(
+            "features = [\"x\", \"y\", \"speed\"]",
+            "features = [\"x\", \"y\", \"time\"]",
+        );
+        fs::write(c, text).unwrap();
+    };
+    let c = small_study(
+        &dir.0,
+        timed,
+        "x,y,time,label\n0,0,2,1\n1,0,1,0\n2,0,0,1\n0,0,2,0\n",
+        "",
+    );
+    features(&c);
+    run_ok(&c, &data, &[]);
+    let by_features = read(&data, labels_spec(), "method=ds");
+    let _ = fs::remove_dir_all(&data);
+    let c = small_study(&dir.0, timed, "key,label\na,1\nb,0\nc,1\na,0\n", "");
+    features(&c);
+    run_ok(&c, &data, &[]);
+    assert_eq!(read(&data, labels_spec(), "method=ds"), by_features);
+    let _ = fs::remove_dir_all(&data);
     let extra = "\n[input.columns]\nkey = \"id\"\nfeedback_key = \"task\"\n";
     let c = small_study(&dir.0, &id_states, ck, extra);
     run_ok(&c, &data, &[]);

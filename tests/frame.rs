@@ -1561,9 +1561,11 @@ fn a_run_over_max_memory_is_refused_before_anything_runs() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
-        err.contains("this run needs about 52 MiB at its peak, more than --max-memory 51 MiB: stage gen runs 2 partition(s) at once, the largest needing about 1.9 MiB"),
+        err.contains("this run needs about 52 MiB at its peak, more than --max-memory 51 MiB: about 48 MiB for the process, and stage gen runs 2 partitions at once, the largest needing about 1.9 MiB"),
         "{err}"
     );
+    // This pipeline names no settings that size its study.
+    assert!(!err.contains("shrink the study"), "{err}");
     assert!(
         !s.data().exists(),
         "a refused run writes nothing, not even its folder"
@@ -1578,7 +1580,7 @@ fn a_run_over_max_memory_is_refused_before_anything_runs() {
         .output()
         .unwrap();
     assert!(
-        String::from_utf8_lossy(&dry.stdout).contains("5 partitions would run; peak memory about 52 MiB (stage gen, 2 partition(s) at once), more than --max-memory 51 MiB"),
+        String::from_utf8_lossy(&dry.stdout).contains("5 partitions would run; peak memory about 52 MiB (stage gen, 2 partitions at once), more than --max-memory 51 MiB"),
         "{}",
         String::from_utf8_lossy(&dry.stdout)
     );

@@ -32,7 +32,9 @@ impl Stage<FeedbackConfig> for Ingest {
         // 2: CSV keys and observers kept as text (`01` and `1` are two).
         // 3: observers numbered in natural order (`o2` before `o10`);
         // Parquet keys and observers trimmed, a blank one refused.
-        3
+        // 4: labels matched by their features take no feature for their
+        // time, observer, label or reviewed column.
+        4
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
@@ -367,7 +369,30 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     if n > i32::MAX as usize {
         bail!("{}: {n} rows; at most {} labels", t.origin, i32::MAX);
     }
-    let state: Vec<i32> = match find(t, cols.key_of(true), &KEY_NAMES, cols.key_setting(true))? {
+    let key = match (&cols.feedback_key, &cols.key) {
+        // `key` names the states file's key column, and the feedback
+        // file's where it has one: without it, labels name their states by
+        // their features, as without the default names.
+        (None, Some(name)) => t
+            .columns
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(n, c)| (n.as_str(), c)),
+        _ => find(t, cols.key_of(true), &KEY_NAMES, cols.key_setting(true))?,
+    };
+    // Labels matched to states by their features hold the feature columns:
+    // a feature named `time`, `episode`, `observer`, ... is the state's, so
+    // it is not also taken for the label's column of that name (name such a
+    // column in input.columns to use it so).
+    let features: &[String] = if key.is_none() { &cfg.input.features } else { &[] };
+    let defaults = |names: &[&'static str]| -> Vec<&'static str> {
+        names
+            .iter()
+            .copied()
+            .filter(|n| !features.iter().any(|f| f == n))
+            .collect()
+    };
+    let state: Vec<i32> = match key {
         Some((kname, kcol)) => {
             let index: HashMap<&str, i32> = s
                 .keys
@@ -410,7 +435,7 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         }
         None => by_features(cfg, t, s)?,
     };
-    let (lname, lcol) = find(t, &cols.label, &["label"], "label")?.with_context(|| {
+    let (lname, lcol) = find(t, &cols.label, &defaults(&["label"]), "label")?.with_context(|| {
         format!(
             "{}: no label column: expected `label`, or name it in input.columns.label; its columns are {}",
             t.origin,
@@ -423,15 +448,15 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         lcol,
         "1 where the agent's action was unacceptable, 0 where it was fine",
     )?;
-    let reviewed = match find(t, &cols.reviewed, &["reviewed"], "reviewed")? {
+    let reviewed = match find(t, &cols.reviewed, &defaults(&["reviewed"]), "reviewed")? {
         None => vec![false; n],
         Some((name, c)) => zero_one(t, name, c, "1 for a verified answer, 0 for a bare label")?,
     };
-    let time = match find(t, &cols.time, &["time", "episode"], "time")? {
+    let time = match find(t, &cols.time, &defaults(&["time", "episode"]), "time")? {
         None => (0..n).map(|i| i as f64).collect(),
         Some((name, c)) => numbers(t, name, c, "the label's time (a number)")?,
     };
-    let observer_names = match find(t, &cols.observer, &OBSERVER_NAMES, "observer")? {
+    let observer_names = match find(t, &cols.observer, &defaults(&OBSERVER_NAMES), "observer")? {
         None => vec!["all".to_string(); n],
         Some((name, c)) => names(t, name, c, "who gave the label (a string or an integer)")?,
     };
@@ -507,9 +532,20 @@ pub(crate) fn natural_order(a: &str, b: &str) -> Ordering {
 fn by_features(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Result<Vec<i32>> {
     let feats = &cfg.input.features;
     if let Some(f) = feats.iter().find(|f| t.column(f).is_none()) {
+        let keys = match &cfg.input.columns.key {
+            Some(k) => format!("`{k}` (input.columns.key)"),
+            None => "`key`, crowd-kit's `task`".into(),
+        };
+        // States keyed otherwise beside a file keyed `task`, say.
+        let hint = KEY_NAMES
+            .iter()
+            .find(|k| t.column(k).is_some())
+            .map_or(String::new(), |k| {
+                format!(" (if `{k}` is the key, set input.columns.feedback_key = \"{k}\")")
+            });
         bail!(
-            "{}: no key column (`key`, crowd-kit's `task`, or input.columns.feedback_key) and no feature column `{f}`: \
-             name each label's state by its key or by all of input.features; its columns are {}",
+            "{}: no key column ({keys}, or input.columns.feedback_key) and no feature column `{f}`: \
+             name each label's state by its key or by all of input.features; its columns are {}{hint}",
             t.origin,
             t.names().join(", ")
         );

@@ -391,7 +391,8 @@ pub fn pipeline_with_data(data: &'static str) -> anyhow::Result<Pipeline<Feedbac
             Box::new(report::Report),
         ],
     )?
-    .with_study("feedback", data))
+    .with_study("feedback", data)
+    .with_size_settings("sample.runs, sample.budgets"))
 }
 
 /// The status of every partition of the study `cfg` under `data` (for
@@ -433,31 +434,49 @@ fn config_path(args: &[std::ffi::OsString]) -> PathBuf {
 }
 
 /// The study kind of the config file the command line names: `Feedback`
-/// when the file says `study = "feedback"` (in any case). Anything else (no file, a file
-/// that does not parse, no `study` key) is the paper's study, whose loading
-/// then reports the problem in full.
-pub fn kind_of_args(args: &[std::ffi::OsString]) -> StudyKind {
+/// when the file says `study = "feedback"` (in any case; its loading names
+/// a spelling other than the lower-case one). No file, a file that does not
+/// parse, or no `study` key is the paper's study, whose loading then reports
+/// the problem in full. A `study` that names neither study is an error at
+/// its line (the paper's loader would report some other key first), and so
+/// is a file without `study` that has a feedback study's `[input]` table.
+pub fn kind_of_args(args: &[std::ffi::OsString]) -> Result<StudyKind, crate::config::ConfigError> {
     let path = config_path(args);
     let Ok(meta) = std::fs::metadata(&path) else {
-        return StudyKind::Paper;
+        return Ok(StudyKind::Paper);
     };
     if !meta.is_file() || meta.len() > 16 << 20 {
-        return StudyKind::Paper;
+        return Ok(StudyKind::Paper);
     }
     // Read lexically, so that a value out of range elsewhere (an integer
-    // past i64) does not hide the kind; a misspelt `Feedback` is taken for
-    // one, and its loading names the spelling.
+    // past i64) does not hide the kind.
     let text = std::fs::read_to_string(&path).unwrap_or_default();
-    let feedback = toml::de::DeTable::parse(&text).is_ok_and(|t| {
-        t.get_ref().iter().any(|(k, v)| {
-            k.get_ref() == "study"
-                && matches!(v.get_ref(), toml::de::DeValue::String(s) if s.eq_ignore_ascii_case("feedback"))
-        })
-    });
-    if feedback {
-        StudyKind::Feedback
-    } else {
-        StudyKind::Paper
+    let Ok(doc) = toml::de::DeTable::parse(&text) else {
+        return Ok(StudyKind::Paper);
+    };
+    let src = crate::config::Source {
+        path: &path,
+        text: &text,
+    };
+    let top = doc.get_ref();
+    let study = top.iter().find(|(k, _)| k.get_ref() == "study").map(|(_, v)| v);
+    match study.map(|v| (v.get_ref(), v.span())) {
+        Some((toml::de::DeValue::String(s), _)) if s.eq_ignore_ascii_case("feedback") => Ok(StudyKind::Feedback),
+        Some((toml::de::DeValue::String(s), _)) if s.eq_ignore_ascii_case("paper") => Ok(StudyKind::Paper),
+        Some((_, span)) => Err(src.error(
+            Some(span),
+            format!(
+                "`study` is {}: expected \"paper\" (the paper's study) or \"feedback\" (your own states and labels)",
+                &text[study.expect("matched").span()]
+            ),
+        )),
+        None if top.iter().any(|(k, _)| k.get_ref() == "input") => Err(src.error(
+            None,
+            "no `study` key, and an [input] table: a feedback study's file starts with study = \"feedback\" \
+             (see examples/icy-gridworld/study.toml); the paper's study has no [input]"
+                .into(),
+        )),
+        None => Ok(StudyKind::Paper),
     }
 }
 

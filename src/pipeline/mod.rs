@@ -594,6 +594,9 @@ pub struct Pipeline<C> {
     study: &'static str,
     /// `--data` when not given.
     default_data: &'static str,
+    /// The settings that size the study, for the advice of a run over
+    /// `--max-memory` (empty: none named).
+    size_settings: &'static str,
 }
 
 impl<C: PipelineConfig> Pipeline<C> {
@@ -647,6 +650,7 @@ impl<C: PipelineConfig> Pipeline<C> {
             stages,
             study: "",
             default_data: "data",
+            size_settings: "",
         })
     }
 
@@ -655,6 +659,13 @@ impl<C: PipelineConfig> Pipeline<C> {
     pub fn with_study(mut self, study: &'static str, default_data: &'static str) -> Self {
         self.study = study;
         self.default_data = default_data;
+        self
+    }
+
+    /// Names the settings that size the study (`split.runs, collect.budgets`),
+    /// which a run over `--max-memory` advises shrinking.
+    pub fn with_size_settings(mut self, settings: &'static str) -> Self {
+        self.size_settings = settings;
         self
     }
 

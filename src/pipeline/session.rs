@@ -355,12 +355,28 @@ impl<C: PipelineConfig> Session<'_, C> {
             && let Some(peak) = self.peak_of(&would)
             && peak.bytes > max
         {
-            bail!(
-                "this run needs about {} at its peak, more than --max-memory {}: stage {} runs {} partition(s) at once, the largest needing about {}. Run fewer partitions at once (RAYON_NUM_THREADS=1), select fewer (-p key=value), shrink the study (split.runs, collect.budgets), or raise --max-memory",
+            let over = format!(
+                "this run needs about {} at its peak, more than --max-memory {}",
                 human_bytes(peak.bytes),
-                human_bytes(max),
+                human_bytes(max)
+            );
+            // Where the process alone is over, no smaller run fits.
+            if peak.largest == 0 || max < BASE_MEMORY {
+                bail!(
+                    "{over}: the process itself needs about {}; raise --max-memory",
+                    human_bytes(BASE_MEMORY)
+                );
+            }
+            let shrink = match self.pipeline.size_settings {
+                "" => String::new(),
+                s => format!(", shrink the study ({s})"),
+            };
+            bail!(
+                "{over}: about {} for the process, and stage {} runs {} at once, the largest needing about {}. \
+                 Run fewer partitions at once (RAYON_NUM_THREADS=1), select fewer (-p key=value){shrink}, or raise --max-memory",
+                human_bytes(BASE_MEMORY),
                 peak.stage,
-                peak.at_once,
+                crate::ui::count(peak.at_once, "partition"),
                 human_bytes(peak.largest)
             );
         }

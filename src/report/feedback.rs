@@ -4,8 +4,8 @@
 
 use super::figures::{Pending, place};
 use super::md::{num, table};
-use super::summary::Stat;
 use super::plot::{self, Chart, LegendEntry, Panel, Series};
+use super::summary::Stat;
 use super::{Cell, Report, SummaryTable};
 use crate::evaluate::Estimate;
 

@@ -570,11 +570,17 @@ fn one_defined_run_has_no_standard_error_and_decides_no_claim() {
             && r.subset == "seen"
             && r.budget == 1000
     };
-    for r in rows.iter_mut().filter(|r| cell(r) && r.method == "mv" && r.run > 0) {
+    for r in rows
+        .iter_mut()
+        .filter(|r| cell(r) && r.method == "mv" && r.run > 0)
+    {
         r.f1 = None;
     }
     // And DS there too, so that Table 2 shows the cell.
-    for r in rows.iter_mut().filter(|r| cell(r) && r.method == "ds" && r.run > 0) {
+    for r in rows
+        .iter_mut()
+        .filter(|r| cell(r) && r.method == "ds" && r.run > 0)
+    {
         r.f1 = None;
     }
     let r = build(&rows, &oil_rows(&doms, GOOD), &[], &settings());
@@ -582,7 +588,8 @@ fn one_defined_run_has_no_standard_error_and_decides_no_claim() {
     // table (rather than a 0 that reads as certainty), n = 1.
     let ds = GOOD.ds + JITTER[0] + 1000.0 / 1e5;
     assert!(
-        r.markdown.contains(&format!("| R-AM | {ds:.3} (1 run) [3 undef] |")),
+        r.markdown
+            .contains(&format!("| R-AM | {ds:.3} (1 run) [3 undef] |")),
         "{}",
         r.markdown
     );
@@ -616,15 +623,30 @@ fn one_defined_run_has_no_standard_error_and_decides_no_claim() {
     assert_eq!(parts.len(), 1);
     assert_eq!(parts[0][col(t, "verdict")], s("one run"));
     // Claim 2 compares DS on seen states of R-AM with D-AM: unchecked too.
-    assert!(verdict(&r.markdown, 2).contains("1 on one run"), "{}", verdict(&r.markdown, 2));
+    assert!(
+        verdict(&r.markdown, 2).contains("1 on one run"),
+        "{}",
+        verdict(&r.markdown, 2)
+    );
     // A study of one run compares its means plainly: every part checked.
-    let one: Vec<MetricRow> = metric_rows(&doms, GOOD).into_iter().filter(|r| r.run == 0).collect();
+    let one: Vec<MetricRow> = metric_rows(&doms, GOOD)
+        .into_iter()
+        .filter(|r| r.run == 0)
+        .collect();
     let oil: Vec<OilRow> = oil_rows(&doms, GOOD).into_iter().filter(|r| r.run == 0).collect();
     let r = build(&one, &oil, &[], &settings());
     for c in 1..=4 {
-        assert!(!verdict(&r.markdown, c).contains("one run"), "claim {c}: {}", verdict(&r.markdown, c));
+        assert!(
+            !verdict(&r.markdown, c).contains("one run"),
+            "claim {c}: {}",
+            verdict(&r.markdown, c)
+        );
     }
-    assert!(verdict(&r.markdown, 1).contains("8 of 8 parts hold"), "{}", verdict(&r.markdown, 1));
+    assert!(
+        verdict(&r.markdown, 1).contains("8 of 8 parts hold"),
+        "{}",
+        verdict(&r.markdown, 1)
+    );
 }
 
 #[test]

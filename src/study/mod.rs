@@ -600,7 +600,8 @@ pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
             Box::new(report::Report),
         ],
     )?
-    .with_study("paper", "data"))
+    .with_study("paper", "data")
+    .with_size_settings("split.runs, collect.budgets"))
 }
 
 /// The status of every partition of the study `cfg` under `data`, for the

@@ -28,10 +28,10 @@ impl Stage<FeedbackConfig> for Aggregate {
         true
     }
     fn memory(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::AGGREGATE.memory_of(cfg.observation_rows())
+        crate::study::costs::AGGREGATE.memory_of(cfg.partition_size())
     }
     fn work(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::AGGREGATE.work_of(cfg.observation_rows())
+        crate::study::costs::AGGREGATE.work_of(cfg.partition_size())
     }
     fn version(&self) -> u32 {
         1

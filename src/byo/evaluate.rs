@@ -35,10 +35,10 @@ impl Stage<FeedbackConfig> for Evaluate {
         true
     }
     fn memory(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::EVALUATE.memory_of(cfg.observation_rows())
+        crate::study::costs::EVALUATE.memory_of(cfg.partition_size())
     }
     fn work(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::EVALUATE.work_of(cfg.observation_rows())
+        crate::study::costs::EVALUATE.work_of(cfg.partition_size())
     }
     fn version(&self) -> u32 {
         // 2: a query rate of nothing is 0, not -0.

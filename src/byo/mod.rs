@@ -353,9 +353,8 @@ impl ModelStudy for FeedbackConfig {
             .map(|m| Partition::new(&[("method", m.name())]))
             .collect()
     }
-    fn observation_rows(&self) -> u64 {
-        let labels = self.budgets().iter().fold(0u64, |a, &b| a.saturating_add(b));
-        labels.saturating_mul(self.sample.runs.0)
+    fn partition_size(&self) -> crate::study::costs::Size {
+        crate::study::costs::size(&self.budgets(), self.sample.runs.0)
     }
     fn space_reads() -> Vec<Read<Self>> {
         vec![Read::keys(&tables::STATES, &[])]

@@ -3,24 +3,32 @@
 //! (collect and every stage after it).
 //!
 //! A partition of those stages holds every (budget, run) cell of one
-//! domain × oracle × type (× method): `runs × Σ budgets` observation rows,
-//! and its peak memory grows linearly in them. collect and aggregate were
-//! measured with one thread on `studies/quick.toml` at `split.runs = 20`
-//! (205,000 rows a partition), less the process's base, taking the larger
-//! of the two domains and adding about 15%. The model stages keep al copies
-//! pooled (one row per `labels` row), so an al partition, the largest of
-//! each, holds its forests' nodes more than its rows: they were measured on
-//! the full protocol's (5,812,500 rows a partition, one partition in the
-//! process), the largest of the al partitions measured, plus about 15%:
+//! domain × oracle × type (× method): `runs × Σ budgets` observation rows.
+//! Its peak memory is linear in three sizes ([`Size`], [`PerRow`]): all its
+//! rows; the rows of its largest batch of [`BATCH_CELLS`] cells, for `fit`,
+//! `calibrate` and `evaluate`, which stream a partition's forests a batch
+//! of cells at a time; and the rows of its first row group, for `collect`,
+//! which writes its observations a row group at a time. Each stage alone
+//! was measured (`/usr/bin/time`, one partition, its largest: FlappyBird
+//! or Catcher strict R-AM, al for the model stages) on the full protocol
+//! (5,812,500 rows, the largest batch 476,500) and on `studies/quick.toml`
+//! at `split.runs = 20` (205,000 rows, one batch), less the 9 MB of a
+//! process that runs nothing; the two give the per-row figures, used with
+//! about 15% added:
 //!
-//! | stage | measured B/row | used |
-//! |---|---|---|
-//! | collect | 110, 130 (quick) | 150 |
-//! | aggregate | 135, 136 (quick) | 160 |
-//! | oversample | 52 (Catcher al), 24 (FlappyBird al) | 60 |
-//! | fit | 68, 160 | 185 |
-//! | calibrate | 52, 144 | 165 |
-//! | evaluate | 29, 128 | 150 |
+//! | stage | full, quick (MB) | per row, per batch row, per group row | used |
+//! |---|---|---|---|
+//! | collect | 194.5, 22.9 | 16, —, 96 | 19, —, 110 |
+//! | aggregate | 384.0, 23.2 | 66 | 75 |
+//! | oversample | 300.0, 18.1 | 52 | 60 |
+//! | fit | 381.5, 46.2 | 51, 174 | 59, 200 |
+//! | calibrate | 225.6, 24.2 | 32, 86 | 37, 100 |
+//! | evaluate | 145.0, 22.5 | 17, 92 | 20, 106 |
+//!
+//! (aggregate and oversample were linear in the rows with a fixed part of
+//! 8–10 MB, which the runner's base covers.) With two partitions at once
+//! the full protocol's largest estimate is fit's, 0.88 GB over the base (884 MiB in all);
+//! its `make all` peaked at 781 MiB.
 //!
 //! `coverage` reads three Int32 columns of `observations` and counts them
 //! into a (budget × real state) grid: 40 B/row is those columns with their
@@ -40,71 +48,130 @@
 
 use super::StudyConfig;
 
-/// A stage's cost per observation row of one partition.
+/// The cells `fit`, `calibrate` and `evaluate` take at once: a partition's
+/// forests stream through them a batch of cells at a time.
+pub const BATCH_CELLS: usize = 64;
+
+/// The size of one partition, as the estimates read it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Size {
+    /// Observation rows: every budget's labels, per run.
+    pub rows: u64,
+    /// Those of the largest [`BATCH_CELLS`] cells (the largest budgets'),
+    /// at most what any batch of cells holds.
+    pub batch: u64,
+}
+
+/// The size of a partition of `runs` cells per budget.
+pub fn size(budgets: &[u64], runs: u64) -> Size {
+    let rows = budgets
+        .iter()
+        .fold(0u64, |a, &b| a.saturating_add(b))
+        .saturating_mul(runs);
+    // The largest cells first: `runs` of the largest budget, then of the
+    // next, until a batch is full.
+    let mut left = BATCH_CELLS as u64;
+    let mut batch = 0u64;
+    let mut desc = budgets.to_vec();
+    desc.sort_unstable_by(|a, b| b.cmp(a));
+    for b in desc {
+        let n = left.min(runs);
+        batch = batch.saturating_add(b.saturating_mul(n));
+        left -= n;
+        if left == 0 {
+            break;
+        }
+    }
+    Size { rows, batch }
+}
+
+/// A stage's costs per observation row of one partition.
 pub struct PerRow {
-    /// Peak bytes.
+    /// Peak bytes per row of the partition.
     bytes: u64,
+    /// Peak bytes per row of its largest batch of cells (stages that
+    /// stream a partition a batch of cells at a time).
+    batch_bytes: u64,
+    /// Peak bytes per row of its first row group (at most
+    /// [`crate::table::ROW_GROUP_ROWS`]: a table written a row group at a
+    /// time).
+    group_bytes: u64,
     /// Nanoseconds of one thread.
     nanos: u64,
 }
 
 pub const COLLECT: PerRow = PerRow {
-    bytes: 150,
+    bytes: 19,
+    batch_bytes: 0,
+    group_bytes: 110,
     nanos: 490,
 };
-pub const COVERAGE: PerRow = PerRow { bytes: 40, nanos: 60 };
+pub const COVERAGE: PerRow = PerRow {
+    bytes: 40,
+    batch_bytes: 0,
+    group_bytes: 0,
+    nanos: 60,
+};
 pub const AGGREGATE: PerRow = PerRow {
-    bytes: 160,
+    bytes: 75,
+    batch_bytes: 0,
+    group_bytes: 0,
     nanos: 210,
 };
 pub const OVERSAMPLE: PerRow = PerRow {
     bytes: 60,
+    batch_bytes: 0,
+    group_bytes: 0,
     nanos: 120,
 };
 pub const FIT: PerRow = PerRow {
-    bytes: 185,
+    bytes: 59,
+    batch_bytes: 200,
+    group_bytes: 0,
     nanos: 6800,
 };
 pub const CALIBRATE: PerRow = PerRow {
-    bytes: 165,
+    bytes: 37,
+    batch_bytes: 100,
+    group_bytes: 0,
     nanos: 230,
 };
 pub const EVALUATE: PerRow = PerRow {
-    bytes: 150,
+    bytes: 20,
+    batch_bytes: 106,
+    group_bytes: 0,
     nanos: 420,
 };
 
 impl PerRow {
     /// The peak memory of one partition of the study `cfg`.
     pub fn memory(&self, cfg: &StudyConfig) -> u64 {
-        self.memory_of(observation_rows(cfg))
+        self.memory_of(partition_size(cfg))
     }
 
     /// The work of one partition of the study `cfg`.
     pub fn work(&self, cfg: &StudyConfig) -> u64 {
-        self.work_of(observation_rows(cfg))
+        self.work_of(partition_size(cfg))
     }
 
-    /// The peak memory of a partition of `rows` observation rows.
-    pub fn memory_of(&self, rows: u64) -> u64 {
-        self.bytes.saturating_mul(rows)
+    /// The peak memory of a partition of this size.
+    pub fn memory_of(&self, size: Size) -> u64 {
+        let group = size.rows.min(crate::table::ROW_GROUP_ROWS as u64);
+        self.bytes
+            .saturating_mul(size.rows)
+            .saturating_add(self.batch_bytes.saturating_mul(size.batch))
+            .saturating_add(self.group_bytes.saturating_mul(group))
     }
 
-    /// The work of a partition of `rows` observation rows.
-    pub fn work_of(&self, rows: u64) -> u64 {
-        self.nanos.saturating_mul(rows)
+    /// The work of a partition of this size.
+    pub fn work_of(&self, size: Size) -> u64 {
+        self.nanos.saturating_mul(size.rows)
     }
 }
 
-/// The observation rows of one partition: every budget's labels, per run.
-pub fn observation_rows(cfg: &StudyConfig) -> u64 {
-    let labels: u64 = cfg
-        .collect
-        .budgets
-        .values()
-        .iter()
-        .fold(0u64, |a, &b| a.saturating_add(b));
-    labels.saturating_mul(cfg.split.runs.0)
+/// The size of one partition of the paper's study.
+pub fn partition_size(cfg: &StudyConfig) -> Size {
+    size(&cfg.collect.budgets.values(), cfg.split.runs.0)
 }
 
 #[cfg(test)]
@@ -115,9 +182,37 @@ mod tests {
     fn the_full_protocol_is_estimated_from_its_rows() {
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/pipeline.toml")).unwrap();
         let cfg: StudyConfig = crate::config::parse(std::path::Path::new("pipeline.toml"), &text).unwrap();
-        // 50 runs × (250 + 500 + … + 7500) labels.
-        assert_eq!(observation_rows(&cfg), 50 * 250 * (30 * 31 / 2));
+        // 50 runs × (250 + 500 + … + 7500) labels; the largest 64 cells are
+        // 50 at 7500 and 14 at 7250.
+        let size = partition_size(&cfg);
+        assert_eq!(size.rows, 50 * 250 * (30 * 31 / 2));
+        assert_eq!(size.batch, 50 * 7500 + 14 * 7250);
         assert_eq!(OVERSAMPLE.memory(&cfg), 60 * 5_812_500);
+        assert_eq!(FIT.memory(&cfg), 59 * 5_812_500 + 200 * 476_500);
+        assert_eq!(COLLECT.memory(&cfg), 19 * 5_812_500 + 110 * 1_048_576);
         assert_eq!(FIT.work(&cfg), 6800 * 5_812_500);
+        // Every figure the full protocol needs is under 1 GiB with two
+        // partitions at once, over the process's base.
+        for stage in [COLLECT, COVERAGE, AGGREGATE, OVERSAMPLE, FIT, CALIBRATE, EVALUATE] {
+            assert!(crate::pipeline::BASE_MEMORY + 2 * stage.memory(&cfg) < 1 << 30);
+        }
+    }
+
+    #[test]
+    fn a_batch_holds_the_largest_cells_or_the_whole_partition() {
+        // Fewer cells than a batch: the batch is the partition.
+        assert_eq!(
+            size(&[250, 2500, 7500], 20),
+            Size {
+                rows: 205_000,
+                batch: 205_000
+            }
+        );
+        // 100 runs: 64 cells of the largest budget.
+        assert_eq!(size(&[250, 2500, 7500], 100).batch, 64 * 7500);
+        // Budgets in any order; no budgets or runs, nothing.
+        assert_eq!(size(&[7500, 250], 40).batch, 40 * 7500 + 24 * 250);
+        assert_eq!(size(&[], 5), Size { rows: 0, batch: 0 });
+        assert_eq!(size(&[100], 0), Size { rows: 0, batch: 0 });
     }
 }

@@ -31,8 +31,8 @@ pub trait ModelStudy: PipelineConfig + Sized + 'static {
     fn model(&self) -> &ModelConfig;
     /// The partitions of `aggregate`, which the model stages share.
     fn model_partitions(&self) -> Vec<Partition>;
-    /// The observation rows of one partition, for the cost estimates.
-    fn observation_rows(&self) -> u64;
+    /// The size of one partition, for the cost estimates.
+    fn partition_size(&self) -> super::costs::Size;
     /// The tables the states' features are read from (beyond `labels`).
     fn space_reads() -> Vec<Read<Self>>;
     /// The tables `fit` reads the visit weights from, beyond `space_reads`.
@@ -86,8 +86,8 @@ impl ModelStudy for StudyConfig {
     fn model_partitions(&self) -> Vec<Partition> {
         super::aggregate::Aggregate.partitions(self)
     }
-    fn observation_rows(&self) -> u64 {
-        super::costs::observation_rows(self)
+    fn partition_size(&self) -> super::costs::Size {
+        super::costs::partition_size(self)
     }
     fn space_reads() -> Vec<Read<Self>> {
         Vec::new()
@@ -219,10 +219,10 @@ impl<C: ModelStudy> Stage<C> for Oversample {
         true
     }
     fn memory(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::OVERSAMPLE.memory_of(cfg.observation_rows())
+        super::costs::OVERSAMPLE.memory_of(cfg.partition_size())
     }
     fn work(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::OVERSAMPLE.work_of(cfg.observation_rows())
+        super::costs::OVERSAMPLE.work_of(cfg.partition_size())
     }
     fn version(&self) -> u32 {
         // 2: one row per `labels` row, its copies' roles summed.
@@ -474,10 +474,10 @@ impl<C: ModelStudy> Stage<C> for Fit {
         true
     }
     fn memory(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::FIT.memory_of(cfg.observation_rows())
+        super::costs::FIT.memory_of(cfg.partition_size())
     }
     fn work(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::FIT.work_of(cfg.observation_rows())
+        super::costs::FIT.work_of(cfg.partition_size())
     }
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
@@ -564,7 +564,7 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
     // table's columns before the next batch (see `ForestColumns`), and the
     // table's full row groups encoded: an al partition's forests are ten
     // million nodes and more, never all in memory at once.
-    const BATCH: usize = 64;
+    const BATCH: usize = super::costs::BATCH_CELLS;
     let mut table = TableWriter::new(&tables::FOREST);
     let mut fitted: Vec<(Fitted, Option<model::SearchResult>)> = Vec::with_capacity(cells.len());
     for (batch, preps) in cells.chunks(BATCH).zip(preps.chunks(BATCH)) {
@@ -659,10 +659,10 @@ impl<C: ModelStudy> Stage<C> for Calibrate {
         true
     }
     fn memory(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::CALIBRATE.memory_of(cfg.observation_rows())
+        super::costs::CALIBRATE.memory_of(cfg.partition_size())
     }
     fn work(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::CALIBRATE.work_of(cfg.observation_rows())
+        super::costs::CALIBRATE.work_of(cfg.partition_size())
     }
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.
@@ -702,7 +702,7 @@ impl<C: ModelStudy> Stage<C> for Calibrate {
         // The forests a batch of cells at a time (see `Models::each`).
         let at: BTreeMap<CellKey, usize> = cells.iter().enumerate().map(|(i, c)| (c.key, i)).collect();
         let mut cals: Vec<Option<model::Calibration>> = vec![None; cells.len()];
-        models.each(64, |batch| {
+        models.each(super::costs::BATCH_CELLS, |batch| {
             for (key, m) in batch {
                 let i = *at
                     .get(&key)

@@ -236,7 +236,7 @@ impl Models {
     ) -> anyhow::Result<BTreeMap<CellKey, T>> {
         use rayon::prelude::*;
         let mut by_key = BTreeMap::new();
-        self.each_calibrated(64, |batch| {
+        self.each_calibrated(super::costs::BATCH_CELLS, |batch| {
             let done: Vec<(CellKey, T)> = batch
                 .into_par_iter()
                 .map(|(key, m)| {

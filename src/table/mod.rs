@@ -645,7 +645,7 @@ pub fn encode_owned(frame: Frame) -> Vec<u8> {
 /// Rows per row group of every table written (the Parquet writer's
 /// default, fixed here): a table pushed to a [`TableWriter`] in pieces is
 /// the file one write of all its rows gives, byte for byte.
-const ROW_GROUP_ROWS: usize = 1024 * 1024;
+pub const ROW_GROUP_ROWS: usize = 1024 * 1024;
 
 /// A table written to Parquet a row group at a time, for tables too large
 /// to hold whole in memory: rows are pushed in any pieces, and each row

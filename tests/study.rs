@@ -880,6 +880,31 @@ fn check_compare(one: &Path, two: &Path) {
     assert_eq!(cells[1], cells[2], "{row}");
     assert_eq!(cells[3], "0.997", "{row}");
     assert!(md.contains("## Cells that differ from the paper"), "{md}");
+    // Each of our cells reads as the report prints it: standard error, or
+    // "(1 run)", and the degenerate runs in brackets. Rows of Tables 2 and
+    // 3 in the same order: the report's value columns are 1, 3, 5, ...,
+    // compare's ours 1, 4, 7, ...
+    let report = fs::read_to_string(one.join("report/REPORT.md")).unwrap();
+    let rows = |text: &str| -> Vec<Vec<String>> {
+        text.lines()
+            .skip_while(|l| !l.starts_with("## Table 2"))
+            .take_while(|l| !(l.starts_with("## ") && !l.starts_with("## Table")))
+            .filter(|l| {
+                l.starts_with("| ")
+                    && !["| Feedback", "| Agent", "| ---"]
+                        .iter()
+                        .any(|h| l.starts_with(h))
+            })
+            .map(|l| l.split(" | ").map(str::to_string).collect())
+            .collect()
+    };
+    let (printed, compared) = (rows(&report), rows(&md));
+    assert_eq!(printed.len(), compared.len(), "{report}\n{md}");
+    for (p, c) in printed.iter().zip(&compared) {
+        for k in 0..4 {
+            assert_eq!(p[1 + 2 * k], c[1 + 3 * k], "{p:?} vs {c:?}");
+        }
+    }
     // Every deviation is listed for both studies, or for neither.
     let ours = md
         .lines()

@@ -12,15 +12,20 @@ use anyhow::{Context, bail};
 
 use super::StudyConfig;
 use crate::cli::{CompareArgs, Exit};
-use crate::report::{ORACLES, TYPES, domain_title, markdown_table, oracle_title};
+use crate::report::{
+    DEGENERATE_LEGEND, Degenerate, ORACLES, TYPES, degenerate_marks, domain_title, markdown_table,
+    oracle_title,
+};
 use crate::table::{self, DType, Frame, TableSpec};
 use crate::ui::Ui;
 
-/// A value of one study in one cell: mean and standard error.
+/// A value of one study in one cell: mean, standard error (none over one
+/// run) and the cell's degenerate runs, as its report shows them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Est {
     mean: f64,
-    sem: f64,
+    sem: Option<f64>,
+    marks: Degenerate,
 }
 
 /// A Table 2 cell: (domain, feedback, oracle, subset).
@@ -90,11 +95,22 @@ fn read(path: &Path, name: &str, columns: &[(&str, DType, bool)]) -> anyhow::Res
     })
 }
 
-fn est(mean: Option<f64>, sem: Option<f64>) -> Option<Est> {
+fn est(mean: Option<f64>, sem: Option<f64>, marks: Degenerate) -> Option<Est> {
     Some(Est {
         mean: mean?,
-        sem: sem.unwrap_or(0.0),
+        sem,
+        marks,
     })
+}
+
+/// Row `i`'s degenerate runs (`runs_f1_undefined` only in Table 2).
+fn marks(f: &Frame, i: usize, f1: bool) -> Degenerate {
+    let n = |c: &str| f.i64(c)[i].max(0) as usize;
+    Degenerate {
+        flags_none: n("runs_flagging_none"),
+        flags_all: n("runs_flagging_all"),
+        f1_undefined: if f1 { n("runs_f1_undefined") } else { 0 },
+    }
 }
 
 fn load(report: &Path) -> anyhow::Result<Tables> {
@@ -111,7 +127,7 @@ fn load(report: &Path) -> anyhow::Result<Tables> {
         t.t2.insert(
             key,
             (
-                est(f.opt_f64("mean")[i], f.opt_f64("sem")[i]),
+                est(f.opt_f64("mean")[i], f.opt_f64("sem")[i], marks(&f, i, true)),
                 f.opt_f64("paper")[i],
             ),
         );
@@ -127,8 +143,17 @@ fn load(report: &Path) -> anyhow::Result<Tables> {
         t.t3.insert(
             key,
             T3Cell {
-                reward: est(f.opt_f64("reward_mean")[i], f.opt_f64("reward_sem")[i]),
-                query: est(f.opt_f64("query_pct_mean")[i], f.opt_f64("query_pct_sem")[i]),
+                // The report puts a cell's marks on its % queries.
+                reward: est(
+                    f.opt_f64("reward_mean")[i],
+                    f.opt_f64("reward_sem")[i],
+                    Degenerate::default(),
+                ),
+                query: est(
+                    f.opt_f64("query_pct_mean")[i],
+                    f.opt_f64("query_pct_sem")[i],
+                    marks(&f, i, false),
+                ),
                 paper_reward: f.opt_f64("paper_reward")[i],
                 paper_query: f.opt_f64("paper_query_pct")[i],
             },
@@ -163,12 +188,20 @@ fn check_fresh(cfg: &StudyConfig, data: &Path, ui: &Ui) -> anyhow::Result<()> {
 fn deviates(x: Option<Est>, paper: Option<f64>, floor: f64, k: f64) -> Option<f64> {
     let (x, p) = (x?, paper?);
     let d = x.mean - p;
-    (d.abs() > floor.max(k * x.sem)).then_some(d)
+    (d.abs() > floor.max(k * x.sem.unwrap_or(0.0))).then_some(d)
 }
 
+/// As the report shows a cell: `mean ± sem`, or `mean (1 run)`, and its
+/// degenerate runs in brackets.
 fn show(x: Option<Est>, decimals: usize) -> String {
     match x {
-        Some(e) => format!("{:.d$} ± {:.d$}", e.mean, e.sem, d = decimals),
+        Some(e) => {
+            let value = match e.sem {
+                Some(sem) => format!("{:.d$} ± {sem:.d$}", e.mean, d = decimals),
+                None => format!("{:.d$} (1 run)", e.mean, d = decimals),
+            };
+            value + &degenerate_marks(e.marks)
+        }
         None => "—".to_string(),
     }
 }
@@ -306,6 +339,14 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
             rows.push(line);
         }
         md.push_str(&three_columns("Agent", ["reward", "% queries"], a, b, &rows));
+    }
+    let marked = |e: &Option<Est>| e.is_some_and(|e| e.marks.any());
+    if [ours, other]
+        .iter()
+        .any(|t| t.t2.values().any(|c| marked(&c.0)) || t.t3.values().any(|c| marked(&c.query)))
+    {
+        md.push_str(DEGENERATE_LEGEND);
+        md.push_str("\n\n");
     }
     md.push_str(
         "## Cells that differ from the paper\n\nBy more than max(0.05, 2 standard errors) for F1, \

@@ -888,7 +888,7 @@ fn check_compare(one: &Path, two: &Path) {
     let rows = |text: &str| -> Vec<Vec<String>> {
         text.lines()
             .skip_while(|l| !l.starts_with("## Table 2"))
-            .take_while(|l| !(l.starts_with("## ") && !l.starts_with("## Table")))
+            .take_while(|l| !l.starts_with("## ") || l.starts_with("## Table"))
             .filter(|l| {
                 l.starts_with("| ")
                     && !["| Feedback", "| Agent", "| ---"]

@@ -26,7 +26,10 @@
 //! | evaluate | 145.0, 22.5 | 17, 92 | 20, 106 |
 //!
 //! (aggregate and oversample were linear in the rows with a fixed part of
-//! 8–10 MB, which the runner's base covers.) With two partitions at once
+//! 8–10 MB, which the runner's base covers.) A third size checks them: at
+//! `split.runs = 100` of the quick study (1,025,000 rows, a batch of
+//! 480,000) each stage's estimate, base included, is above what it
+//! measured alone (fit 197 MiB against 174, collect 174 against 93). With two partitions at once
 //! the full protocol's largest estimate is fit's, 0.88 GB over the base (884 MiB in all);
 //! its `make all` peaked at 781 MiB.
 //!

@@ -87,12 +87,13 @@ struct Global {
     /// --set model.calibration=nearest (repeatable; checked like the file)
     #[arg(long = "set", global = true, value_name = "KEY=VALUE", value_parser = parse_filter)]
     sets: Vec<(String, String)>,
-    /// Seconds to wait for a partition that another blindspots process is running
-    /// (its lock names the holder's pid) before giving up with an error
+    /// Seconds that `run`, a stage's command or `gc` waits for a partition or the folder
+    /// another blindspots process holds (its lock names the holder's pid) before giving up
+    /// with an error
     #[arg(long, global = true, value_name = "SECONDS", default_value_t = crate::pipeline::LOCK_TIMEOUT.as_secs())]
     lock_timeout: u64,
-    /// Refuse a run whose memory estimate exceeds this (e.g. 4G, 512M, 2.5GiB; `off` checks
-    /// nothing); by default 80% of the machine's memory
+    /// Refuse a run (`run`, or a stage's command) whose memory estimate exceeds this (e.g. 4G,
+    /// 512M, 2.5GiB; `off` checks nothing); by default 80% of the machine's memory
     #[arg(long, global = true, value_name = "SIZE", default_value = "auto", value_parser = parse_memory)]
     max_memory: MaxMemory,
     /// Print only warnings and errors

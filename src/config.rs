@@ -268,8 +268,12 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
         // Follow the key as far as the file has it.
         let mut table = root.get_ref();
         let mut found = None;
+        // The innermost inline table (`{ ... }`) the walk went into.
+        let mut inline: Option<std::ops::Range<usize>> = None;
+        let mut missing = parts.len();
         for (depth, part) in parts.iter().enumerate() {
             let Some((_, v)) = table.iter().find(|(k, _)| k.get_ref() == part) else {
+                missing = depth;
                 break;
             };
             let is_table = matches!(v.get_ref(), toml::de::DeValue::Table(_));
@@ -284,7 +288,12 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
                 break;
             }
             match v.get_ref() {
-                toml::de::DeValue::Table(t) => table = t,
+                toml::de::DeValue::Table(t) => {
+                    table = t;
+                    if text[v.span()].trim_start().starts_with('{') {
+                        inline = Some(v.span());
+                    }
+                }
                 _ => {
                     return Err(format!(
                         "--set {key}={value}: `{}` is not a table in the file",
@@ -297,9 +306,25 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
             text.replace_range(range.clone(), with);
             origin.splice(range, std::iter::repeat_n(Origin::Set(k), with.len()));
         };
-        match found {
-            Some(span) => splice(&mut text, span, &value_text),
-            None => {
+        match (found, inline) {
+            (Some(span), _) => splice(&mut text, span, &value_text),
+            // A key new to an inline table goes inside it (a section of its
+            // name would define the table twice), as a dotted key.
+            (None, Some(span)) if missing < parts.len() => {
+                let body = &text[span.clone()];
+                let close = span.start + body.rfind('}').expect("an inline table ends with }");
+                let inner = &text[span.start + body.find('{').expect("and starts with {") + 1..close];
+                let at = span.start + body.find('{').expect("checked") + 1 + inner.trim_end().len();
+                let sep = if inner.trim().is_empty() { " " } else { ", " };
+                let entry = format!("{sep}{} = {value_text}", parts[missing..].join("."));
+                let entry = if inner.trim().is_empty() {
+                    entry + " "
+                } else {
+                    entry
+                };
+                splice(&mut text, at..at, &entry);
+            }
+            (None, _) => {
                 let (section, leaf) = parts.split_at(parts.len() - 1);
                 let line = format!("{} = {value_text}\n", leaf[0]);
                 let header = line_starts(&text).find(|&i| is_header(&text[i..], section));
@@ -676,6 +701,26 @@ mod tests {
         assert_eq!(out, "seed = 1\n[ section ] # here\nruns = 2\np = 0.5\n");
         let (out, origin) = apply_sets(text, &set(&[("other.t.b", "7"), ("other.t", "\"€€\"")])).unwrap();
         assert!(out.contains("t = \"€€\""), "{out}");
+        assert_eq!(origin.len(), out.len());
+        // A key new to an inline table goes inside it (a section of its
+        // name would define the table twice), nested ones in the innermost.
+        let inline = "[other]\nt = { a = 1, b = 2 } # kept\ne = {}\nn = { a = { x = 1 } }\n";
+        let (out, origin) = apply_sets(
+            inline,
+            &set(&[
+                ("other.t.c", "3"),
+                ("other.e.R-A", "\"x\""),
+                ("other.n.a.y", "2"),
+                ("other.t.d.e", "4"),
+            ]),
+        )
+        .unwrap();
+        assert_eq!(
+            out,
+            "[other]\nt = { a = 1, b = 2, c = 3, d.e = 4 } # kept\ne = { R-A = \"x\" }\nn = { a = { x = 1, y = 2 } }\n"
+        );
+        let v: toml::Table = toml::from_str(&out).unwrap();
+        assert_eq!(v["other"]["t"]["d"]["e"].as_integer(), Some(4));
         assert_eq!(origin.len(), out.len());
     }
 

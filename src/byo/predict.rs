@@ -9,8 +9,8 @@ use anyhow::{Context, bail};
 use super::FeedbackConfig;
 use crate::cli::{Exit, PredictArgs};
 use crate::study::model::ModelStudy;
-use crate::study::predict::{check_model_partition, load_model, parse_partition};
-use crate::table::{self, Column, DType, Frame, UserColumn};
+use crate::study::predict::{Decisions, check_model_partition, load_model, parse_partition};
+use crate::table::{self, Column, DType, UserColumn};
 use crate::ui::Ui;
 
 pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
@@ -48,13 +48,8 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         });
     }
     let n = t.n_rows;
-    let (mut p, mut ask, mut valid) = (
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-    );
+    let mut decisions = Decisions::with_capacity(n);
     let mut x = vec![0.0; names.len()];
-    let mut n_unknown = 0;
     for i in 0..n {
         let mut ok = true;
         for (c, col) in cols.iter().enumerate() {
@@ -74,18 +69,11 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
                 }
             }
         }
-        if !ok {
-            // No features, no P: the agent asks for help there.
-            n_unknown += 1;
-            p.push(None);
-            ask.push(true);
-            valid.push(false);
-            continue;
+        if ok {
+            decisions.score(&model, &x);
+        } else {
+            decisions.unknown();
         }
-        let prob = model.predict_proba(&x);
-        p.push(Some(prob));
-        ask.push(prob >= model.threshold);
-        valid.push(true);
     }
     let key = super::KEY_NAMES
         .into_iter()
@@ -127,26 +115,12 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
             columns.push(Column::OptF64(col));
         }
     }
-    specs.extend([
-        ("valid".to_string(), DType::Bool, false),
-        ("p_blind".to_string(), DType::F64, true),
-        ("blind_spot".to_string(), DType::Bool, false),
-    ]);
-    let n_ask = ask.iter().zip(&valid).filter(|&(&b, &v)| b && v).count();
-    columns.extend([Column::Bool(valid), Column::OptF64(p), Column::Bool(ask)]);
-    let spec = table::dynamic_spec("predictions", &specs);
-    let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
-    table::write_atomic(&a.out, &table::encode_for(&a.out, &frame))
-        .with_context(|| format!("cannot write {}", a.out.display()))?;
-    let unknown = if n_unknown > 0 {
-        format!(", {n_unknown} rows without finite features (valid = false; ask for help there)")
-    } else {
-        String::new()
-    };
-    ui.info(&format!(
-        "wrote {n} predictions to {}: {n_ask} predicted blind spots (ask for help where P >= {:.4}){unknown}",
-        a.out.display(),
-        model.threshold
-    ));
-    Ok(Exit::Success)
+    decisions.write(
+        a,
+        ui,
+        (specs, columns),
+        None,
+        ["row without finite features", "rows without finite features"],
+        &model,
+    )
 }

@@ -187,6 +187,93 @@ pub(crate) fn load_model(
     Ok(fitted.with_threshold(thresholds.f64("threshold")[row]))
 }
 
+/// `predict`'s decisions row by row, and the output both studies share:
+/// their rows' own columns, then `valid`, `p_blind` and `blind_spot`.
+pub(crate) struct Decisions {
+    p: Vec<Option<f64>>,
+    ask: Vec<bool>,
+    valid: Vec<bool>,
+    n_unknown: usize,
+}
+
+impl Decisions {
+    pub(crate) fn with_capacity(n: usize) -> Self {
+        Decisions {
+            p: Vec::with_capacity(n),
+            ask: Vec::with_capacity(n),
+            valid: Vec::with_capacity(n),
+            n_unknown: 0,
+        }
+    }
+
+    /// A row the model scores: its P, and whether the agent asks for help
+    /// (P reaches the calibrated threshold).
+    pub(crate) fn score(&mut self, model: &Model, x: &[f64]) {
+        let prob = model.predict_proba(x);
+        self.p.push(Some(prob));
+        self.ask.push(prob >= model.threshold);
+        self.valid.push(true);
+    }
+
+    /// A row unknown to the model (`--allow-unknown`): no P, so never
+    /// called safe; the agent asks for help there.
+    pub(crate) fn unknown(&mut self) {
+        self.n_unknown += 1;
+        self.p.push(None);
+        self.ask.push(true);
+        self.valid.push(false);
+    }
+
+    /// Writes `head` (the rows' own columns: `specs` beside `columns`),
+    /// `valid`, `after_valid` (a study's own), `p_blind` and `blind_spot`
+    /// to `--out`, atomically, and says what it wrote; `unknown` names
+    /// the rows `Decisions::unknown` marked (one, several).
+    pub(crate) fn write(
+        self,
+        a: &PredictArgs,
+        ui: &Ui,
+        head: (Vec<(String, DType, bool)>, Vec<Column>),
+        after_valid: Option<(&str, DType, Column)>,
+        unknown: [&str; 2],
+        model: &Model,
+    ) -> anyhow::Result<Exit> {
+        let (mut specs, mut columns) = head;
+        let n = self.valid.len();
+        let n_ask = self
+            .ask
+            .iter()
+            .zip(&self.valid)
+            .filter(|&(&b, &v)| b && v)
+            .count();
+        specs.push(("valid".to_string(), DType::Bool, false));
+        columns.push(Column::Bool(self.valid));
+        if let Some((name, dtype, column)) = after_valid {
+            specs.push((name.to_string(), dtype, false));
+            columns.push(column);
+        }
+        specs.extend([
+            ("p_blind".to_string(), DType::F64, true),
+            ("blind_spot".to_string(), DType::Bool, false),
+        ]);
+        columns.extend([Column::OptF64(self.p), Column::Bool(self.ask)]);
+        let spec = table::dynamic_spec("predictions", &specs);
+        let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
+        table::write_atomic(&a.out, &table::encode_for(&a.out, &frame))
+            .with_context(|| format!("cannot write {}", a.out.display()))?;
+        let unknown = match self.n_unknown {
+            0 => String::new(),
+            1 => format!(", 1 {} (valid = false; ask for help there)", unknown[0]),
+            k => format!(", {k} {} (valid = false; ask for help there)", unknown[1]),
+        };
+        ui.info(&format!(
+            "wrote {n} predictions to {}: {n_ask} predicted blind spots (ask for help where P >= {:.4}){unknown}",
+            a.out.display(),
+            model.threshold
+        ));
+        Ok(Exit::Success)
+    }
+}
+
 fn predict_with<D: Domain>(
     source: &D,
     data: &Path,
@@ -202,13 +289,8 @@ fn predict_with<D: Domain>(
     let cols = std::mem::take(&mut read.columns);
     let n = cols.first().map_or(0, table::Numbers::len);
     let mut x = vec![0.0; names.len()];
-    let (mut p, mut blind, mut ids, mut valid) = (
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-    );
-    let mut n_unknown = 0;
+    let mut decisions = Decisions::with_capacity(n);
+    let mut ids = Vec::with_capacity(n);
     for i in 0..n {
         for (c, col) in cols.iter().enumerate() {
             x[c] = col.get(i);
@@ -230,20 +312,12 @@ fn predict_with<D: Domain>(
                     lattice(source)
                 );
             }
-            // Unknown to the model, so never called safe: no P, and the
-            // agent asks for help there.
-            n_unknown += 1;
             ids.push(-1);
-            p.push(None);
-            blind.push(true);
-            valid.push(false);
+            decisions.unknown();
             continue;
         };
-        let prob = model.predict_proba(&x);
         ids.push(id as i32);
-        p.push(Some(prob));
-        blind.push(prob >= model.threshold);
-        valid.push(true);
+        decisions.score(&model, &x);
     }
     let mut specs = vec![("row".to_string(), DType::I64, false)];
     specs.extend(
@@ -252,36 +326,19 @@ fn predict_with<D: Domain>(
             .zip(&cols)
             .map(|(n, c)| (n.to_string(), c.dtype(), false)),
     );
-    specs.extend([
-        ("valid".to_string(), DType::Bool, false),
-        ("sim_state_id".to_string(), DType::I32, false),
-        ("p_blind".to_string(), DType::F64, true),
-        ("blind_spot".to_string(), DType::Bool, false),
-    ]);
-    let spec = table::dynamic_spec("predictions", &specs);
     let mut columns = vec![Column::I64((0..n as i64).collect())];
     columns.extend(cols.into_iter().map(table::Numbers::into_column));
-    let n_blind = blind.iter().zip(&valid).filter(|&(&b, &v)| b && v).count();
-    columns.extend([
-        Column::Bool(valid),
-        Column::I32(ids),
-        Column::OptF64(p),
-        Column::Bool(blind),
-    ]);
-    let frame = Frame::new(spec, spec.columns.iter().map(|c| c.name).zip(columns).collect())?;
-    table::write_atomic(&a.out, &table::encode_for(&a.out, &frame))
-        .with_context(|| format!("cannot write {}", a.out.display()))?;
-    let unknown = if n_unknown > 0 {
-        format!(", {n_unknown} states unknown to the simulator (valid = false; ask for help there)")
-    } else {
-        String::new()
-    };
-    ui.info(&format!(
-        "wrote {n} predictions to {}: {n_blind} predicted blind spots (ask for help where P >= {:.4}){unknown}",
-        a.out.display(),
-        model.threshold
-    ));
-    Ok(Exit::Success)
+    decisions.write(
+        a,
+        ui,
+        (specs, columns),
+        Some(("sim_state_id", DType::I32, Column::I32(ids))),
+        [
+            "state unknown to the simulator",
+            "states unknown to the simulator",
+        ],
+        &model,
+    )
 }
 
 /// `(player_x 12.5, fruit_x 0, fruit_y NaN)`.

@@ -268,18 +268,20 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
         // Follow the key as far as the file has it.
         let mut table = root.get_ref();
         let mut found = None;
-        // The innermost inline table (`{ ... }`) the walk went into.
-        let mut inline: Option<std::ops::Range<usize>> = None;
+        // The innermost inline table (`{ ... }`) the walk went into, and
+        // the depth of its key.
+        let mut inline: Option<(std::ops::Range<usize>, usize)> = None;
         let mut missing = parts.len();
         for (depth, part) in parts.iter().enumerate() {
             let Some((_, v)) = table.iter().find(|(k, _)| k.get_ref() == part) else {
                 missing = depth;
                 break;
             };
+            let braced = text[v.span()].trim_start().starts_with('{');
             let is_table = matches!(v.get_ref(), toml::de::DeValue::Table(_));
             if depth + 1 == parts.len() {
                 // A section (`[model]`) is not one value to replace.
-                if is_table && !text[v.span()].trim_start().starts_with('{') {
+                if is_table && !braced {
                     return Err(format!(
                         "--set {key}={value}: `{key}` is a table in the file; set one of its keys ({key}.KEY=VALUE)"
                     ));
@@ -290,8 +292,8 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
             match v.get_ref() {
                 toml::de::DeValue::Table(t) => {
                     table = t;
-                    if text[v.span()].trim_start().starts_with('{') {
-                        inline = Some(v.span());
+                    if braced {
+                        inline = Some((v.span(), depth));
                     }
                 }
                 _ => {
@@ -306,52 +308,79 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
             text.replace_range(range.clone(), with);
             origin.splice(range, std::iter::repeat_n(Origin::Set(k), with.len()));
         };
+        let entry = |from: usize| format!("{} = {value_text}", parts[from..].join("."));
         match (found, inline) {
             (Some(span), _) => splice(&mut text, span, &value_text),
             // A key new to an inline table goes inside it (a section of its
-            // name would define the table twice), as a dotted key.
-            (None, Some(span)) if missing < parts.len() => {
-                let body = &text[span.clone()];
-                let close = span.start + body.rfind('}').expect("an inline table ends with }");
-                let inner = &text[span.start + body.find('{').expect("and starts with {") + 1..close];
-                let at = span.start + body.find('{').expect("checked") + 1 + inner.trim_end().len();
-                let sep = if inner.trim().is_empty() { " " } else { ", " };
-                let entry = format!("{sep}{} = {value_text}", parts[missing..].join("."));
-                let entry = if inner.trim().is_empty() {
-                    entry + " "
+            // name would define the table twice), as a dotted key from that
+            // table, first: no comment or trailing comma is then in the way.
+            (None, Some((span, depth))) => {
+                let open = span.start
+                    + text[span.clone()]
+                        .find('{')
+                        .expect("an inline table starts with {")
+                    + 1;
+                let close = span.start + text[span.clone()].rfind('}').expect("and ends with }");
+                let with = if text[open..close].trim().is_empty() {
+                    format!(" {} ", entry(depth + 1))
                 } else {
-                    entry
+                    format!(" {},", entry(depth + 1))
                 };
-                splice(&mut text, at..at, &entry);
+                splice(&mut text, open..open, &with);
             }
-            (None, _) => {
-                let (section, leaf) = parts.split_at(parts.len() - 1);
-                let line = format!("{} = {value_text}\n", leaf[0]);
-                let header = line_starts(&text).find(|&i| is_header(&text[i..], section));
-                if section.is_empty() {
-                    // Top-level keys come before the first table.
-                    let at = line_starts(&text)
-                        .find(|&i| text[i..].trim_start().starts_with('['))
-                        .unwrap_or(text.len());
-                    let at = at.min(text.len());
-                    splice(&mut text, at..at, &line);
-                } else if let Some(h) = header {
-                    let end = text[h..].find('\n').map_or(text.len(), |e| h + e + 1);
-                    let line = if end == text.len() && !text.ends_with('\n') {
-                        format!("\n{line}")
-                    } else {
-                        line
-                    };
-                    splice(&mut text, end..end, &line);
-                } else {
-                    let sep = if text.is_empty() || text.ends_with('\n') {
-                        ""
-                    } else {
-                        "\n"
-                    };
-                    let block = format!("{sep}\n[{}]\n{line}", section.join("."));
-                    let end = text.len();
-                    splice(&mut text, end..end, &block);
+            (None, None) => {
+                let section = &parts[..parts.len() - 1];
+                let header = |sec: &[&str]| line_starts(&text).find(|&i| is_header(&text[i..], sec));
+                // Below the header of the key's table; where that table is
+                // made by dotted keys (`[oracle]` with `percentile.a = 1`),
+                // it has none, and the key goes, dotted, below the nearest
+                // header above it, or at the top. (A table the file lacks
+                // gets a section of its own.)
+                let at = match header(section) {
+                    Some(h) => Some((Some(h), section.len())),
+                    None if missing == section.len() => Some(
+                        (1..section.len())
+                            .rev()
+                            .find_map(|p| header(&parts[..p]).map(|h| (Some(h), p)))
+                            .unwrap_or((None, 0)),
+                    ),
+                    None => None,
+                };
+                match at {
+                    Some((Some(h), from)) => {
+                        let end = text[h..].find('\n').map_or(text.len(), |e| h + e + 1);
+                        let line = format!("{}\n", entry(from));
+                        let line = if end == text.len() && !text.ends_with('\n') {
+                            format!("\n{line}")
+                        } else {
+                            line
+                        };
+                        splice(&mut text, end..end, &line);
+                    }
+                    Some((None, _)) => {
+                        // Top-level keys come before the first table.
+                        let at = line_starts(&text)
+                            .find(|&i| text[i..].trim_start().starts_with('['))
+                            .unwrap_or(text.len())
+                            .min(text.len());
+                        let line = format!("{}\n", entry(0));
+                        let line = if at == text.len() && !text.is_empty() && !text.ends_with('\n') {
+                            format!("\n{line}")
+                        } else {
+                            line
+                        };
+                        splice(&mut text, at..at, &line);
+                    }
+                    None => {
+                        let sep = if text.is_empty() || text.ends_with('\n') {
+                            ""
+                        } else {
+                            "\n"
+                        };
+                        let block = format!("{sep}\n[{}]\n{}\n", section.join("."), entry(section.len()));
+                        let end = text.len();
+                        splice(&mut text, end..end, &block);
+                    }
                 }
             }
         }
@@ -703,8 +732,10 @@ mod tests {
         assert!(out.contains("t = \"€€\""), "{out}");
         assert_eq!(origin.len(), out.len());
         // A key new to an inline table goes inside it (a section of its
-        // name would define the table twice), nested ones in the innermost.
-        let inline = "[other]\nt = { a = 1, b = 2 } # kept\ne = {}\nn = { a = { x = 1 } }\n";
+        // name would define the table twice), first, nested ones in the
+        // innermost; a comment or a trailing comma is not in the way.
+        let inline = "[other]\nt = { a = 1, b = 2 } # kept\ne = {}\nn = { a = { x = 1 } }\n\
+                      m = {\n  \"R-A\" = 1, # c\n}\nc = { a = 1, }\nd = { p.x = 1 }\n";
         let (out, origin) = apply_sets(
             inline,
             &set(&[
@@ -712,16 +743,34 @@ mod tests {
                 ("other.e.R-A", "\"x\""),
                 ("other.n.a.y", "2"),
                 ("other.t.d.e", "4"),
+                ("other.t.d.f", "5"),
+                ("other.m.C", "2"),
+                ("other.c.b", "2"),
+                ("other.d.p.y", "2"),
             ]),
         )
         .unwrap();
         assert_eq!(
             out,
-            "[other]\nt = { a = 1, b = 2, c = 3, d.e = 4 } # kept\ne = { R-A = \"x\" }\nn = { a = { x = 1, y = 2 } }\n"
+            "[other]\nt = { d.f = 5, d.e = 4, c = 3, a = 1, b = 2 } # kept\ne = { R-A = \"x\" }\n\
+             n = { a = { y = 2, x = 1 } }\nm = { C = 2,\n  \"R-A\" = 1, # c\n}\nc = { b = 2, a = 1, }\n\
+             d = { p.y = 2, p.x = 1 }\n"
         );
         let v: toml::Table = toml::from_str(&out).unwrap();
         assert_eq!(v["other"]["t"]["d"]["e"].as_integer(), Some(4));
+        assert_eq!(v["other"]["m"]["C"].as_integer(), Some(2));
+        assert_eq!(v["other"]["d"]["p"]["y"].as_integer(), Some(2));
         assert_eq!(origin.len(), out.len());
+        // A table made by dotted keys has no header: the key goes, dotted,
+        // below the nearest header above it, or at the top.
+        let dotted = "top.p.a = 1\n[other]\npercentile.a = 1\n";
+        let (out, _) = apply_sets(dotted, &set(&[("other.percentile.b", "2"), ("top.p.b", "2")])).unwrap();
+        assert_eq!(
+            out,
+            "top.p.a = 1\ntop.p.b = 2\n[other]\npercentile.b = 2\npercentile.a = 1\n"
+        );
+        let v: toml::Table = toml::from_str(&out).unwrap();
+        assert_eq!(v["other"]["percentile"]["b"].as_integer(), Some(2));
     }
 
     #[test]

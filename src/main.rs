@@ -23,6 +23,15 @@ fn main() -> ExitCode {
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     let kind = match blindspots::byo::kind_of_args(&args) {
         Ok(kind) => kind,
+        // Help and the version need no config.
+        Err(_)
+            if args
+                .iter()
+                .skip(1)
+                .any(|a| ["-h", "--help", "-V", "--version", "help"].contains(&&*a.to_string_lossy())) =>
+        {
+            blindspots::byo::StudyKind::Paper
+        }
         Err(e) => {
             eprintln!("error: {e}");
             return blindspots::cli::Exit::Error.into();

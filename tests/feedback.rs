@@ -647,6 +647,11 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
             "study = 1",
             ":15:9: `study` is 1: expected \"paper\"",
         ),
+        (
+            "study = \"feedback\"",
+            "[study]\nkind = \"feedback\"",
+            ":15:1: `study` is a table: expected \"paper\"",
+        ),
         // No `study` at all, in a file with a feedback study's [input].
         (
             "study = \"feedback\"",
@@ -660,6 +665,14 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
         assert!(err.contains("study.toml:") && err.contains(says), "{err}");
+        // Help needs no config.
+        let help = blindspots(&c, &data, &["--help"]);
+        assert_eq!(
+            help.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&help.stderr)
+        );
     }
 
     // A run over --max-memory names the feedback study's own size
@@ -670,7 +683,10 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
             "50M",
             "select fewer (-p key=value), shrink the study (sample.runs, sample.budgets), or raise --max-memory",
         ),
-        ("1K", "the process itself needs about 48 MiB; raise --max-memory"),
+        (
+            "1K",
+            "the tool reserves 48 MiB for the process itself; raise --max-memory",
+        ),
     ] {
         let out = blindspots(&c, &data, &["--max-memory", limit, "run"]);
         let err = String::from_utf8_lossy(&out.stderr);
@@ -901,6 +917,26 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     run_ok(&c, &data, &[]);
     assert_eq!(read(&data, labels_spec(), "method=ds"), by_features);
     let _ = fs::remove_dir_all(&data);
+    // A feature named `label` is not the labels' column either, and the
+    // error says so.
+    let c = small_study(
+        &dir.0,
+        "key,x,y,label\na,0,0,2\nb,1,0,1\n",
+        "x,y,label\n0,0,2\n1,0,1\n",
+        "",
+    );
+    let text = fs::read_to_string(&c).unwrap().replace(
+        "features = [\"x\", \"y\", \"speed\"]",
+        "features = [\"x\", \"y\", \"label\"]",
+    );
+    fs::write(&c, text).unwrap();
+    refused(
+        &c,
+        &data,
+        &[
+            "feedback.csv: no label column: `label` is a feature (input.features), so it is not taken for the labels; name their column in input.columns.label",
+        ],
+    );
     let extra = "\n[input.columns]\nkey = \"id\"\nfeedback_key = \"task\"\n";
     let c = small_study(&dir.0, &id_states, ck, extra);
     run_ok(&c, &data, &[]);

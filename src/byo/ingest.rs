@@ -373,11 +373,7 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         // `key` names the states file's key column, and the feedback
         // file's where it has one: without it, labels name their states by
         // their features, as without the default names.
-        (None, Some(name)) => t
-            .columns
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(n, c)| (n.as_str(), c)),
+        (None, Some(name)) => t.column(name).map(|c| (name.as_str(), c)),
         _ => find(t, cols.key_of(true), &KEY_NAMES, cols.key_setting(true))?,
     };
     // Labels matched to states by their features hold the feature columns:
@@ -436,11 +432,18 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         None => by_features(cfg, t, s)?,
     };
     let (lname, lcol) = find(t, &cols.label, &defaults(&["label"]), "label")?.with_context(|| {
-        format!(
-            "{}: no label column: expected `label`, or name it in input.columns.label; its columns are {}",
-            t.origin,
-            t.names().join(", ")
-        )
+        if defaults(&["label"]).is_empty() {
+            format!(
+                "{}: no label column: `label` is a feature (input.features), so it is not taken for the labels; name their column in input.columns.label",
+                t.origin
+            )
+        } else {
+            format!(
+                "{}: no label column: expected `label`, or name it in input.columns.label; its columns are {}",
+                t.origin,
+                t.names().join(", ")
+            )
+        }
     })?;
     let label = zero_one(
         t,

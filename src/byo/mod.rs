@@ -462,11 +462,14 @@ pub fn kind_of_args(args: &[std::ffi::OsString]) -> Result<StudyKind, crate::con
     match study.map(|v| (v.get_ref(), v.span())) {
         Some((toml::de::DeValue::String(s), _)) if s.eq_ignore_ascii_case("feedback") => Ok(StudyKind::Feedback),
         Some((toml::de::DeValue::String(s), _)) if s.eq_ignore_ascii_case("paper") => Ok(StudyKind::Paper),
-        Some((_, span)) => Err(src.error(
-            Some(span),
+        Some((v, span)) => Err(src.error(
+            Some(span.clone()),
             format!(
                 "`study` is {}: expected \"paper\" (the paper's study) or \"feedback\" (your own states and labels)",
-                &text[study.expect("matched").span()]
+                match v {
+                    toml::de::DeValue::Table(_) => "a table".to_string(),
+                    _ => text[span].to_string(),
+                }
             ),
         )),
         None if top.iter().any(|(k, _)| k.get_ref() == "input") => Err(src.error(

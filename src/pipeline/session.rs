@@ -363,7 +363,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             // Where the process alone is over, no smaller run fits.
             if peak.largest == 0 || max < BASE_MEMORY {
                 bail!(
-                    "{over}: the process itself needs about {}; raise --max-memory",
+                    "{over}: the tool reserves {} for the process itself; raise --max-memory",
                     human_bytes(BASE_MEMORY)
                 );
             }

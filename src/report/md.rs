@@ -39,14 +39,18 @@ pub(crate) fn num(x: Option<f64>, decimals: usize) -> String {
     }
 }
 
-/// `mean ± sem`, `mean (1 run)` where one run has no standard error, or
-/// "—".
+/// `mean ± sem`, or `mean (1 run)` where one run has no standard error.
+pub(crate) fn mean_and_sem(mean: f64, sem: Option<f64>, decimals: usize) -> String {
+    match sem {
+        Some(sem) => format!("{mean:.decimals$} ± {sem:.decimals$}"),
+        None => format!("{mean:.decimals$} (1 run)"),
+    }
+}
+
+/// [`mean_and_sem`] of a cell, or "—".
 pub(crate) fn est(s: Option<Stat>, decimals: usize) -> String {
     match s {
-        Some(s) => match s.sem() {
-            Some(sem) => format!("{:.d$} ± {sem:.d$}", s.est.mean, d = decimals),
-            None => format!("{:.d$} (1 run)", s.est.mean, d = decimals),
-        },
+        Some(s) => mean_and_sem(s.est.mean, s.sem(), decimals),
         None => DASH.to_string(),
     }
 }

@@ -28,7 +28,7 @@ mod tests;
 use serde::{Deserialize, Serialize};
 
 pub(crate) use md::table as markdown_table;
-pub(crate) use md::{DEGENERATE_LEGEND, degenerate as degenerate_marks};
+pub(crate) use md::{DEGENERATE_LEGEND, degenerate as degenerate_marks, mean_and_sem};
 pub(crate) use summary::Degenerate;
 pub use summary::TYPES;
 pub(crate) use summary::{ORACLES, domain_title, oracle_title};

@@ -14,7 +14,7 @@ use super::StudyConfig;
 use crate::cli::{CompareArgs, Exit};
 use crate::report::{
     DEGENERATE_LEGEND, Degenerate, ORACLES, TYPES, degenerate_marks, domain_title, markdown_table,
-    oracle_title,
+    mean_and_sem, oracle_title,
 };
 use crate::table::{self, DType, Frame, TableSpec};
 use crate::ui::Ui;
@@ -41,6 +41,8 @@ struct Tables {
     /// (domain) -> budget of each table
     budget2: BTreeMap<String, i64>,
     budget3: BTreeMap<String, i64>,
+    /// The most runs of any cell (the study's runs).
+    runs: i64,
 }
 
 #[derive(Clone, Copy, Default)]
@@ -124,6 +126,7 @@ fn load(report: &Path) -> anyhow::Result<Tables> {
             f.str("subset")[i].clone(),
         );
         t.budget2.insert(key.0.clone(), f.i64("budget")[i]);
+        t.runs = t.runs.max(f.i64("n")[i]);
         t.t2.insert(
             key,
             (
@@ -140,6 +143,7 @@ fn load(report: &Path) -> anyhow::Result<Tables> {
             f.str("oracle")[i].clone(),
         );
         t.budget3.insert(key.0.clone(), f.i64("budget")[i]);
+        t.runs = t.runs.max(f.i64("n")[i]);
         t.t3.insert(
             key,
             T3Cell {
@@ -184,9 +188,14 @@ fn check_fresh(cfg: &StudyConfig, data: &Path, ui: &Ui) -> anyhow::Result<()> {
 }
 
 /// The paper's value differs from a study's by more than the threshold:
-/// `max(floor, k · se)`.
-fn deviates(x: Option<Est>, paper: Option<f64>, floor: f64, k: f64) -> Option<f64> {
+/// `max(floor, k · se)`. A cell of one defined run in a study of several
+/// (`runs`) has no standard error and decides nothing, as in the report's
+/// claims; a study of one run compares its means plainly.
+fn deviates(x: Option<Est>, paper: Option<f64>, floor: f64, k: f64, runs: i64) -> Option<f64> {
     let (x, p) = (x?, paper?);
+    if x.sem.is_none() && runs >= 2 {
+        return None;
+    }
     let d = x.mean - p;
     (d.abs() > floor.max(k * x.sem.unwrap_or(0.0))).then_some(d)
 }
@@ -195,13 +204,7 @@ fn deviates(x: Option<Est>, paper: Option<f64>, floor: f64, k: f64) -> Option<f6
 /// degenerate runs in brackets.
 fn show(x: Option<Est>, decimals: usize) -> String {
     match x {
-        Some(e) => {
-            let value = match e.sem {
-                Some(sem) => format!("{:.d$} ± {sem:.d$}", e.mean, d = decimals),
-                None => format!("{:.d$} (1 run)", e.mean, d = decimals),
-            };
-            value + &degenerate_marks(e.marks)
-        }
+        Some(e) => mean_and_sem(e.mean, e.sem, decimals) + &degenerate_marks(e.marks),
         None => "—".to_string(),
     }
 }
@@ -284,8 +287,8 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
                     line.push(show(x.0, 3));
                     line.push(show(y.0, 3));
                     line.push(show_paper(paper, 3));
-                    for (who, v) in [(a, x.0), (b, y.0)] {
-                        if let Some(diff) = deviates(v, paper, 0.05, 2.0) {
+                    for (who, v, runs) in [(a, x.0, ours.runs), (b, y.0, other.runs)] {
+                        if let Some(diff) = deviates(v, paper, 0.05, 2.0, runs) {
                             flagged.push(format!(
                                 "- Table 2, {}, {t}, {o} {sub}: {who} {} vs the paper {} ({diff:+.3})",
                                 domain_title(d),
@@ -317,8 +320,11 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
                 let pq = x.paper_query.or(y.paper_query);
                 line.extend([show(x.reward, 2), show(y.reward, 2), show_paper(pr, 2)]);
                 line.extend([show(x.query, 1), show(y.query, 1), show_paper(pq, 0)]);
-                for (who, r, q) in [(a, x.reward, x.query), (b, y.reward, y.query)] {
-                    if let Some(diff) = deviates(r, pr, 5.0, 2.0) {
+                for (who, r, q, runs) in [
+                    (a, x.reward, x.query, ours.runs),
+                    (b, y.reward, y.query, other.runs),
+                ] {
+                    if let Some(diff) = deviates(r, pr, 5.0, 2.0, runs) {
                         flagged.push(format!(
                             "- Table 3, {}, {ag}, {o} reward: {who} {} vs the paper {} ({diff:+.2})",
                             domain_title(d),
@@ -326,7 +332,7 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
                             show_paper(pr, 2)
                         ));
                     }
-                    if let Some(diff) = deviates(q, pq, 5.0, 2.0) {
+                    if let Some(diff) = deviates(q, pq, 5.0, 2.0, runs) {
                         flagged.push(format!(
                             "- Table 3, {}, {ag}, {o} % queries: {who} {} vs the paper {} ({diff:+.1})",
                             domain_title(d),
@@ -350,7 +356,8 @@ fn render(ours: &Tables, other: &Tables, a: &str, b: &str) -> String {
     }
     md.push_str(
         "## Cells that differ from the paper\n\nBy more than max(0.05, 2 standard errors) for F1, \
-         max(5, 2 SE) for reward and max(5 points, 2 SE) for % queries:\n\n",
+         max(5, 2 SE) for reward and max(5 points, 2 SE) for % queries (a cell of one run among \
+         several has no standard error, and is not listed):\n\n",
     );
     if flagged.is_empty() {
         md.push_str("None.\n");
@@ -407,4 +414,33 @@ pub fn compare(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &CompareArgs) -> anyh
         }
     }
     Ok(Exit::Success)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cell_of_one_run_among_several_is_not_listed_as_differing() {
+        let one = Some(Est {
+            mean: 0.5,
+            sem: None,
+            marks: Degenerate::default(),
+        });
+        let many = Some(Est {
+            mean: 0.5,
+            sem: Some(0.01),
+            marks: Degenerate::default(),
+        });
+        // 0.3 from the paper's 0.8: beyond max(0.05, 2 SE) either way.
+        assert_eq!(
+            deviates(many, Some(0.8), 0.05, 2.0, 3).map(|d| (d * 10.0).round()),
+            Some(-3.0)
+        );
+        assert_eq!(deviates(one, Some(0.8), 0.05, 2.0, 3), None);
+        // A study of one run compares its means plainly.
+        assert!(deviates(one, Some(0.8), 0.05, 2.0, 1).is_some());
+        assert_eq!(show(one, 3), "0.500 (1 run)");
+        assert_eq!(show(many, 3), "0.500 ± 0.010");
+    }
 }

@@ -11,7 +11,8 @@
 //! which writes its observations a row group at a time. Each stage alone
 //! was measured (`/usr/bin/time`, one partition, its largest: FlappyBird
 //! or Catcher strict R-AM, al for the model stages) on the full protocol
-//! (5,812,500 rows, the largest batch 476,500) and on `studies/quick.toml`
+//! (5,812,500 rows; its largest 64 cells 476,500, and its largest batch,
+//! in (budget, run) order, 469,500) and on `studies/quick.toml`
 //! at `split.runs = 20` (205,000 rows, one batch), less the 9 MB of a
 //! process that runs nothing; the two give the per-row figures, used with
 //! about 15% added:
@@ -60,8 +61,8 @@ pub const BATCH_CELLS: usize = 64;
 pub struct Size {
     /// Observation rows: every budget's labels, per run.
     pub rows: u64,
-    /// Those of the largest [`BATCH_CELLS`] cells (the largest budgets'),
-    /// at most what any batch of cells holds.
+    /// Those of the largest [`BATCH_CELLS`] cells (the largest budgets'):
+    /// at least what any batch of cells holds.
     pub batch: u64,
 }
 

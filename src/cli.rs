@@ -505,7 +505,7 @@ pub fn main_with<C: PipelineConfig>(
         .iter()
         .find(|s| extra_names(extras).contains(&s.name()))
     {
-        eprintln!("error: stage name `{}` is taken by a command", s.name());
+        crate::ui::to_stderr(&format!("error: stage name `{}` is taken by a command", s.name()));
         return Exit::Error;
     }
     let matches = match build(pipeline, about, extras).try_get_matches_from(args) {
@@ -530,11 +530,11 @@ pub fn main_with<C: PipelineConfig>(
     match ended {
         Ok(code) => code,
         Err(e) if e.is::<crate::pipeline::UpstreamStale>() => {
-            eprintln!("refused: {e}");
+            crate::ui::to_stderr(&format!("refused: {e}"));
             Exit::Stale
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            crate::ui::to_stderr(&format!("error: {e:#}"));
             Exit::Error
         }
     }
@@ -800,7 +800,7 @@ fn dispatch<C: PipelineConfig>(
                     }
                 }
                 let stale = rows.iter().filter(|r| !r.fresh).count();
-                eprintln!("{} partitions, {stale} stale", rows.len());
+                crate::ui::to_stderr(&format!("{} partitions, {stale} stale", rows.len()));
             } else if !global.quiet {
                 for line in crate::pipeline::status_lines(&rows) {
                     outln!("{line}");

@@ -33,7 +33,7 @@ fn main() -> ExitCode {
             blindspots::byo::StudyKind::Paper
         }
         Err(e) => {
-            eprintln!("error: {e}");
+            blindspots::ui::to_stderr(&format!("error: {e}"));
             return blindspots::cli::Exit::Error.into();
         }
     };
@@ -64,7 +64,7 @@ fn run<C: blindspots::pipeline::PipelineConfig>(
     let pipeline = match pipeline {
         Ok(p) => p,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            blindspots::ui::to_stderr(&format!("error: {e:#}"));
             return blindspots::cli::Exit::Error.into();
         }
     };

@@ -46,8 +46,8 @@ impl Ui {
     fn say(&self, text: &str) {
         let line = self.line.lock().unwrap_or_else(|e| e.into_inner());
         match line.as_ref() {
-            Some(bar) => bar.suspend(|| eprintln!("{text}")),
-            None => eprintln!("{text}"),
+            Some(bar) => bar.suspend(|| to_stderr(text)),
+            None => to_stderr(text),
         }
     }
 
@@ -141,4 +141,12 @@ fn proc_bytes(path: &str, key: &str) -> Option<u64> {
         .parse()
         .ok()?;
     Some(kib * 1024)
+}
+
+/// Writes a line to stderr, whatever becomes of it: a closed pipe (`2>&1 |
+/// head`) or a full disk under it does not stop the work (`eprintln!`
+/// would panic).
+pub fn to_stderr(text: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "{text}");
 }

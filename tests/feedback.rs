@@ -675,6 +675,30 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         );
     }
 
+    // A run whose stderr fails (a full disk under `2> log`, or a closed
+    // pipe) does its work all the same: its messages are not the work.
+    let c = small_study(&dir.0, states, fb, "");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_blindspots"))
+        .args([
+            "--config",
+            c.to_str().unwrap(),
+            "--data",
+            data.to_str().unwrap(),
+            "run",
+        ])
+        .stderr(fs::OpenOptions::new().write(true).open("/dev/full").unwrap())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let status = blindspots(&c, &data, &["status"]);
+    assert_eq!(
+        status.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let _ = fs::remove_dir_all(&data);
+
     // A run over --max-memory names the feedback study's own size
     // settings; under the process's own need, only a larger limit helps.
     let c = example().join("study.toml");

@@ -1199,6 +1199,44 @@ fn a_symlink_out_of_the_data_folder_is_refused_and_nothing_written_through_it() 
 }
 
 #[test]
+fn a_lock_file_that_is_a_symlink_is_refused_and_its_target_left_alone() {
+    // A partition's lock, and the folder's and gc's locks, each a symlink to
+    // a file outside --data: opening it would write the pid there. The run
+    // refuses, naming the link, even with every partition fresh.
+    let s = Study::new("lock-link");
+    s.run();
+    let outside = s.dir.join("outside");
+    fs::create_dir_all(&outside).unwrap();
+    let manifest = s.data().join("_manifest");
+    for lock in [
+        manifest.join("gen/group=a/lock"),
+        manifest.join("folder.lock"),
+        manifest.join("gc.lock"),
+    ] {
+        let target = outside.join("precious");
+        fs::write(&target, "precious\n").unwrap();
+        let _ = fs::remove_file(&lock);
+        std::os::unix::fs::symlink(&target, &lock).unwrap();
+        let args: &[&str] = if lock.ends_with("gen/group=a/lock") {
+            &["run", "--force"]
+        } else {
+            &["run"]
+        };
+        let out = s.child(args, &[]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {err}", lock.display());
+        assert!(
+            err.contains("a symbolic link, where the tool keeps a lock file of its own; remove the link"),
+            "{err}"
+        );
+        assert_eq!(fs::read_to_string(&target).unwrap(), "precious\n");
+        assert_eq!(fs::read_dir(&outside).unwrap().count(), 1, "{err}");
+        fs::remove_file(&lock).unwrap();
+    }
+    assert!(s.run().is_empty());
+}
+
+#[test]
 fn status_calls_a_partition_stale_when_a_folder_it_writes_leads_out_of_the_data_folder() {
     // After a run, a table folder is moved out of --data and linked back:
     // its tables and records are intact, but `run` refuses to write

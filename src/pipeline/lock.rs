@@ -29,6 +29,7 @@ static SAID_WAITING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBo
 /// Who runs the partition whose lock is in `dir` now, if anybody does:
 /// "pid 1234". Creates nothing.
 pub(super) fn running(dir: &Path) -> Option<String> {
+    refuse_link(&dir.join("lock")).ok()?;
     let mut file = fs::File::open(dir.join("lock")).ok()?;
     match file.try_lock_shared() {
         Ok(()) => None,
@@ -40,8 +41,21 @@ pub(super) fn running(dir: &Path) -> Option<String> {
 /// How often a waiting process tries the lock again.
 const POLL: Duration = Duration::from_millis(100);
 
-/// Opens (creating it if need be) the lock file at `path`.
+/// A lock file that is a symbolic link is refused: opening it would write
+/// the pid wherever the link points, outside the data folder.
+fn refuse_link(path: &Path) -> std::io::Result<()> {
+    if fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(std::io::Error::other(
+            "a symbolic link, where the tool keeps a lock file of its own; remove the link",
+        ));
+    }
+    Ok(())
+}
+
+/// Opens (creating it if need be) the lock file at `path`, never through a
+/// symbolic link.
 fn open(path: &Path) -> std::io::Result<fs::File> {
+    refuse_link(path)?;
     fs::OpenOptions::new()
         .create(true)
         .truncate(false)
@@ -177,6 +191,7 @@ pub(super) fn folder(
     let (shown, secs) = (data.display(), timeout.as_secs());
     let take = |name: &str, exclusive: bool, who: &str| -> anyhow::Result<Option<fs::File>> {
         let path = dir.join(name);
+        refuse_link(&path).with_context(|| format!("lock {}", path.display()))?;
         let Ok(mut file) = open(&path).or_else(|_| fs::File::open(&path)) else {
             return Ok(None);
         };

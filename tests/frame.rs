@@ -1157,7 +1157,8 @@ fn a_run_never_builds_on_what_another_configs_run_rewrote_meanwhile() {
     let err = String::from_utf8_lossy(&said);
     assert_eq!(status.code(), Some(2), "{err}");
     assert!(
-        err.contains("square group=a: it reads gen group=a, which is stale (not what this config makes"),
+        err.contains("square group=a: it reads gen group=a, which is stale (setting")
+            && err.contains("not what this config makes, since it ran"),
         "{err}"
     );
     assert!(!s.file("squares", "group=a").exists());

@@ -877,15 +877,21 @@ impl<C: PipelineConfig> Session<'_, C> {
                     Input::Table { table, partition } => Some((self.pipeline.producer(table), partition)),
                     Input::File(_) => None,
                 })
-                .filter(|(j, q)| {
-                    let up = self.pipeline.stages[*j].as_ref();
-                    matches!(self.check(up, q, &inputs_of(up, self.cfg, q)), Check::Stale(_))
+                .filter_map(|(j, q)| {
+                    let up = self.pipeline.stages[j].as_ref();
+                    match self.check(up, q, &inputs_of(up, self.cfg, q)) {
+                        Check::Stale(why) => Some(format!(
+                            "{} {q}, which is stale ({})",
+                            up.name(),
+                            why.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
+                        )),
+                        _ => None,
+                    }
                 })
-                .map(|(j, q)| format!("{} {q}", self.pipeline.stages[j].name()))
                 .collect();
             if let Some(first) = behind.first() {
                 bail!(
-                    "{label}: it reads {first}, which is stale (not what this config makes: another process may have rewritten it, with other settings, meanwhile); stopped rather than build on it: run again (once any other run on this folder has finished)"
+                    "{label}: it reads {first}: not what this config makes, since it ran (another process may have rewritten it with other settings, or one of its input files changed, meanwhile); stopped rather than build on it: run again (once any other run on this folder has finished)"
                 );
             }
         }

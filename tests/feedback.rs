@@ -675,6 +675,24 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         );
     }
 
+    // P's standard error over runs: none over one run (null, not a 0 that
+    // reads as certainty), and the report says "(1 run)".
+    for runs in ["2", "1"] {
+        let c = small_study(&dir.0, states, fb, "");
+        run_ok(&c, &data, &["--set", &format!("sample.runs={runs}")]);
+        let scores = read(&data, &blindspots::byo::tables::STATE_SCORES, "method=ds");
+        let se = scores.opt_f64("p_blind_se");
+        let report = fs::read_to_string(data.join("report/REPORT.md")).unwrap();
+        if runs == "1" {
+            assert!(se.iter().all(Option::is_none), "{se:?}");
+            assert!(report.contains(" (1 run) |"), "{report}");
+        } else {
+            assert!(se.iter().all(Option::is_some), "{se:?}");
+            assert!(!report.contains(" (1 run) |"), "{report}");
+        }
+        let _ = fs::remove_dir_all(&data);
+    }
+
     // A run whose stderr fails (a full disk under `2> log`, or a closed
     // pipe) does its work all the same: its messages are not the work.
     let c = small_study(&dir.0, states, fb, "");

@@ -42,7 +42,8 @@ impl Stage<FeedbackConfig> for Evaluate {
     }
     fn version(&self) -> u32 {
         // 2: a query rate of nothing is 0, not -0.
-        2
+        // 3: no standard error of P over one run (null, not 0).
+        3
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &["method"]
@@ -251,7 +252,9 @@ fn scores_frame(rows: &[(Row, Vec<f64>)], n_states: usize, w: &[f64]) -> anyhow:
         let ps: Vec<f64> = last.iter().map(|(_, p)| p[s]).collect();
         let (m, e) = crate::evaluate::mean_sem(&ps).unwrap_or((0.0, 0.0));
         mean.push(m);
-        se.push(e);
+        // One run has no spread: no standard error, rather than a 0 that
+        // reads as certainty.
+        se.push((ps.len() >= 2).then_some(e));
         let asks = last.iter().filter(|(r, p)| p[s] >= r.threshold).count();
         ask.push(asks as f64 / last.len().max(1) as f64);
     }
@@ -260,7 +263,7 @@ fn scores_frame(rows: &[(Row, Vec<f64>)], n_states: usize, w: &[f64]) -> anyhow:
         vec![
             ("sim_state_id", Column::I32((0..n_states as i32).collect())),
             ("p_blind", Column::F64(mean)),
-            ("p_blind_se", Column::F64(se)),
+            ("p_blind_se", Column::OptF64(se)),
             ("ask_share", Column::F64(ask)),
             ("weight", Column::F64(w.to_vec())),
         ],

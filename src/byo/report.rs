@@ -146,7 +146,7 @@ impl Stage<FeedbackConfig> for Report {
                 features: space.features(s).to_vec(),
                 weight: w[s],
                 p_blind: p[s],
-                p_blind_se: scores.f64("p_blind_se")[s],
+                p_blind_se: scores.opt_f64("p_blind_se")[s],
                 ask_share: scores.f64("ask_share")[s],
                 blind: truth.as_ref().map(|t| t[s]),
             })

@@ -150,10 +150,10 @@ pub static STATE_SCORES: TableSpec = TableSpec {
     columns: &[
         col("sim_state_id", DType::I32, "state index"),
         col("p_blind", DType::F64, "mean P(blind spot) over runs"),
-        col(
+        col_null(
             "p_blind_se",
             DType::F64,
-            "its standard error over runs (0 for one run)",
+            "its standard error over runs (null for one run, which has none)",
         ),
         col(
             "ask_share",

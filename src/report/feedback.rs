@@ -43,7 +43,8 @@ pub struct TopRow {
     pub features: Vec<f64>,
     pub weight: f64,
     pub p_blind: f64,
-    pub p_blind_se: f64,
+    /// `None` over one run.
+    pub p_blind_se: Option<f64>,
     pub ask_share: f64,
     pub blind: Option<bool>,
 }
@@ -314,7 +315,7 @@ pub fn build(r: &FeedbackReport) -> Report {
         let mut row = vec![t.key.clone()];
         row.extend(t.features.iter().map(|x| format!("{x}")));
         row.push(format!("{:.4}", t.weight));
-        row.push(format!("{:.3} ± {:.3}", t.p_blind, t.p_blind_se));
+        row.push(super::md::mean_and_sem(t.p_blind, t.p_blind_se, 3));
         row.push(format!("{:.2}", t.ask_share));
         if let Some(b) = t.blind {
             row.push(if b { "yes" } else { "no" }.into());
@@ -325,7 +326,7 @@ pub fn build(r: &FeedbackReport) -> Report {
         d.extend([
             Cell::Float(Some(t.weight)),
             Cell::Float(Some(t.p_blind)),
-            Cell::Float(Some(t.p_blind_se)),
+            Cell::Float(t.p_blind_se),
             Cell::Float(Some(t.ask_share)),
             Cell::Int(t.blind.map_or(-1, i64::from)),
         ]);

@@ -688,6 +688,22 @@ impl TableWriter {
                 message: format!("cannot append rows of table `{}`", frame.spec.name),
             });
         }
+        // The file's schema is the writer's spec: rows of a spec of the same
+        // name but other columns (a placeholder made concrete otherwise)
+        // would give it another.
+        let shape = |s: &TableSpec| -> Vec<(&str, DType, bool)> {
+            s.columns.iter().map(|c| (c.name, c.dtype, c.nullable)).collect()
+        };
+        if shape(frame.spec) != shape(self.spec) {
+            return Err(TableError::Shape {
+                table: self.spec.name,
+                message: format!(
+                    "cannot append rows with columns {:?}; the table's are {:?}",
+                    shape(frame.spec),
+                    shape(self.spec)
+                ),
+            });
+        }
         let mut rows = match self.pending.take() {
             Some(mut p) => {
                 p.append(frame)?;
@@ -1430,6 +1446,18 @@ mod tests {
         )
         .unwrap();
         assert!(w.push(other).is_err());
+        // So is one of the same name with other columns, first or later.
+        let narrower = || {
+            Frame::new(
+                dynamic_spec("nums", &[("i".into(), DType::I32, false)]),
+                vec![("i", Column::I32(vec![1]))],
+            )
+            .unwrap()
+        };
+        let e = w.push(narrower()).unwrap_err().to_string();
+        assert!(e.contains("cannot append rows with columns"), "{e}");
+        w.push(frame(0, 2)).unwrap();
+        assert!(w.push(narrower()).is_err());
     }
 
     #[test]

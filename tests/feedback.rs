@@ -636,6 +636,17 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
             "top = 99999999999999999999",
             "99999999999999999999 is not allowed here: expected a whole number of at least 1",
         ),
+        // Budgets are checked as the paper study checks its own.
+        (
+            "budgets = [2, 4]",
+            "budgets = [4, 2]",
+            "sample.budgets: 2 after 4; list the budgets in increasing order",
+        ),
+        (
+            "budgets = [2, 4]",
+            "budgets = [2, 2]",
+            "`sample.budgets` lists 2 twice",
+        ),
         // A `study` naming neither study is named, not a later key.
         (
             "study = \"feedback\"",

@@ -243,61 +243,9 @@ impl PipelineConfig for FeedbackConfig {
                 format!("the key cannot be named `{k}`: `predict` writes a column `{k}` beside the key; rename that column in your files (and here)"),
             ));
         }
-        let n = self.sample.budgets.count();
-        if n == 0 || n > crate::study::MAX_BUDGETS {
-            return Err(src.error_at(
-                "sample.budgets",
-                format!(
-                    "`sample.budgets` holds {n} budgets; expected 1 to {}",
-                    crate::study::MAX_BUDGETS
-                ),
-            ));
-        }
-        let budgets = self.budgets();
-        if let Some(i) = (1..budgets.len()).find(|&i| budgets[i] <= budgets[i - 1]) {
-            return Err(src.error_at(
-                &format!("sample.budgets.{i}"),
-                format!(
-                    "sample.budgets: {} after {}; list the budgets in increasing order, each once",
-                    budgets[i],
-                    budgets[i - 1]
-                ),
-            ));
-        }
-        if let Some(i) = budgets.iter().position(|&b| b > crate::study::MAX_BUDGET) {
-            return Err(src.error_at(
-                &format!("sample.budgets.{i}"),
-                format!(
-                    "sample.budgets: {} labels; at most {}",
-                    budgets[i],
-                    crate::study::MAX_BUDGET
-                ),
-            ));
-        }
-        if self.sample.runs.0 > crate::study::MAX_RUNS {
-            return Err(src.error_at(
-                "sample.runs",
-                format!(
-                    "sample.runs = {}: at most {}",
-                    self.sample.runs.0,
-                    crate::study::MAX_RUNS
-                ),
-            ));
-        }
-        let m = &self.aggregate.methods;
-        if m.is_empty() {
-            return Err(src.error_at(
-                "aggregate.methods",
-                "`aggregate.methods` is empty: list some of \"ds\", \"mv\", \"al\"".into(),
-            ));
-        }
-        if let Some(i) = (0..m.len()).find(|&i| m[..i].contains(&m[i])) {
-            return Err(src.error_at(
-                &format!("aggregate.methods.{i}"),
-                format!("`aggregate.methods` lists {} twice", m[i]),
-            ));
-        }
-        src.finite("aggregate.tol", self.aggregate.tol, true)?;
+        crate::study::check_budgets(src, "sample.budgets", &self.sample.budgets)?;
+        crate::study::check_runs(src, "sample.runs", self.sample.runs.0)?;
+        crate::study::check_methods(src, &self.aggregate.methods, self.aggregate.tol)?;
         if self.aggregate.max_iter.0 > crate::study::MAX_ITER {
             return Err(src.error_at(
                 "aggregate.max_iter",
@@ -308,16 +256,7 @@ impl PipelineConfig for FeedbackConfig {
                 ),
             ));
         }
-        let grid = crate::model::search_space().len() as u64;
-        if self.model.n_configs.0 > grid {
-            return Err(src.error_at(
-                "model.n_configs",
-                format!(
-                    "model.n_configs = {}: the search space holds {grid} configurations; at most {grid}",
-                    self.model.n_configs.0
-                ),
-            ));
-        }
+        crate::study::check_n_configs(src, self.model.n_configs.0)?;
         Ok(())
     }
 }

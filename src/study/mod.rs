@@ -424,32 +424,8 @@ impl PipelineConfig for StudyConfig {
                 "`collect.types` is empty: list some of \"R-A\", \"R-AM\", \"D-A\", \"D-AM\", \"C\"".into(),
             ));
         }
-        // Sizes a machine can hold: the tables keep budgets and runs in 32
-        // bits, and every (budget, run) cell is held in memory at once.
-        let n_budgets = self.collect.budgets.count();
-        if n_budgets > MAX_BUDGETS {
-            return Err(src.error_at(
-                "collect.budgets",
-                format!("`collect.budgets` holds {n_budgets} budgets; at most {MAX_BUDGETS}"),
-            ));
-        }
-        // Safe to list now that their number is bounded.
-        let budgets = self.collect.budgets.values();
-        if let Some(i) = budgets.iter().position(|&b| b > MAX_BUDGET) {
-            return Err(src.error_at(
-                &format!("collect.budgets.{i}"),
-                format!(
-                    "collect.budgets: {} labels is more than the {MAX_BUDGET} a budget may hold",
-                    budgets[i]
-                ),
-            ));
-        }
-        if self.split.runs.0 > MAX_RUNS {
-            return Err(src.error_at(
-                "split.runs",
-                format!("split.runs = {}: at most {MAX_RUNS}", self.split.runs.0),
-            ));
-        }
+        let budgets = check_budgets(src, "collect.budgets", &self.collect.budgets)?;
+        check_runs(src, "split.runs", self.split.runs.0)?;
         // Episodes cost time, not memory; the bound keeps a typo (an extra
         // few zeros) from running for days.
         for (key, v) in [
@@ -497,56 +473,11 @@ impl PipelineConfig for StudyConfig {
                 ),
             ));
         }
-        let grid = crate::model::search_space().len() as u64;
-        if self.model.n_configs.0 > grid {
-            return Err(src.error_at(
-                "model.n_configs",
-                format!(
-                    "model.n_configs = {}: the search space holds {grid} configurations; at most {grid}",
-                    self.model.n_configs.0
-                ),
-            ));
-        }
-        // A list item twice would make two partitions (or cells) of one
-        // name: refused, naming it.
-        fn once<T: PartialEq + std::fmt::Display>(
-            src: &Source<'_>,
-            key: &str,
-            items: &[T],
-        ) -> Result<(), ConfigError> {
-            match items.iter().enumerate().find(|(i, x)| items[..*i].contains(x)) {
-                Some((i, x)) => Err(src.error_at(&format!("{key}.{i}"), format!("`{key}` lists {x} twice"))),
-                None => Ok(()),
-            }
-        }
+        check_n_configs(src, self.model.n_configs.0)?;
         once(src, "domains", &self.domains)?;
         once(src, "oracle.oracles", &self.oracle.oracles)?;
         once(src, "collect.types", &self.collect.types)?;
-        once(src, "aggregate.methods", &self.aggregate.methods)?;
-        once(src, "collect.budgets", &budgets)?;
-        if let Some(i) = (1..budgets.len()).find(|&i| budgets[i] < budgets[i - 1]) {
-            return Err(src.error_at(
-                &format!("collect.budgets.{i}"),
-                format!(
-                    "collect.budgets: {} after {}; list the budgets in increasing order",
-                    budgets[i],
-                    budgets[i - 1]
-                ),
-            ));
-        }
-        if budgets.is_empty() {
-            return Err(src.error_at(
-                "collect.budgets",
-                "`collect.budgets` holds no budget (is start above stop?)".into(),
-            ));
-        }
-        if self.aggregate.methods.is_empty() {
-            return Err(src.error_at(
-                "aggregate.methods",
-                "`aggregate.methods` is empty: list some of \"ds\", \"mv\", \"al\"".into(),
-            ));
-        }
-        src.finite("aggregate.tol", self.aggregate.tol, true)?;
+        check_methods(src, &self.aggregate.methods, self.aggregate.tol)?;
         if self.oracle.oracles.is_empty() {
             return Err(src.error_at(
                 "oracle.oracles",
@@ -555,6 +486,90 @@ impl PipelineConfig for StudyConfig {
         }
         Ok(())
     }
+}
+
+/// A list item twice would make two partitions (or cells) of one name:
+/// refused, naming it.
+fn once<T: PartialEq + std::fmt::Display>(
+    src: &Source<'_>,
+    key: &str,
+    items: &[T],
+) -> Result<(), ConfigError> {
+    match items.iter().enumerate().find(|(i, x)| items[..*i].contains(x)) {
+        Some((i, x)) => Err(src.error_at(&format!("{key}.{i}"), format!("`{key}` lists {x} twice"))),
+        None => Ok(()),
+    }
+}
+
+/// The budgets at `key`, checked as both studies check them: sizes a
+/// machine can hold (the tables keep budgets in 32 bits, and every
+/// (budget, run) cell is held in memory at once), each once, increasing.
+pub(crate) fn check_budgets(src: &Source<'_>, key: &str, budgets: &Budgets) -> Result<Vec<u64>, ConfigError> {
+    let n = budgets.count();
+    if n > MAX_BUDGETS {
+        return Err(src.error_at(key, format!("`{key}` holds {n} budgets; at most {MAX_BUDGETS}")));
+    }
+    // Safe to list now that their number is bounded.
+    let values = budgets.values();
+    if values.is_empty() {
+        return Err(src.error_at(
+            key,
+            format!("`{key}` holds no budget (an empty list, or start above stop)"),
+        ));
+    }
+    if let Some(i) = values.iter().position(|&b| b > MAX_BUDGET) {
+        return Err(src.error_at(
+            &format!("{key}.{i}"),
+            format!(
+                "{key}: {} labels is more than the {MAX_BUDGET} a budget may hold",
+                values[i]
+            ),
+        ));
+    }
+    once(src, key, &values)?;
+    if let Some(i) = (1..values.len()).find(|&i| values[i] < values[i - 1]) {
+        return Err(src.error_at(
+            &format!("{key}.{i}"),
+            format!(
+                "{key}: {} after {}; list the budgets in increasing order",
+                values[i],
+                values[i - 1]
+            ),
+        ));
+    }
+    Ok(values)
+}
+
+/// The runs at `key`: at most [`MAX_RUNS`] (the tables keep them in 32 bits).
+pub(crate) fn check_runs(src: &Source<'_>, key: &str, runs: u64) -> Result<(), ConfigError> {
+    if runs > MAX_RUNS {
+        return Err(src.error_at(key, format!("{key} = {runs}: at most {MAX_RUNS}")));
+    }
+    Ok(())
+}
+
+/// `aggregate.methods` (some, each once) and `aggregate.tol`.
+pub(crate) fn check_methods(src: &Source<'_>, methods: &[Method], tol: f64) -> Result<(), ConfigError> {
+    if methods.is_empty() {
+        return Err(src.error_at(
+            "aggregate.methods",
+            "`aggregate.methods` is empty: list some of \"ds\", \"mv\", \"al\"".into(),
+        ));
+    }
+    once(src, "aggregate.methods", methods)?;
+    src.finite("aggregate.tol", tol, true)
+}
+
+/// `model.n_configs`: at most the search space's configurations.
+pub(crate) fn check_n_configs(src: &Source<'_>, n: u64) -> Result<(), ConfigError> {
+    let grid = crate::model::search_space().len() as u64;
+    if n > grid {
+        return Err(src.error_at(
+            "model.n_configs",
+            format!("model.n_configs = {n}: the search space holds {grid} configurations; at most {grid}"),
+        ));
+    }
+    Ok(())
 }
 
 /// The most runs, budgets, and labels per budget a study may ask for.

@@ -346,42 +346,31 @@ pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<(String, Vec<
                     ),
                     None => None,
                 };
-                match at {
-                    Some((Some(h), from)) => {
-                        let end = text[h..].find('\n').map_or(text.len(), |e| h + e + 1);
-                        let line = format!("{}\n", entry(from));
-                        let line = if end == text.len() && !text.ends_with('\n') {
-                            format!("\n{line}")
-                        } else {
-                            line
-                        };
-                        splice(&mut text, end..end, &line);
-                    }
-                    Some((None, _)) => {
-                        // Top-level keys come before the first table.
-                        let at = line_starts(&text)
+                let (place, with) = match at {
+                    Some((Some(h), from)) => (
+                        text[h..].find('\n').map_or(text.len(), |e| h + e + 1),
+                        format!("{}\n", entry(from)),
+                    ),
+                    // Top-level keys come before the first table.
+                    Some((None, _)) => (
+                        line_starts(&text)
                             .find(|&i| text[i..].trim_start().starts_with('['))
                             .unwrap_or(text.len())
-                            .min(text.len());
-                        let line = format!("{}\n", entry(0));
-                        let line = if at == text.len() && !text.is_empty() && !text.ends_with('\n') {
-                            format!("\n{line}")
-                        } else {
-                            line
-                        };
-                        splice(&mut text, at..at, &line);
-                    }
-                    None => {
-                        let sep = if text.is_empty() || text.ends_with('\n') {
-                            ""
-                        } else {
-                            "\n"
-                        };
-                        let block = format!("{sep}\n[{}]\n{}\n", section.join("."), entry(section.len()));
-                        let end = text.len();
-                        splice(&mut text, end..end, &block);
-                    }
-                }
+                            .min(text.len()),
+                        format!("{}\n", entry(0)),
+                    ),
+                    None => (
+                        text.len(),
+                        format!("\n[{}]\n{}\n", section.join("."), entry(section.len())),
+                    ),
+                };
+                // After a last line without its newline, on a line of its own.
+                let nl = if place == text.len() && !text.is_empty() && !text.ends_with('\n') {
+                    "\n"
+                } else {
+                    ""
+                };
+                splice(&mut text, place..place, &format!("{nl}{with}"));
             }
         }
     }

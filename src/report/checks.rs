@@ -26,7 +26,7 @@
 //!    oracle-in-the-loop rows, per oracle.
 
 use super::md::{self, DASH};
-use super::summary::{Index, ORACLES, Stat, domain_title};
+use super::summary::{Index, ORACLES, Stat, decides, domain_title};
 use super::{Cell, ReportSettings, SummaryTable, paper};
 use crate::evaluate::{
     Estimate, Verdict, drops_with_bias, drops_with_bias_se, drops_with_lenient, drops_with_lenient_se,
@@ -84,7 +84,7 @@ fn usable<const N: usize>(stats: [Option<Stat>; N], runs: usize) -> Result<[Esti
     for (o, s) in out.iter_mut().zip(stats) {
         match s {
             None => why = Some(Unchecked::NoData),
-            Some(s) if s.n < 2 && runs >= 2 => {
+            Some(s) if !decides(s.sem(), runs) => {
                 why.get_or_insert(Unchecked::OneRun);
             }
             Some(s) => *o = s.est,

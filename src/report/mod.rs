@@ -29,8 +29,8 @@ use serde::{Deserialize, Serialize};
 
 pub(crate) use md::table as markdown_table;
 pub(crate) use md::{DEGENERATE_LEGEND, degenerate as degenerate_marks, mean_and_sem};
-pub(crate) use summary::Degenerate;
 pub use summary::TYPES;
+pub(crate) use summary::{Degenerate, decides};
 pub(crate) use summary::{ORACLES, domain_title, oracle_title};
 
 /// One classifier score of one run (docs/METHOD.md §7): a domain, oracle, feedback

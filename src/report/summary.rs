@@ -30,6 +30,13 @@ impl Stat {
     }
 }
 
+/// Whether a number can decide a comparison (a claim, a difference from
+/// the paper): it has a standard error, or the study has one run (`runs`),
+/// whose means are compared plainly.
+pub(crate) fn decides(sem: Option<f64>, runs: usize) -> bool {
+    sem.is_some() || runs < 2
+}
+
 /// Mean over runs of the per-run means of the defined, finite values.
 pub(crate) fn over_runs(values: impl IntoIterator<Item = (i32, Option<f64>)>) -> Option<Stat> {
     let mut per_run: BTreeMap<i32, (f64, usize)> = BTreeMap::new();

@@ -13,7 +13,7 @@ use anyhow::{Context, bail};
 use super::StudyConfig;
 use crate::cli::{CompareArgs, Exit};
 use crate::report::{
-    DEGENERATE_LEGEND, Degenerate, ORACLES, TYPES, degenerate_marks, domain_title, markdown_table,
+    DEGENERATE_LEGEND, Degenerate, ORACLES, TYPES, decides, degenerate_marks, domain_title, markdown_table,
     mean_and_sem, oracle_title,
 };
 use crate::table::{self, DType, Frame, TableSpec};
@@ -193,7 +193,7 @@ fn check_fresh(cfg: &StudyConfig, data: &Path, ui: &Ui) -> anyhow::Result<()> {
 /// claims; a study of one run compares its means plainly.
 fn deviates(x: Option<Est>, paper: Option<f64>, floor: f64, k: f64, runs: i64) -> Option<f64> {
     let (x, p) = (x?, paper?);
-    if x.sem.is_none() && runs >= 2 {
+    if !decides(x.sem, usize::try_from(runs).unwrap_or(0)) {
         return None;
     }
     let d = x.mean - p;

@@ -79,6 +79,11 @@ pub struct ColumnSpec {
     pub doc: &'static str,
 }
 
+/// Whether a column of `dtype` may hold nulls in a table ([`col_null`]).
+const fn nullable_type(dtype: DType) -> bool {
+    matches!(dtype, DType::F64)
+}
+
 /// Shorthand for a non-nullable column.
 pub const fn col(name: &'static str, dtype: DType, doc: &'static str) -> ColumnSpec {
     ColumnSpec {
@@ -89,8 +94,12 @@ pub const fn col(name: &'static str, dtype: DType, doc: &'static str) -> ColumnS
     }
 }
 
-/// Shorthand for a nullable column.
+/// Shorthand for a nullable column. Only Float64 columns may be nullable:
+/// theirs is the one decoded form that keeps a null (`Column::OptF64`), so
+/// a nullable column of another type would read its nulls back as 0, false
+/// or "" (a spec that asks for one does not compile).
 pub const fn col_null(name: &'static str, dtype: DType, doc: &'static str) -> ColumnSpec {
+    assert!(nullable_type(dtype), "only Float64 columns may be nullable");
     ColumnSpec {
         name,
         dtype,
@@ -544,6 +553,12 @@ pub fn dynamic_spec(name: &str, columns: &[(String, DType, bool)]) -> &'static T
     let leak = |s: &str| -> &'static str { Box::leak(s.to_string().into_boxed_str()) };
     let cols: Vec<ColumnSpec> = columns
         .iter()
+        .inspect(|(n, t, nullable)| {
+            assert!(
+                !nullable || nullable_type(*t),
+                "column `{n}` of `{name}`: only Float64 columns may be nullable"
+            )
+        })
         .map(|(n, t, nullable)| ColumnSpec {
             name: leak(n),
             dtype: *t,
@@ -1373,6 +1388,14 @@ fn check_schema(path: &Path, schema: &Schema, spec: &'static TableSpec) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    #[should_panic(expected = "only Float64 columns may be nullable")]
+    fn a_nullable_column_of_a_type_that_cannot_keep_its_nulls_is_refused() {
+        // An Int32 column decodes to plain integers: its nulls would read
+        // back as 0, so no spec may declare one nullable.
+        dynamic_spec("counts", &[("n".into(), DType::I32, true)]);
+    }
 
     #[test]
     fn a_column_of_the_wrong_type_is_named_with_polars_type_names() {

@@ -112,6 +112,10 @@ struct PartitionArgs {
     /// Rerun the selected partitions even when they are fresh
     #[arg(long)]
     force: bool,
+    /// When a partition fails, go on with every partition that does not read
+    /// it, and fail at the end naming each failure (as `make -k`)
+    #[arg(long, short = 'k')]
+    keep_going: bool,
     /// Run only the selected stage(s): refuse, exit 1, when a partition they
     /// read from is stale, instead of running it first
     #[arg(long)]
@@ -818,6 +822,7 @@ fn dispatch<C: PipelineConfig>(
                 downstream: args.downstream,
                 filters: args.partitions.filters,
                 force: args.partitions.force,
+                keep_going: args.partitions.keep_going,
                 single: args.partitions.single || args.partitions.isolated,
                 isolated: args.partitions.isolated,
                 shard: None,
@@ -843,6 +848,7 @@ fn dispatch<C: PipelineConfig>(
                 downstream: false,
                 filters: args.filters,
                 force: args.force,
+                keep_going: args.keep_going,
                 single: args.single || args.isolated || shard.is_some(),
                 isolated: args.isolated,
                 shard,

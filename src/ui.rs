@@ -70,6 +70,11 @@ impl Ui {
         self.say(&format!("warning: {msg}"));
     }
 
+    /// An error the command goes on after (always shown).
+    pub fn error(&self, msg: &str) {
+        self.say(&format!("error: {msg}"));
+    }
+
     /// The one progress line of a run over `work` units: done of total,
     /// elapsed, and the time left at the rate of the work already done;
     /// hidden when not on a terminal. Messages print above it until

@@ -39,6 +39,9 @@ struct TestConfig {
     /// Test knob: `square` panics on this group.
     #[serde(default)]
     panic_group: Option<String>,
+    /// Test knob: `gen` fails (an error, not a panic) on this group.
+    #[serde(default)]
+    fail_group: Option<String>,
     generate: GenConfig,
     sum: SumConfig,
 }
@@ -142,6 +145,9 @@ impl Stage<TestConfig> for Gen {
     }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "gen", ctx.partition);
+        if ctx.cfg.fail_group.as_deref() == Some(ctx.partition.get("group")) {
+            anyhow::bail!("planted failure in gen");
+        }
         let offset = ctx
             .cfg
             .generate
@@ -1774,6 +1780,41 @@ fn a_panicking_stage_is_that_partitions_error_and_writes_nothing() {
     assert!(!s.file("totals", "").exists());
     s.write_config(CONFIG);
     assert_eq!(s.run(), vec!["square group=b", "sum (all)"]);
+}
+
+#[test]
+fn keep_going_runs_what_does_not_read_a_failed_partition_and_names_both() {
+    // Three groups; gen fails on b. Without -k the run stops after gen:
+    // the other groups' squares wait. With -k they are made, and only what
+    // reads gen b (square b, then sum) is left out, and said so.
+    let config = CONFIG
+        .replace(r#"groups = ["a", "b"]"#, r#"groups = ["a", "b", "c"]"#)
+        .replace("seed = 42", "seed = 42\nfail_group = \"b\"");
+    let s = Study::new("keep-going");
+    s.write_config(&config);
+    let out = s.child(&["run"], &[]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("planted failure in gen"));
+    assert!(!s.file("squares", "group=a").exists());
+
+    let out = s.child(&["run", "--keep-going"], &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("gen group=b") && err.contains("planted failure in gen"),
+        "{err}"
+    );
+    assert!(
+        err.contains("1 partition failed (each error is above): gen group=b; 2 partitions not run because they read what failed: square group=b, sum (all)"),
+        "{err}"
+    );
+    for g in ["a", "c"] {
+        assert!(s.file("squares", &format!("group={g}")).exists());
+    }
+    assert!(!s.file("values", "group=b").exists() && !s.file("totals", "").exists());
+    // What ran is committed: once b is mended, only b and what reads it run.
+    s.write_config(&config.replace("fail_group = \"b\"", ""));
+    assert_eq!(s.run(), vec!["gen group=b", "square group=b", "sum (all)"]);
 }
 
 #[test]

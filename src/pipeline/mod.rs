@@ -841,6 +841,10 @@ pub struct Selection {
     /// Run shard K of N of each selected partition, or merge its N shards
     /// (the selected stage must be [`Stage::shardable`]; implies `single`).
     pub shard: Option<ShardMode>,
+    /// When a partition fails, go on with every partition that does not read
+    /// it (directly or through others), as `make -k` does, and fail at the
+    /// end naming each failure and what was left out because of it.
+    pub keep_going: bool,
     /// Refuse to start (with the estimate) when the run's peak memory, by
     /// the stages' own estimates ([`Stage::memory`]), would exceed this
     /// many bytes; `None` checks nothing.

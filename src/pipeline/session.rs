@@ -654,9 +654,31 @@ impl<C: PipelineConfig> Session<'_, C> {
         let mut summary = Summary::default();
         let total = work.len();
         let done = std::sync::atomic::AtomicUsize::new(0);
-        for (i, parts, selected) in plan {
+        // With `keep_going`: the partitions that failed, and those left out
+        // because they read one (transitively), as `stage partition`.
+        let mut failed: BTreeSet<(usize, Partition)> = BTreeSet::new();
+        let (mut failures, mut left_out): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
+        for (i, mut parts, selected) in plan {
             let stage = self.pipeline.stages[i].as_ref();
             let started = Instant::now();
+            let of = parts.len();
+            if !failed.is_empty() {
+                parts.retain(|p| {
+                    let reads_failed = inputs_of(stage, self.cfg, p)
+                        .into_iter()
+                        .any(|input| match input {
+                            Input::Table { table, partition } => {
+                                failed.contains(&(self.pipeline.producer(table), partition))
+                            }
+                            Input::File(_) => false,
+                        });
+                    if reads_failed {
+                        failed.insert((i, p.clone()));
+                        left_out.push(format!("{} {p}", stage.name()));
+                    }
+                    !reads_failed
+                });
+            }
             // A stage's partitions depend only on upstream stages, so they may
             // run at once; results are taken in partition order, and each
             // partition's tables depend on nothing but its own inputs.
@@ -696,11 +718,18 @@ impl<C: PipelineConfig> Session<'_, C> {
             };
             let mut ran_here = Vec::new();
             for (part, ran) in parts.iter().zip(results) {
-                if ran? {
-                    summary.ran.push((stage.name().to_string(), part.to_string()));
-                    ran_here.push(part);
-                } else {
-                    summary.fresh += 1;
+                match ran {
+                    Ok(true) => {
+                        summary.ran.push((stage.name().to_string(), part.to_string()));
+                        ran_here.push(part);
+                    }
+                    Ok(false) => summary.fresh += 1,
+                    Err(e) if sel.keep_going => {
+                        self.ui.error(&format!("{e:#}"));
+                        failed.insert((i, part.clone()));
+                        failures.push(format!("{} {part}", stage.name()));
+                    }
+                    Err(e) => return Err(e),
                 }
             }
             if !ran_here.is_empty() {
@@ -708,7 +737,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                     "stage  {}: {} of {} ran ({:.1} s)",
                     stage.name(),
                     ran_here.len(),
-                    crate::ui::count(parts.len(), "partition"),
+                    crate::ui::count(of, "partition"),
                     started.elapsed().as_secs_f64()
                 ));
             }
@@ -718,6 +747,38 @@ impl<C: PipelineConfig> Session<'_, C> {
                     self.ui.info(&format!("{}: {}", stage.name(), path.display()));
                 }
             }
+        }
+        if !failures.is_empty() {
+            let listed = |names: &[String]| {
+                let shown = names.iter().take(5).cloned().collect::<Vec<_>>().join(", ");
+                match names.len() {
+                    n if n > 5 => format!("{shown} and {} more", n - 5),
+                    _ => shown,
+                }
+            };
+            let mut msg = format!(
+                "{} failed (each error is above): {}",
+                crate::ui::count(failures.len(), "partition"),
+                listed(&failures)
+            );
+            if !left_out.is_empty() {
+                msg += &format!(
+                    "; {} not run because {} what failed: {}",
+                    crate::ui::count(left_out.len(), "partition"),
+                    if left_out.len() == 1 {
+                        "it reads"
+                    } else {
+                        "they read"
+                    },
+                    listed(&left_out)
+                );
+            }
+            msg += &format!(
+                "; {} ran, {} fresh",
+                crate::ui::count(summary.ran.len(), "partition"),
+                summary.fresh
+            );
+            bail!(msg);
         }
         Ok(summary)
     }

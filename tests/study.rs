@@ -720,7 +720,7 @@ fn check_predict(data: &Path) {
     let res = blindspots(&fixture("small.toml"), data, &full, None);
     assert_eq!(res.status.code(), Some(2), "{}", stderr(&res));
     assert!(
-        stderr(&res).contains("column `fruit_x` appears 2 times (columns 2, 4)"),
+        stderr(&res).contains("column `fruit_x` appears twice (columns 2 and 4)"),
         "{}",
         stderr(&res)
     );

@@ -1126,91 +1126,39 @@ impl Numbers {
     }
 }
 
-/// Reads the named columns of any Parquet file as numbers, for tables that
-/// users bring: every integer type (signed or unsigned, 8 to 64 bits) and
-/// every float type (16, 32, 64 bits). Other columns are ignored; a name
-/// that appears twice in the file is refused, as it is ambiguous.
-/// `expected` says in errors what the columns are for. A file named
-/// `*.csv` is read as CSV (`read_user_table`), each column typed by its
-/// values.
+/// Reads the named columns of a table a user brought as numbers: a
+/// Parquet file's columns of every integer type (signed or unsigned, 8 to
+/// 64 bits) and every float type (16, 32, 64 bits), or a CSV file's
+/// (`*.csv`, each column typed by its values), both through
+/// [`read_user_table`]. Other columns are not looked at; a name that
+/// appears twice in the file is refused, as it is ambiguous. `expected`
+/// says in errors what the columns are for.
 pub fn read_numeric(path: &Path, names: &[&str], expected: &str) -> Result<NumericTable, TableError> {
     let bytes = read_input_file(path)?;
-    if is_csv(path) {
-        let (columns, lines) = csv_numeric(path, &bytes, names, expected)?;
-        return Ok(NumericTable {
-            columns,
-            lines: Some(lines),
-        });
-    }
-    let corrupt = |e: parquet::errors::ParquetError| TableError::Corrupt {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let builder = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes)).map_err(corrupt)?;
-    let schema = builder.schema().clone();
+    let t = read_user_table(path, &bytes, &[])?;
     let input = |m: String| TableError::Input(format!("{}: {m}", path.display()));
-    let mut indices = Vec::new();
-    let mut out = Vec::new();
-    for &n in names {
-        let at: Vec<usize> = (0..schema.fields().len())
-            .filter(|&i| schema.field(i).name() == n)
-            .collect();
-        let i = match at[..] {
-            [] => return Err(input(format!("column `{n}` is missing; expected {expected}"))),
-            [i] => i,
-            _ => {
+    let missing = if is_csv(path) { "empty" } else { "null" };
+    let columns = names
+        .iter()
+        .map(|&n| {
+            let c = t
+                .column(n)
+                .ok_or_else(|| input(format!("column `{n}` is missing; expected {expected}")))?;
+            if let Some(i) = (0..c.len()).find(|&i| c.is_null(i)) {
                 return Err(input(format!(
-                    "column `{n}` appears {} times (columns {}); expected it once ({expected})",
-                    at.len(),
-                    at.iter()
-                        .map(|i| (i + 1).to_string())
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    "{}: column `{n}` is {missing}; expected {expected}",
+                    t.place(i)
                 )));
             }
-        };
-        let t = schema.field(i).data_type();
-        out.push(if t.is_integer() {
-            Numbers::Int(Vec::new())
-        } else if t.is_floating() {
-            Numbers::Float(Vec::new())
-        } else {
-            return Err(input(format!(
-                "column `{n}` has type {}; expected an integer or float column ({expected})",
-                type_name(t)
-            )));
-        });
-        indices.push(i);
-    }
-    let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), indices.clone());
-    let reader = builder.with_projection(mask).build().map_err(corrupt)?;
-    let mut rows = 0usize;
-    for b in reader {
-        let b = b.map_err(|e| TableError::Corrupt {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        for (k, &n) in names.iter().enumerate() {
-            let a = b.column(b.schema().index_of(n).expect("projected"));
-            if a.null_count() > 0 {
-                let row = rows + (0..a.len()).find(|&i| a.is_null(i)).unwrap_or(0);
-                return Err(input(format!(
-                    "column `{n}` row {row} is null; expected {expected}"
-                )));
+            match c {
+                UserColumn::Int(v) => Ok(Numbers::Int(v.iter().flatten().copied().collect())),
+                UserColumn::Float(v) => Ok(Numbers::Float(v.iter().flatten().copied().collect())),
+                other => Err(input(t.not_numeric(n, other, expected))),
             }
-            push_numbers(a.as_ref(), &mut out[k]).map_err(|(i, v)| {
-                input(format!(
-                    "column `{n}` row {}: {v} is beyond the 64-bit signed integers; expected {expected}",
-                    rows + i
-                ))
-            })?;
-        }
-        rows += b.num_rows();
-    }
-    Ok(NumericTable {
-        columns: out,
-        lines: None,
-    })
+        })
+        .collect::<Result<_, _>>()?;
+    let lines = is_csv(path).then(|| (0..t.n_rows).map(|i| t.line(i)).collect());
+    Ok(NumericTable { columns, lines })
 }
 
 /// The columns [`read_numeric`] read, and where each row is in the file.
@@ -1255,97 +1203,6 @@ pub(crate) fn type_name(t: &DataType) -> String {
         | DataType::Decimal256(..) => "Decimal".into(),
         other => other.to_string(),
     }
-}
-
-/// [`read_numeric`] for a CSV file.
-fn csv_numeric(
-    path: &Path,
-    bytes: &[u8],
-    names: &[&str],
-    expected: &str,
-) -> Result<(Vec<Numbers>, Vec<usize>), TableError> {
-    let t = read_user_table(path, bytes, &[])?;
-    let input = |m: String| TableError::Input(format!("{}: {m}", path.display()));
-    let lines = (0..t.n_rows).map(|i| t.line(i)).collect();
-    let columns = names
-        .iter()
-        .map(|&n| {
-            let c = t
-                .column(n)
-                .ok_or_else(|| input(format!("column `{n}` is missing; expected {expected}")))?;
-            if let Some(i) = (0..c.len()).find(|&i| c.is_null(i)) {
-                return Err(input(format!(
-                    "{}: column `{n}` is empty; expected {expected}",
-                    t.place(i)
-                )));
-            }
-            match c {
-                UserColumn::Int(v) => Ok(Numbers::Int(v.iter().flatten().copied().collect())),
-                UserColumn::Float(v) => Ok(Numbers::Float(v.iter().flatten().copied().collect())),
-                other => Err(input(t.not_numeric(n, other, expected))),
-            }
-        })
-        .collect::<Result<_, _>>()?;
-    Ok((columns, lines))
-}
-
-/// Appends an integer or float array to `out` (its kind chosen from the
-/// array's type); an unsigned value above `i64::MAX` is returned as
-/// (index, value).
-fn push_numbers(a: &dyn arrow_array::Array, out: &mut Numbers) -> Result<(), (usize, u64)> {
-    use arrow_array::types::*;
-    use arrow_array::{Array, PrimitiveArray};
-    fn ints<T: arrow_array::ArrowPrimitiveType>(a: &dyn Array, out: &mut Vec<i64>) -> bool
-    where
-        T::Native: Into<i64>,
-    {
-        match a.as_any().downcast_ref::<PrimitiveArray<T>>() {
-            Some(v) => {
-                out.extend(v.values().iter().map(|&x| x.into()));
-                true
-            }
-            None => false,
-        }
-    }
-    fn floats<T: arrow_array::ArrowPrimitiveType>(a: &dyn Array, out: &mut Vec<f64>) -> bool
-    where
-        T::Native: Into<f64>,
-    {
-        match a.as_any().downcast_ref::<PrimitiveArray<T>>() {
-            Some(v) => {
-                out.extend(v.values().iter().map(|&x| x.into()));
-                true
-            }
-            None => false,
-        }
-    }
-    match out {
-        Numbers::Int(v) => {
-            if let Some(u) = a.as_any().downcast_ref::<PrimitiveArray<UInt64Type>>() {
-                for (i, &x) in u.values().iter().enumerate() {
-                    v.push(i64::try_from(x).map_err(|_| (i, x))?);
-                }
-                return Ok(());
-            }
-            let done = ints::<Int8Type>(a, v)
-                || ints::<Int16Type>(a, v)
-                || ints::<Int32Type>(a, v)
-                || ints::<Int64Type>(a, v)
-                || ints::<UInt8Type>(a, v)
-                || ints::<UInt16Type>(a, v)
-                || ints::<UInt32Type>(a, v);
-            debug_assert!(done, "an integer type: {}", a.data_type());
-        }
-        Numbers::Float(v) => {
-            if let Some(h) = a.as_any().downcast_ref::<PrimitiveArray<Float16Type>>() {
-                v.extend(h.values().iter().map(|x| x.to_f64()));
-                return Ok(());
-            }
-            let done = floats::<Float32Type>(a, v) || floats::<Float64Type>(a, v);
-            debug_assert!(done, "a float type: {}", a.data_type());
-        }
-    }
-    Ok(())
 }
 
 fn check_schema(path: &Path, schema: &Schema, spec: &'static TableSpec) -> Result<(), TableError> {

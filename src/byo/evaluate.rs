@@ -43,7 +43,8 @@ impl Stage<FeedbackConfig> for Evaluate {
     fn version(&self) -> u32 {
         // 2: a query rate of nothing is 0, not -0.
         // 3: no standard error of P over one run (null, not 0).
-        3
+        // 4: a row goes left when `x <= threshold` (fit's v7).
+        4
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &["method"]

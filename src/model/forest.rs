@@ -130,9 +130,12 @@ pub fn sample_configs<R: Rng + ?Sized>(n: usize, rng: &mut R) -> Vec<TreeParams>
 pub struct Node {
     /// Split feature, `-1` for a leaf.
     pub feature: i32,
-    /// A row goes left when `x[feature] < threshold` (linfa's prediction
-    /// rule; linfa's thresholds are midpoints between observed values, so the
-    /// training rows are partitioned the same way). `0.0` for leaves.
+    /// A row goes left when `x[feature] <= threshold`, as in scikit-learn.
+    /// Thresholds are midpoints between values the node's training rows
+    /// hold, so no training row is at one: the rule decides only for other
+    /// states, one at the midpoint itself going left. (linfa-trees
+    /// partitions its training rows by the same rule; its `predict` sends
+    /// a state at the midpoint right.) `0.0` for leaves.
     pub threshold: f64,
     /// Child indices, `-1` for a leaf.
     pub left: i32,
@@ -216,7 +219,7 @@ impl Tree {
             if node.is_leaf() {
                 return i;
             }
-            i = if x[node.feature as usize] < node.threshold {
+            i = if x[node.feature as usize] <= node.threshold {
                 node.left as usize
             } else {
                 node.right as usize
@@ -460,7 +463,7 @@ fn grow_node(
     }
     let (left, right): (Vec<_>, Vec<_>) = bag
         .into_iter()
-        .partition(|&(i, _)| rows.row(i)[feature] < threshold);
+        .partition(|&(i, _)| rows.row(i)[feature] <= threshold);
     if left.is_empty() || right.is_empty() {
         return index as i32;
     }
@@ -532,7 +535,7 @@ fn node_stats(tree: &Tree, rows: &Rows, bag: &[(usize, f64)]) -> Vec<Stat> {
             if node.is_leaf() {
                 break;
             }
-            k = if x[node.feature as usize] < node.threshold {
+            k = if x[node.feature as usize] <= node.threshold {
                 node.left as usize
             } else {
                 node.right as usize

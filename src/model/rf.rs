@@ -627,7 +627,7 @@ pub struct GrowParams {
 struct GNode {
     /// Split feature, [`LEAF`] for a leaf or a node not searched yet.
     feature: u32,
-    /// Rows with a bin `<= bin` go left (`x < threshold`).
+    /// Rows with a bin `<= bin` go left (`x <= threshold`).
     bin: u32,
     left: u32,
     right: u32,
@@ -807,6 +807,10 @@ struct Split {
     threshold: f64,
     cost: f64,
     left: Totals,
+    /// The right side's sums, added up from its own bins (not the node's
+    /// less the left side's, whose rounding would leave a side with no
+    /// blind-spot weight a trace of it, so impure, and split on).
+    right: Totals,
 }
 
 /// One bag, and the node row sets its trees have searched. The trees of
@@ -1275,11 +1279,7 @@ impl Growing<'_, '_> {
             return;
         };
         let (lr, rr) = self.bagged.split(r, split.feature, split.bin);
-        let right = Totals {
-            count: tot.count - split.left.count,
-            pos: tot.pos - split.left.pos,
-            neg: tot.neg - split.left.neg,
-        };
+        let right = split.right;
         let id = self.tree.nodes.len() as u32;
         let child = |side: u8, t: Totals, range: u32| {
             GNode::unsearched(
@@ -1344,22 +1344,25 @@ impl Growing<'_, '_> {
                     // to infinity near f64::MAX (and is the same midpoint
                     // everywhere else).
                     let mut threshold = lo / 2.0 + hi / 2.0;
-                    if threshold <= lo {
-                        // Adjacent floats: the midpoint rounded down onto `lo`.
-                        threshold = hi;
+                    if threshold >= hi {
+                        // Adjacent floats: the midpoint rounded up onto
+                        // `hi` (scikit-learn then takes `lo`).
+                        threshold = lo;
                     }
-                    // Rows go left when `x < threshold`: in bins, when the
-                    // bin is at most the last one below the threshold. That
-                    // is the node's `lo` bin for the node's rows, and decides
-                    // the rows with values between `lo` and `hi` that the
-                    // node lacks.
-                    let bin = v.partition_point(|&u| u < threshold) as u32 - 1;
+                    // Rows go left when `x <= threshold`, as in
+                    // scikit-learn: in bins, when the bin is at most the
+                    // last one not above the threshold. That is the node's
+                    // `lo` bin for the node's rows, and decides the rows
+                    // with values between `lo` and `hi` that the node
+                    // lacks, the one at the midpoint itself going left.
+                    let bin = v.partition_point(|&u| u <= threshold) as u32 - 1;
                     best = Some(Split {
                         feature: f,
                         bin,
                         threshold,
                         cost,
                         left,
+                        right: Totals::default(),
                     });
                 }
             }
@@ -1368,6 +1371,16 @@ impl Growing<'_, '_> {
             }
         }
         self.bagged.ws.perm = perm;
+        if let Some(b) = best.as_mut() {
+            let (at, len) = self.bagged.bins(r, b.feature);
+            for &(code, t) in &self.bagged.ws.bin_store[at..at + len] {
+                if code > b.bin {
+                    b.right.count += t.count;
+                    b.right.pos += t.pos;
+                    b.right.neg += t.neg;
+                }
+            }
+        }
         best
     }
 

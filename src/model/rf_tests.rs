@@ -32,6 +32,69 @@ fn one_tree(p: TreeParams) -> TreeParams {
     TreeParams { n_estimators: 1, ..p }
 }
 
+#[test]
+fn a_state_at_a_split_midpoint_goes_left_in_the_tree_and_in_cross_validation() {
+    // Training values 0, 2 (safe) and 4, 6 (blind): the root splits at 3,
+    // the midpoint of 2 and 4. States 1 to 5 are not trained on; 3 sits on
+    // the threshold and goes left (`x <= 3`), as in scikit-learn, so it is
+    // predicted safe by the stored tree and by the search's routing alike.
+    let r = rows(
+        vec![0.0, 2.0, 4.0, 6.0, 1.0, 3.0, 5.0],
+        1,
+        vec![false, false, true, true, false, false, true],
+    );
+    let p = one_tree(TreeParams {
+        max_depth: Some(1),
+        ..TreeParams::DEFAULT
+    });
+    let data = Binned::from_rows(&r).unwrap();
+    let train = [1, 1, 1, 1, 0, 0, 0];
+    let tree = fit(&data, &train, &p, MaxFeatures::All, false, 0).trees[0].clone();
+    assert_eq!((tree.nodes[0].feature, tree.nodes[0].threshold), (0, 3.0));
+    let stored: Vec<f64> = [1.0, 3.0, 5.0].iter().map(|&x| tree.predict(&[x])).collect();
+    assert_eq!(stored, vec![0.0, 0.0, 1.0]);
+    // The search routes held-out points down trees as they grow: the same
+    // leaves (over a bootstrap, so the values are the bags' fractions; the
+    // state at 3 shares the leaf of the state at 1).
+    let cv = cv_probabilities(&data, &train, &[4, 5, 6], &[p], MaxFeatures::All, 7);
+    assert_eq!(cv[0][0], cv[0][1], "{cv:?}");
+    assert_ne!(cv[0][1], cv[0][2], "{cv:?}");
+}
+
+#[test]
+fn a_side_without_blind_spot_weight_has_none_and_is_a_leaf() {
+    // Dawid-Skene-like weights (fractions) on the diagonal lattice, with
+    // every 7th label flipped. A side's sums are its own rows' (as
+    // scikit-learn's), so a side with no blind-spot row holds exactly 0 of
+    // that weight: its value is 0, it is pure, and it is not split on. (The
+    // node's sum less the other side's would leave a trace, 1e-17 or so,
+    // and split the side on zero-gain splits.)
+    let mut r = noisy_diagonal(7);
+    r.w = (0..r.len())
+        .map(|i| 0.55 + 0.0137 * ((i * 37) % 31) as f64)
+        .collect();
+    let data = Binned::from_rows(&r).unwrap();
+    let mult = vec![1; r.len()];
+    for (criterion, seed) in [(Criterion::Gini, 1), (Criterion::Entropy, 2)] {
+        let p = TreeParams {
+            criterion,
+            n_estimators: 50,
+            ..TreeParams::DEFAULT
+        };
+        let forest = fit(&data, &mult, &p, MaxFeatures::Sqrt, true, seed);
+        for tree in &forest.trees {
+            for (i, n) in tree.nodes.iter().enumerate() {
+                assert!((0.0..=1.0).contains(&n.value), "node {i}: {n:?}");
+                let traced = n.value > 0.0 && n.value < 1e-9 || n.value < 1.0 && n.value > 1.0 - 1e-9;
+                assert!(!traced, "node {i} holds a trace of one class: {n:?}");
+                if n.value == 0.0 || n.value == 1.0 {
+                    assert!(n.is_leaf(), "a pure node is split: {i} {n:?}");
+                }
+            }
+        }
+    }
+}
+
 /// The 10 × 10 lattice, blind iff `x == y` (a diagonal: the first split of
 /// any tree keeps the class ratio of one side close to the parent's).
 /// [`diagonal`] with every `k`th label flipped (so trees grow deep).

@@ -176,9 +176,10 @@ fn node_table_matches_linfa_single_trees() {
 }
 
 #[test]
-fn left_branch_semantics_match_linfa_at_the_threshold() {
-    // One feature, values 0 and 1: linfa splits at 0.5. A query exactly at
-    // 0.5 must take the same branch in both (linfa: `x < t` goes left).
+fn a_state_at_a_linfa_threshold_goes_left_as_in_scikit_learn() {
+    // One feature, values 0 and 1: linfa splits at 0.5. The node table's
+    // rule is scikit-learn's, `x <= t` goes left, which is also how linfa
+    // partitions its training rows; linfa's own `predict` sends 0.5 right.
     let rows = Rows {
         x: vec![0.0, 0.0, 1.0, 1.0],
         n_features: 1,
@@ -197,11 +198,11 @@ fn left_branch_semantics_match_linfa_at_the_threshold() {
         state: vec![0; 3],
         n_features: 1,
     };
-    let expected = linfa_predict(&linfa, &probe);
-    assert_eq!(expected, vec![true, false, true]);
-    for (i, &e) in expected.iter().enumerate() {
-        assert_eq!(tree.predict(probe.row(i)) > 0.5, e);
-    }
+    assert_eq!(linfa_predict(&linfa, &probe), vec![true, false, true]);
+    let ours: Vec<bool> = (0..probe.len())
+        .map(|i| tree.predict(probe.row(i)) > 0.5)
+        .collect();
+    assert_eq!(ours, vec![false, false, true]);
 }
 
 #[test]

@@ -43,7 +43,8 @@ impl Stage<StudyConfig> for Evaluate {
     }
     fn version(&self) -> u32 {
         // 2: metrics gained n_flagged.
-        2
+        // 3: a row goes left when `x <= threshold` (fit's v7).
+        3
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         &["domain", "oracle", "type", "method"]

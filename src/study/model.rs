@@ -488,7 +488,9 @@ impl<C: ModelStudy> Stage<C> for Fit {
         //    random output) below 2^16 copies.
         // 6: al copies stay pooled (roles summed per row): a scored row's
         //    weight is visit × its summed multiplicity.
-        6
+        // 7: a row goes left when `x <= threshold` (scikit-learn's rule; it
+        //    was `<`), so a held-out state at a split's midpoint goes left.
+        7
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         C::KEYS
@@ -667,7 +669,8 @@ impl<C: ModelStudy> Stage<C> for Calibrate {
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.
         // 3: al copies stay pooled (held-out copies counted per row).
-        3
+        // 4: a row goes left when `x <= threshold` (fit's v7).
+        4
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         C::KEYS

@@ -560,7 +560,7 @@ pub static MODELS: TableSpec = TableSpec {
 
 pub static FOREST: TableSpec = TableSpec {
     name: "forest",
-    doc: "The fitted forests as node tables (stage `fit`): `predict` evaluates them without linfa. A row goes left when x[feature] < threshold; P(blind spot) is the mean over trees of the leaf values.",
+    doc: "The fitted forests as node tables (stage `fit`): `predict` evaluates them without linfa. A row goes left when x[feature] <= threshold (scikit-learn's rule); P(blind spot) is the mean over trees of the leaf values.",
     columns: &[
         col("run", DType::I32, "run number"),
         col("budget", DType::I32, "budget"),

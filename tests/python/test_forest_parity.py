@@ -4,7 +4,8 @@ learner the authors used, on the same weighted data sets.
 - Deterministic: with every feature at every split and no bootstrap, one
   tree of each makes the same predictions on every lattice point (the
   weights are continuous, so no two candidate splits tie and neither
-  learner's tie-breaking matters).
+  learner's tie-breaking matters), also on points between the training
+  values, which sit exactly on thresholds.
 - Statistical: with the defaults (sqrt features, bootstrap, 100 trees),
   out-of-sample accuracy and the mean of P agree within a tolerance over
   many seeds.
@@ -87,6 +88,22 @@ def test_one_tree_on_all_features_without_bootstrap_is_scikit_learns(tmp_path, n
             max_leaf_nodes=max_leaf_nodes or "none",
         )
         assert np.allclose(p_ours, p_sk, atol=1e-9), (name, criterion, min_samples_leaf, max_depth, max_leaf_nodes)
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_states_between_the_training_values_go_the_same_way(tmp_path, name):
+    # Trained on the even coordinates only, each threshold between two
+    # neighbours is an odd value: a state there sits exactly on it, and
+    # goes left in both (`x <= threshold`).
+    x, y, w = lattice(DATASETS[name], flip=0.1, seed=3)
+    even = (x[:, 0] % 2 == 0) & (x[:, 1] % 2 == 0)
+    sk = RandomForestClassifier(n_estimators=1, max_features=None, bootstrap=False, random_state=0)
+    sk.fit(x[even], y[even], sample_weight=w[even])
+    odd = ~even
+    assert np.isin(sk.estimators_[0].tree_.threshold, np.arange(1, 10, 2)).any()
+    p_sk = sk.predict_proba(x[odd])[:, 1]
+    p_ours = ours(tmp_path, x[even], y[even], w[even], x[odd], n_estimators=1, max_features="all", bootstrap="false")
+    assert np.allclose(p_ours, p_sk, atol=1e-9), name
 
 
 @pytest.mark.parametrize("name", DATASETS)

@@ -79,8 +79,9 @@ struct Global {
     #[arg(long, global = true, value_name = "PATH", default_value = "pipeline.toml")]
     config: PathBuf,
     /// The folder all tables and manifest records are written to (one study's: a folder
-    /// another kind of study wrote is refused); a feedback study's default is
-    /// data-<its config's folder name>
+    /// another kind of study wrote is refused), relative to the working folder; a feedback
+    /// study's default is data-<its config's folder name>, or data-<its file stem> for a
+    /// config in the working folder
     #[arg(long, global = true, value_name = "DIR", default_value = "data")]
     data: PathBuf,
     /// Override a setting of the config file, e.g. --set model.n_configs=5 or
@@ -316,7 +317,8 @@ pub struct PredictArgs {
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
     /// Accept rows that are no state of the simulator (off its lattice, or not finite; a feedback
-    /// study: a feature empty or not finite): they get valid = false, p_blind null and
+    /// study: a feature empty, not finite, or beyond the least or greatest value of the states
+    /// file's): they get valid = false, p_blind null and
     /// blind_spot = true (ask for help), and in the paper's study sim_state_id = -1, instead of
     /// an error naming the first such row
     #[arg(long)]
@@ -477,7 +479,8 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
             .long_about(
                 "Put another study's Tables 2 and 3 beside this one's and the paper's.\n\n\
                  Reads the report tables (report/table2.parquet, report/table3.parquet) of this study\n\
-                 (its report must be fresh) and of OTHER_DATA, and prints Markdown: per domain, every\n\
+                 (its report must be fresh) and of OTHER_DATA (its tables must be those its report run\n\
+                 recorded), and prints Markdown: per domain, every\n\
                  cell as ours, the other study's and the paper's value, then the cells where a study\n\
                  differs from the paper by more than max(0.05, 2 standard errors) for F1 (5 and 2 SE\n\
                  for reward, 5 points and 2 SE for % queries). For example, our policies beside the\n\

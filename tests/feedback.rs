@@ -336,6 +336,47 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
         "{err}"
     );
     assert!(!out_path.exists());
+    // A state beyond the states file's values is one the model knows
+    // nothing of: refused, or with --allow-unknown never called safe.
+    let far = write(dir, "far.csv", "x,y,speed\n0,0,0\n100,0,0\n");
+    let run = predict_run(config, data, &far, &out_path);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("far.csv: line 3: column `x` is 100, outside the states file's 0 to"),
+        "{err}"
+    );
+    assert!(!out_path.exists());
+    let far_out = dir.join("far-out.csv");
+    let run = blindspots(
+        config,
+        data,
+        &[
+            "predict",
+            "--model",
+            "method=ds",
+            "--run",
+            "0",
+            "--budget",
+            "3000",
+            "--allow-unknown",
+            "--states",
+            far.to_str().unwrap(),
+            "--out",
+            far_out.to_str().unwrap(),
+        ],
+    );
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let t4 = table::read_user_table(&far_out, &fs::read(&far_out).unwrap(), &[]).unwrap();
+    assert_eq!(
+        t4.column("valid"),
+        Some(&table::UserColumn::Bool(vec![Some(true), Some(false)]))
+    );
+    assert_eq!(t4.column("blind_spot").map(|c| c.is_null(1)), Some(false));
+    let Some(table::UserColumn::Bool(ask)) = t4.column("blind_spot") else {
+        panic!("blind_spot")
+    };
+    assert_eq!(ask[1], Some(true));
     // So is a column of strings with no rows, by its type.
     let empty = dir.join("empty.parquet");
     let spec = table::dynamic_spec(

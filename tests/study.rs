@@ -863,7 +863,8 @@ fn check_report_help(data: &Path) {
 
 /// `compare` puts two studies' Tables 2 and 3 side by side: of identical
 /// studies, every cell twice; a stale report, a folder without a report,
-/// or `--out` under `--data` is refused.
+/// another study's report tables that are not what its run recorded, or
+/// `--out` under `--data` is refused.
 fn check_compare(one: &Path, two: &Path) {
     let small = fixture("small.toml");
     let other = two.to_str().unwrap();
@@ -940,12 +941,44 @@ fn check_compare(one: &Path, two: &Path) {
         stderr(&res)
     );
     assert!(!inside.exists());
-    // A folder with no report names the file it lacks.
+    // A folder with no report names the record it lacks.
     let empty = one.parent().unwrap().join("no-report");
     fs::create_dir_all(&empty).unwrap();
     let res = blindspots(&small, one, &["compare", empty.to_str().unwrap()], None);
     assert_eq!(res.status.code(), Some(2));
-    assert!(stderr(&res).contains("table2.parquet"), "{}", stderr(&res));
+    assert!(
+        stderr(&res).contains("no record of a report run") && stderr(&res).contains("record.json"),
+        "{}",
+        stderr(&res)
+    );
+    // The other study's tables must be the ones its report run recorded:
+    // its report and record copied, then Table 3 put where Table 2 was.
+    let swapped = one.parent().unwrap().join("swapped");
+    for dir in ["report", "_manifest/report"] {
+        fs::create_dir_all(swapped.join(dir)).unwrap();
+    }
+    let from = Path::new(other);
+    for f in [
+        "report/table2.parquet",
+        "report/table3.parquet",
+        "_manifest/report/record.json",
+    ] {
+        fs::copy(from.join(f), swapped.join(f)).unwrap();
+    }
+    let res = blindspots(&small, one, &["compare", swapped.to_str().unwrap()], None);
+    assert_eq!(res.status.code(), Some(0), "{}", stderr(&res));
+    fs::copy(
+        swapped.join("report/table3.parquet"),
+        swapped.join("report/table2.parquet"),
+    )
+    .unwrap();
+    let res = blindspots(&small, one, &["compare", swapped.to_str().unwrap()], None);
+    assert_eq!(res.status.code(), Some(2));
+    assert!(
+        stderr(&res).contains("table2.parquet: not the table the report run recorded"),
+        "{}",
+        stderr(&res)
+    );
     // A feedback study's folder is named as such.
     let feedback = one.parent().unwrap().join("feedback-data");
     fs::create_dir_all(feedback.join("_manifest")).unwrap();

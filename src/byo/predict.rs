@@ -13,6 +13,30 @@ use crate::study::predict::{Decisions, check_model_partition, load_model, parse_
 use crate::table::{self, Column, DType, UserColumn};
 use crate::ui::Ui;
 
+/// Per feature, the least and the greatest value of the study's states (the
+/// `states` table `ingest` wrote): beyond them a forest only repeats its
+/// edge, so a state there is one the model knows nothing of.
+fn feature_ranges(cfg: &FeedbackConfig, data: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+    let spec = super::tables::states_spec(cfg);
+    let path = crate::pipeline::table_path(data, spec, &crate::pipeline::Partition::root());
+    let f = table::read(&path, spec).with_context(|| {
+        format!(
+            "{}: the study's states (`blindspots ingest` writes them)",
+            path.display()
+        )
+    })?;
+    Ok(super::feature_names(cfg)
+        .iter()
+        .map(|n| {
+            let v = f.f64(n);
+            (
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            )
+        })
+        .collect())
+}
+
 pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
     let part = parse_partition(&a.model, FeedbackConfig::KEYS)?;
     check_model_partition(super::status(cfg, data, ui)?, FeedbackConfig::KEYS, ui, &part)?;
@@ -47,6 +71,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
             }
         });
     }
+    let range = feature_ranges(cfg, data)?;
     let n = t.n_rows;
     let mut decisions = Decisions::with_capacity(n);
     let mut x = vec![0.0; names.len()];
@@ -54,7 +79,21 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         let mut ok = true;
         for (c, col) in cols.iter().enumerate() {
             match col[i] {
-                Some(v) if v.is_finite() => x[c] = v,
+                Some(v) if v.is_finite() && (range[c].0..=range[c].1).contains(&v) => x[c] = v,
+                Some(v) if v.is_finite() => {
+                    if !a.allow_unknown {
+                        bail!(
+                            "{}: {}: column `{}` is {v}, outside the states file's {} to {}; the model knows nothing there: \
+                             expected a value in that range, or pass --allow-unknown to mark such rows valid = false",
+                            t.origin,
+                            t.place(i),
+                            names[c],
+                            range[c].0,
+                            range[c].1
+                        );
+                    }
+                    ok = false;
+                }
                 other => {
                     if !a.allow_unknown {
                         bail!(

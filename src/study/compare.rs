@@ -187,6 +187,38 @@ fn check_fresh(cfg: &StudyConfig, data: &Path, ui: &Ui) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The other study's report tables must be what its report run wrote (its
+/// config is not at hand, so whether they are current cannot be judged,
+/// but a table edited, swapped or copied in without its record can be).
+fn check_recorded(other: &Path) -> anyhow::Result<()> {
+    use crate::manifest::{self, Loaded};
+    let record = match manifest::load(other, "report", "") {
+        Loaded::Found(r) => r,
+        Loaded::Missing => bail!(
+            "{}: no record of a report run (expected {}); run `blindspots report` for that study, with its own config",
+            other.display(),
+            manifest::record_path(other, "report", "").display()
+        ),
+        Loaded::Corrupt(why) => bail!(
+            "{}: the report's record is damaged ({why}); run `blindspots report` for that study",
+            other.display()
+        ),
+    };
+    for name in ["table2", "table3"] {
+        let rel = format!("report/{name}.parquet");
+        let path = other.join(&rel);
+        let entry = record.outputs.iter().find(|e| e.path == rel);
+        let now = manifest::current_hash(&path, entry);
+        if entry.is_none_or(|e| now.as_ref().is_none_or(|(h, _)| *h != e.hash)) {
+            bail!(
+                "{}: not the table the report run recorded (altered, swapped or copied in since); run `blindspots report` for that study, with its own config",
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The paper's value differs from a study's by more than the threshold:
 /// `max(floor, k · se)`. A cell of one defined run in a study of several
 /// (`runs`) has no standard error and decides nothing, as in the report's
@@ -390,6 +422,7 @@ pub fn compare(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &CompareArgs) -> anyh
         );
     }
     check_fresh(cfg, data, ui)?;
+    check_recorded(&a.other)?;
     let ours = load(&data.join("report"))?;
     let other = load(&a.other.join("report"))?;
     let label = a.label.clone().unwrap_or_else(|| {

@@ -177,8 +177,8 @@ struct StatusArgs {
 
 #[derive(Args, Debug)]
 struct TablesArgs {
-    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, unreadable_files, glob, schema_keys,
-    /// columns: [{name, type, nullable}]}
+    /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, unreadable_files,
+    /// altered_files (not what their run recorded), glob (relative to --data), schema_keys, columns: [{name, type, nullable}]}
     #[arg(long)]
     json: bool,
 }
@@ -568,6 +568,18 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
                 if verbose { "" } else { ": -v names them" }
             ),
         };
+        let altered = match r.altered_files.len() {
+            0 => String::new(),
+            n => format!(
+                "  ({n} not what {} run recorded{})",
+                if n == 1 { "its" } else { "their" },
+                if verbose {
+                    ""
+                } else {
+                    ": -v names them, `status` says why"
+                }
+            ),
+        };
         let per = if r.schema_keys.is_empty() {
             String::new()
         } else {
@@ -577,7 +589,7 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
             )
         };
         outln!(
-            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}{per}{unreadable}",
+            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}{per}{unreadable}{altered}",
             r.table,
             r.stage,
             format!("{}/{}", r.written, r.partitions),
@@ -596,6 +608,13 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
                     format!("{path}: {why}")
                 };
                 outln!("{:name_w$}  unreadable: {said}", "");
+            }
+            for file in &r.altered_files {
+                outln!(
+                    "{:name_w$}  not what its run recorded: {}",
+                    "",
+                    data.join(file).display()
+                );
             }
         }
     }

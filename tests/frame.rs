@@ -1715,7 +1715,17 @@ fn tables_lists_each_table_with_its_partitions_rows_and_size() {
         assert_eq!(after[t]["written"], after[t]["partitions"]);
         assert_eq!(after[t]["rows"], rows, "{}", after[t]);
         assert_eq!(after[t]["unreadable"], 0);
+        assert_eq!(after[t]["altered_files"], serde_json::json!([]), "{}", after[t]);
     }
+    // A readable table swapped in for another partition's is no longer
+    // what its run recorded, and is named as such.
+    fs::copy(s.file("squares", "group=b"), s.file("squares", "group=a")).unwrap();
+    let swapped = json(&s);
+    assert_eq!(swapped[1]["rows"], 4000);
+    assert_eq!(
+        swapped[1]["altered_files"],
+        serde_json::json!(["squares/group=a/part-0.parquet"])
+    );
     let bytes: u64 = ["group=a", "group=b"]
         .iter()
         .map(|p| fs::metadata(s.file("values", p)).unwrap().len())
@@ -1728,6 +1738,7 @@ fn tables_lists_each_table_with_its_partitions_rows_and_size() {
     let damaged = json(&s);
     assert_eq!(damaged[0]["rows"], 2000);
     assert_eq!(damaged[0]["unreadable"], 1);
+    assert_eq!(damaged[0]["altered_files"][0], "values/group=a/part-0.parquet");
     // And named, with why.
     let named = &damaged[0]["unreadable_files"][0];
     assert_eq!(named[0], "values/group=a/part-0.parquet", "{named}");

@@ -27,6 +27,11 @@ pub struct TableInfo {
     /// Those files (relative to the data folder), each with why it cannot
     /// be read.
     pub unreadable_files: Vec<(String, String)>,
+    /// Files (relative to the data folder) that are not what the run of
+    /// their partition recorded: edited, swapped or put there since, or of
+    /// a partition with no readable record. A glob over the table reads
+    /// them too; `status` says why each partition is stale.
+    pub altered_files: Vec<String>,
     /// A glob of its files, relative to the data folder, that Polars can
     /// scan as one table: where the files' columns differ by partition
     /// (state components per domain), those of one value of `schema_keys`.
@@ -71,6 +76,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                     bytes: 0,
                     unreadable: 0,
                     unreadable_files: Vec::new(),
+                    altered_files: Vec::new(),
                     glob: if stage.partition_keys().is_empty() {
                         format!("{}/part-0.parquet", t.name)
                     } else {
@@ -89,6 +95,15 @@ impl<C: PipelineConfig> Session<'_, C> {
                 };
                 let mut schemas: Vec<(&super::Partition, Vec<String>)> = Vec::new();
                 for (p, f) in &files {
+                    let at = f.strip_prefix(&self.data).unwrap_or(f).display().to_string();
+                    let recorded = match crate::manifest::load(&self.data, stage.name(), &p.path()) {
+                        crate::manifest::Loaded::Found(r) => r.outputs.into_iter().find(|e| e.path == at),
+                        _ => None,
+                    };
+                    let now = crate::manifest::current_hash(f, recorded.as_ref());
+                    if recorded.is_none_or(|e| now.is_none_or(|(h, _)| h != e.hash)) {
+                        info.altered_files.push(at.clone());
+                    }
                     info.bytes += f.metadata().map_or(0, |m| m.len());
                     match table::footer(f) {
                         Ok((n, names)) => {
@@ -97,9 +112,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                         }
                         Err(e) => {
                             info.unreadable += 1;
-                            let at = f.strip_prefix(&self.data).unwrap_or(f);
-                            info.unreadable_files
-                                .push((at.display().to_string(), e.to_string()));
+                            info.unreadable_files.push((at, e.to_string()));
                         }
                     }
                 }

@@ -91,7 +91,7 @@ struct Global {
     /// Seconds that `run`, a stage's command or `gc` waits for a partition or the folder
     /// another blindspots process holds (its lock names the holder's pid) before giving up
     /// with an error
-    #[arg(long, global = true, value_name = "SECONDS", default_value_t = crate::pipeline::LOCK_TIMEOUT.as_secs())]
+    #[arg(long, global = true, value_name = "SECONDS", allow_negative_numbers = true, default_value_t = crate::pipeline::LOCK_TIMEOUT.as_secs())]
     lock_timeout: u64,
     /// Refuse a run (`run`, or a stage's command) whose memory estimate exceeds this (e.g. 4G,
     /// 512M, 2.5GiB; `off` checks nothing); by default 80% of the machine's memory
@@ -300,10 +300,10 @@ pub struct PredictArgs {
     #[arg(long, value_name = "PARTITION")]
     pub model: String,
     /// The run whose model to use
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub run: i32,
     /// The budget whose model to use
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub budget: i32,
     /// A table of states, Parquet or CSV (by the .csv ending): one numeric column per state
     /// component (a feedback study: per feature of input.features)
@@ -352,6 +352,9 @@ pub type CompareFn<C> = fn(&C, &std::path::Path, &Ui, &CompareArgs) -> anyhow::R
 pub struct Extras<C> {
     pub predict: Option<PredictFn<C>>,
     pub compare: Option<CompareFn<C>>,
+    /// The commands of the other kind of study, and what to say of one
+    /// given here (whose they are), in place of clap's nearest-name tip.
+    pub elsewhere: (Vec<String>, &'static str),
 }
 
 impl<C> Default for Extras<C> {
@@ -359,6 +362,7 @@ impl<C> Default for Extras<C> {
         Extras {
             predict: None,
             compare: None,
+            elsewhere: (Vec::new(), ""),
         }
     }
 }
@@ -518,6 +522,14 @@ pub fn main_with<C: PipelineConfig>(
     let matches = match build(pipeline, about, extras).try_get_matches_from(args) {
         Ok(m) => m,
         Err(e) => {
+            if e.kind() == clap::error::ErrorKind::InvalidSubcommand
+                && let Some(clap::error::ContextValue::String(name)) =
+                    e.get(clap::error::ContextKind::InvalidSubcommand)
+                && extras.elsewhere.0.contains(name)
+            {
+                crate::ui::to_stderr(&format!("error: `{name}` is a command of {}", extras.elsewhere.1));
+                return Exit::Error;
+            }
             let _ = e.print();
             return if e.use_stderr() {
                 Exit::Error

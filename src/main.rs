@@ -38,19 +38,51 @@ fn main() -> ExitCode {
         }
     };
     match kind {
-        blindspots::byo::StudyKind::Feedback => run(
-            blindspots::byo::pipeline_with_data(blindspots::byo::default_data(&args)),
-            blindspots::byo::ABOUT,
-            &blindspots::byo::extras(),
-            args,
-        ),
-        blindspots::byo::StudyKind::Paper => run(
-            blindspots::study::pipeline(),
-            blindspots::study::ABOUT,
-            &blindspots::study::extras(),
-            args,
-        ),
+        blindspots::byo::StudyKind::Feedback => {
+            let mut extras = blindspots::byo::extras();
+            extras.elsewhere = (
+                commands(blindspots::study::pipeline(), &blindspots::study::extras()),
+                "the paper's study (a config without `study = \"feedback\"`), not of this feedback study",
+            );
+            run(
+                blindspots::byo::pipeline_with_data(blindspots::byo::default_data(&args)),
+                blindspots::byo::ABOUT,
+                &extras,
+                args,
+            )
+        }
+        blindspots::byo::StudyKind::Paper => {
+            let mut extras = blindspots::study::extras();
+            extras.elsewhere = (
+                commands(blindspots::byo::pipeline(), &blindspots::byo::extras()),
+                "a feedback study (a config with `study = \"feedback\"`, e.g. examples/icy-gridworld/study.toml), not of the paper's study",
+            );
+            run(
+                blindspots::study::pipeline(),
+                blindspots::study::ABOUT,
+                &extras,
+                args,
+            )
+        }
     }
+}
+
+/// A study's stage and extra command names, for a hint where the other
+/// study is run.
+fn commands<C: blindspots::pipeline::PipelineConfig>(
+    pipeline: anyhow::Result<blindspots::pipeline::Pipeline<C>>,
+    extras: &blindspots::cli::Extras<C>,
+) -> Vec<String> {
+    let stages = pipeline.map(|p| {
+        p.stages()
+            .iter()
+            .map(|s| s.name().to_string())
+            .collect::<Vec<_>>()
+    });
+    let mut names = stages.unwrap_or_default();
+    names.extend(extras.predict.map(|_| "predict".to_string()));
+    names.extend(extras.compare.map(|_| "compare".to_string()));
+    names
 }
 
 /// Runs the command line on a study's pipeline (the config file's

@@ -1095,3 +1095,23 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         .collect();
     assert_eq!(rows, [0, 1, 2]);
 }
+
+#[test]
+fn a_command_of_the_other_kind_of_study_is_named_as_such() {
+    let dir = scratch("elsewhere");
+    let data = dir.0.join("data");
+    let config = example().join("study.toml");
+    let out = blindspots(&config, &data, &["compare", "other"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("`compare` is a command of the paper's study"),
+        "{err}"
+    );
+    let paper = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("pipeline.toml");
+    let out = blindspots(&paper, &data, &["ingest"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("`ingest` is a command of a feedback study"), "{err}");
+    assert!(!data.exists(), "nothing is written");
+}

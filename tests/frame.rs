@@ -2015,7 +2015,7 @@ fn the_stage_graph_is_checked_when_the_pipeline_is_built() {
     }
     let with_predict = cli::Extras {
         predict: Some(predict as cli::PredictFn<TestConfig>),
-        compare: None,
+        ..Default::default()
     };
     assert_eq!(
         cli::main_with(&p, "t", &with_predict, ["test", "dag"].map(Into::into)),

@@ -348,6 +348,7 @@ pub fn extras() -> Extras<FeedbackConfig> {
     Extras {
         predict: Some(predict::predict),
         compare: None,
+        elsewhere: (Vec::new(), ""),
     }
 }
 

@@ -900,8 +900,10 @@ impl fmt::Display for UpstreamStale {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{} partitions the selection reads from are stale; run them first (drop --single, or use `run`):",
-            self.0.len()
+            "{} the selection reads from {} stale; run {} first (drop --single, or use `run`):",
+            crate::ui::count(self.0.len(), "partition"),
+            if self.0.len() == 1 { "is" } else { "are" },
+            if self.0.len() == 1 { "it" } else { "them" }
         )?;
         for p in self.0.iter().take(10) {
             write!(f, "\n  {p}")?;

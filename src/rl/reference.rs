@@ -22,11 +22,15 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
                 "line {n}: expected `,action,q` after the state, found `,{rest}`"
             ));
         };
-        let a: usize = action
-            .parse()
-            .ok()
-            .filter(|&a| a < n_actions)
-            .ok_or_else(|| format!("line {n}: expected an action in 0..{n_actions}, found `{action}`"))?;
+        let a: usize = action.parse().ok().filter(|&a| a < n_actions).ok_or_else(|| {
+            let actions: Vec<String> = (0..n_actions).map(|a| a.to_string()).collect();
+            let listed = match actions.split_last() {
+                Some((last, [])) => last.clone(),
+                Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+                None => "none".into(),
+            };
+            format!("line {n}: expected an action {listed}, found `{action}`")
+        })?;
         let v: f64 = value
             .parse()
             .ok()

@@ -77,7 +77,7 @@ fn parse_errors_name_the_line() {
             "line 1: expected an integer state component, found `x`",
         ),
         ("[0, 0, 450],0,1", "line 1: expected a state of catcher source"),
-        ("[0, 0, 0],3,1", "line 1: expected an action in 0..3, found `3`"),
+        ("[0, 0, 0],3,1", "line 1: expected an action 0, 1 or 2, found `3`"),
         ("[0, 0, 0],1,nan", "line 1: expected a finite Q value"),
         ("[0, 0, 0],1", "line 1: expected `,action,q`"),
         (

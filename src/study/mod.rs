@@ -634,6 +634,7 @@ pub fn extras() -> Extras<StudyConfig> {
     Extras {
         predict: Some(predict::predict),
         compare: Some(compare::compare),
+        elsewhere: (Vec::new(), ""),
     }
 }
 

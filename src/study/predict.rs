@@ -266,8 +266,10 @@ impl Decisions {
             k => format!(", {k} {} (valid = false; ask for help there)", unknown[1]),
         };
         ui.info(&format!(
-            "wrote {n} predictions to {}: {n_ask} predicted blind spots (ask for help where P >= {:.4}){unknown}",
+            "wrote {} to {}: {} (ask for help where P >= {:.4}){unknown}",
+            crate::ui::count(n, "prediction"),
             a.out.display(),
+            crate::ui::count(n_ask, "predicted blind spot"),
             model.threshold
         ));
         Ok(Exit::Success)

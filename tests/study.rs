@@ -1301,6 +1301,17 @@ fn bad_imported_tables_are_named_with_the_line() {
     let out = blindspots(&cfg, &data, &["run", "--stage", "train"], None);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("Q.csv is missing"), "{}", stderr(&out));
+    // Said before anything runs, naming what reads it, by a dry run too.
+    for args in [&["run"][..], &["run", "--dry-run"]] {
+        let out = blindspots(&cfg, &data, args, None);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains("Q.csv is missing (read by train domain=catcher/world=")
+                && err.contains("nothing ran"),
+            "{err}"
+        );
+    }
 
     // A device as the Q table (read for ever) or a folder: refused at once.
     for (path, says) in [

@@ -454,7 +454,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             .filter(|r| !r.fresh)
             .map(|r| (r.stage, r.partition))
             .collect();
-        Ok(plan
+        let would: Vec<(String, Vec<Partition>, usize)> = plan
             .into_iter()
             .map(|(i, parts, selected)| {
                 let name = self.pipeline.stages[i].name().to_string();
@@ -465,7 +465,59 @@ impl<C: PipelineConfig> Session<'_, C> {
                     .collect();
                 (name, would, n)
             })
-            .collect())
+            .collect();
+        self.check_user_files(&would)?;
+        Ok(would)
+    }
+
+    /// The files of the user's that the partitions `would` run read (a Q
+    /// table, a feedback log) must be there, and be files: a run would
+    /// otherwise stop at the first partition reading one, after the work
+    /// before it, so it is refused before anything runs (and a dry run
+    /// says so).
+    fn check_user_files(&self, would: &[(String, Vec<Partition>, usize)]) -> anyhow::Result<()> {
+        let mut missing: BTreeMap<PathBuf, Vec<String>> = BTreeMap::new();
+        for (name, parts, _) in would {
+            let stage =
+                self.pipeline.stages[self.pipeline.index(name).expect("planned stages exist")].as_ref();
+            for p in parts {
+                for input in inputs_of(stage, self.cfg, p) {
+                    if let Input::File(f) = input
+                        && !f.is_file()
+                    {
+                        missing.entry(f).or_default().push(format!("{name} {p}"));
+                    }
+                }
+            }
+        }
+        if missing.is_empty() {
+            return Ok(());
+        }
+        let listed: Vec<String> = missing
+            .iter()
+            .map(|(f, readers)| {
+                let what = if f.exists() {
+                    "is not a regular file"
+                } else {
+                    "is missing"
+                };
+                let more = match readers.len() {
+                    1 => String::new(),
+                    n => format!(" and {} more", n - 1),
+                };
+                format!("{} {what} (read by {}{more})", f.display(), readers[0])
+            })
+            .collect();
+        bail!(
+            "{} the run needs {}: {}; nothing ran",
+            crate::ui::count(missing.len(), "input file"),
+            if missing.len() == 1 {
+                "is not there"
+            } else {
+                "are not there"
+            },
+            listed.join("; ")
+        );
     }
 
     /// The stages and partitions a selection covers, in data-flow order,

@@ -316,7 +316,7 @@ pub struct PredictArgs {
     /// config file, a file the study reads (a Q table, a feedback log), or a device
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
-    /// Accept rows that are no state of the simulator (off its lattice, or not finite; a feedback
+    /// Accept rows that are no state of the simulator (off its lattice, not finite, or empty; a feedback
     /// study: a feature empty, not finite, or beyond the least or greatest value of the states
     /// file's): they get valid = false, p_blind null and
     /// blind_spot = true (ask for help), and in the paper's study sim_state_id = -1, instead of

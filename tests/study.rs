@@ -759,9 +759,42 @@ fn check_predict(data: &Path) {
     let res = blindspots(&fixture("small.toml"), data, &full, None);
     assert_eq!(res.status.code(), Some(2));
     assert!(
-        stderr(&res).contains("column `fruit_x` is missing"),
+        stderr(&res).contains("no column `fruit_x`; expected numbers, the catcher state components"),
         "{}",
         stderr(&res)
+    );
+
+    // An empty cell is refused with its line, or with --allow-unknown is a
+    // row the model knows nothing of (as in a feedback study); the column
+    // is then written as floats, null there.
+    let csv = data.parent().unwrap().join("gaps.csv");
+    fs::write(&csv, "player_x,fruit_x,fruit_y\n0,0,50\n0,,50\n").unwrap();
+    let mut with_csv: Vec<&str> = full.clone();
+    let at = with_csv.iter().position(|&a| a == "--states").unwrap();
+    with_csv[at + 1] = csv.to_str().unwrap();
+    let res = blindspots(&fixture("small.toml"), data, &with_csv, None);
+    assert_eq!(res.status.code(), Some(2));
+    assert!(
+        stderr(&res).contains("gaps.csv: line 3: column `fruit_x` is empty")
+            && stderr(&res).contains("--allow-unknown"),
+        "{}",
+        stderr(&res)
+    );
+    with_csv.push("--allow-unknown");
+    let res = blindspots(&fixture("small.toml"), data, &with_csv, None);
+    assert!(res.status.success(), "{}", stderr(&res));
+    let t = table::read_user_table(&out, &fs::read(&out).unwrap(), &[]).unwrap();
+    assert_eq!(
+        t.column("valid"),
+        Some(&table::UserColumn::Bool(vec![Some(true), Some(false)]))
+    );
+    assert_eq!(
+        t.column("fruit_x"),
+        Some(&table::UserColumn::Float(vec![Some(0.0), None]))
+    );
+    assert_eq!(
+        t.column("player_x"),
+        Some(&table::UserColumn::Int(vec![Some(0), Some(0)]))
     );
 }
 

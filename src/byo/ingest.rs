@@ -157,21 +157,6 @@ pub(crate) fn not_numeric(t: &UserTable, name: &str, c: &UserColumn, expected: &
     anyhow::anyhow!("{}: {}", t.origin, t.not_numeric(name, c, expected))
 }
 
-/// Integer `x` of row `i` as the float the model compares, refused where
-/// that float would not be `x` (beyond 2^53 in magnitude: 2^53 + 1 and
-/// 2^53 would be one state).
-pub(crate) fn exact(t: &UserTable, name: &str, i: usize, x: i64) -> anyhow::Result<f64> {
-    const EXACT: u64 = 1 << 53;
-    if x.unsigned_abs() > EXACT {
-        bail!(
-            "{}: {}: column `{name}` is {x}, too large to be held exactly as a number; expected integers of at most 2^53 = {EXACT} in magnitude",
-            t.origin,
-            t.place(i)
-        );
-    }
-    Ok(x as f64)
-}
-
 /// A numeric column as finite floats.
 fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow::Result<Vec<f64>> {
     let v: Vec<f64> = match c {
@@ -179,7 +164,7 @@ fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow:
             .iter()
             .enumerate()
             .map(|(i, x)| match x {
-                Some(x) => exact(t, name, i, *x),
+                Some(x) => crate::study::predict::exact(t, name, i, *x),
                 None => Err(null(t, name, i, expected)),
             })
             .collect::<anyhow::Result<_>>()?,

@@ -9,7 +9,7 @@ use anyhow::{Context, bail};
 use super::FeedbackConfig;
 use crate::cli::{Exit, PredictArgs};
 use crate::study::model::ModelStudy;
-use crate::study::predict::{Decisions, check_model_partition, load_model, parse_partition};
+use crate::study::predict::{Decisions, Features, check_model_partition, load_model, parse_partition};
 use crate::table::{self, Column, DType, UserColumn};
 use crate::ui::Ui;
 
@@ -44,33 +44,16 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
     let model = load_model(data, &part, names.len(), a)?;
     let bytes = table::read_input_file(&a.states)?;
     let t = table::read_user_table(&a.states, &bytes, &super::ingest::text_columns(cfg, false))?;
-    let mut cols: Vec<Vec<Option<f64>>> = Vec::with_capacity(names.len());
-    for n in names {
-        let c = t.column(n).with_context(|| {
-            format!(
-                "{}: no column `{n}`; expected the feature columns of input.features ({}); its columns are {}",
-                t.origin,
-                names.join(", "),
-                t.names().join(", ")
-            )
-        })?;
-        cols.push(match c {
-            UserColumn::Int(v) => v
-                .iter()
-                .enumerate()
-                .map(|(i, x)| x.map(|x| super::ingest::exact(&t, n, i, x)).transpose())
-                .collect::<anyhow::Result<_>>()?,
-            UserColumn::Float(v) => v.clone(),
-            other => {
-                return Err(super::ingest::not_numeric(
-                    &t,
-                    n,
-                    other,
-                    "numbers (a feature of input.features)",
-                ));
-            }
-        });
-    }
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let features = Features::read(
+        &t,
+        &names,
+        &format!(
+            "numbers, the feature columns of input.features ({})",
+            names.join(", ")
+        ),
+    )?;
+    let cols = &features.cols;
     let range = feature_ranges(cfg, data)?;
     let n = t.n_rows;
     let mut decisions = Decisions::with_capacity(n);
@@ -140,20 +123,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         columns.push(Column::Str(shown.into_iter().flatten().collect()));
         specs.last_mut().expect("pushed").2 = false;
     }
-    // Each feature as it came: integers (without gaps) as Int64, as the
-    // paper study's predict writes them; else Float64, null where missing.
-    for (name, col) in names.iter().zip(cols) {
-        let ints = matches!(t.column(name), Some(UserColumn::Int(_))) && col.iter().all(Option::is_some);
-        if ints {
-            specs.push((name.clone(), DType::I64, false));
-            columns.push(Column::I64(
-                col.iter().map(|x| x.expect("no gaps") as i64).collect(),
-            ));
-        } else {
-            specs.push((name.clone(), DType::F64, true));
-            columns.push(Column::OptF64(col));
-        }
-    }
+    features.into_columns(&names, &mut specs, &mut columns);
     decisions.write(
         a,
         ui,

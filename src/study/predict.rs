@@ -286,16 +286,25 @@ fn predict_with<D: Domain>(
     let model = load_model(data, part, source.component_names().len(), a)?;
 
     let names = source.component_names();
-    let expected = format!("the {} state components {}", source.name(), names.join(", "));
-    let mut read = table::read_numeric(&a.states, names, &expected)?;
-    let cols = std::mem::take(&mut read.columns);
-    let n = cols.first().map_or(0, table::Numbers::len);
+    let expected = format!(
+        "numbers, the {} state components {}",
+        source.name(),
+        names.join(", ")
+    );
+    let bytes = table::read_input_file(&a.states)?;
+    let t = table::read_user_table(&a.states, &bytes, &[])?;
+    let features = Features::read(&t, names, &expected)?;
+    let n = t.n_rows;
     let mut x = vec![0.0; names.len()];
     let mut decisions = Decisions::with_capacity(n);
     let mut ids = Vec::with_capacity(n);
     for i in 0..n {
-        for (c, col) in cols.iter().enumerate() {
-            x[c] = col.get(i);
+        let mut empty = None;
+        for (c, col) in features.cols.iter().enumerate() {
+            x[c] = col[i].unwrap_or(f64::NAN);
+            if col[i].is_none() {
+                empty = empty.or(Some(c));
+            }
         }
         let comps: Option<Vec<i32>> = x
             .iter()
@@ -305,10 +314,18 @@ fn predict_with<D: Domain>(
             .collect();
         let Some(id) = comps.and_then(|c| source.state_id(&c)) else {
             if !a.allow_unknown {
+                if let Some(c) = empty {
+                    bail!(
+                        "{}: {}: column `{}` is empty; expected {expected}, or pass --allow-unknown to mark such rows valid = false",
+                        t.origin,
+                        t.place(i),
+                        names[c]
+                    );
+                }
                 bail!(
                     "{}: {}: {} is not a state of the {} simulator ({}); give the simulator's states, or pass --allow-unknown to mark such rows valid = false",
-                    a.states.display(),
-                    read.place(i),
+                    t.origin,
+                    t.place(i),
                     describe_state(names, &x),
                     source.name(),
                     lattice(source)
@@ -321,15 +338,11 @@ fn predict_with<D: Domain>(
         ids.push(id as i32);
         decisions.score(&model, &x);
     }
-    let mut specs = vec![("row".to_string(), DType::I64, false)];
-    specs.extend(
-        names
-            .iter()
-            .zip(&cols)
-            .map(|(n, c)| (n.to_string(), c.dtype(), false)),
+    let (mut specs, mut columns) = (
+        vec![("row".to_string(), DType::I64, false)],
+        vec![Column::I64((0..n as i64).collect())],
     );
-    let mut columns = vec![Column::I64((0..n as i64).collect())];
-    columns.extend(cols.into_iter().map(table::Numbers::into_column));
+    features.into_columns(names, &mut specs, &mut columns);
     decisions.write(
         a,
         ui,
@@ -341,6 +354,82 @@ fn predict_with<D: Domain>(
         ],
         &model,
     )
+}
+
+/// The state components or features of a table of states a user brought,
+/// as numbers, `None` where a cell is empty (CSV) or null (Parquet).
+pub(crate) struct Features {
+    pub cols: Vec<Vec<Option<f64>>>,
+    /// Per column, whether it came as integers.
+    ints: Vec<bool>,
+}
+
+impl Features {
+    /// Columns `names` of `t`: integer or float columns of any width, each
+    /// integer within 2^53 (so that it is the float the model compares);
+    /// `expected` says in errors what they are.
+    pub(crate) fn read(t: &table::UserTable, names: &[&str], expected: &str) -> anyhow::Result<Features> {
+        let mut out = Features {
+            cols: Vec::with_capacity(names.len()),
+            ints: Vec::with_capacity(names.len()),
+        };
+        for &n in names {
+            let c = t.column(n).with_context(|| {
+                format!(
+                    "{}: no column `{n}`; expected {expected}; its columns are {}",
+                    t.origin,
+                    t.names().join(", ")
+                )
+            })?;
+            out.ints.push(matches!(c, table::UserColumn::Int(_)));
+            out.cols.push(match c {
+                table::UserColumn::Int(v) => v
+                    .iter()
+                    .enumerate()
+                    .map(|(i, x)| x.map(|x| exact(t, n, i, x)).transpose())
+                    .collect::<anyhow::Result<_>>()?,
+                table::UserColumn::Float(v) => v.clone(),
+                other => bail!("{}: {}", t.origin, t.not_numeric(n, other, expected)),
+            });
+        }
+        Ok(out)
+    }
+
+    /// The columns as predict writes them: integers (without gaps) as
+    /// Int64, else Float64, null where a cell was empty.
+    pub(crate) fn into_columns(
+        self,
+        names: &[&str],
+        specs: &mut Vec<(String, DType, bool)>,
+        columns: &mut Vec<Column>,
+    ) {
+        for ((name, col), ints) in names.iter().zip(self.cols).zip(self.ints) {
+            if ints && col.iter().all(Option::is_some) {
+                specs.push((name.to_string(), DType::I64, false));
+                columns.push(Column::I64(
+                    col.iter().map(|x| x.expect("no gaps") as i64).collect(),
+                ));
+            } else {
+                specs.push((name.to_string(), DType::F64, true));
+                columns.push(Column::OptF64(col));
+            }
+        }
+    }
+}
+
+/// Integer `x` of row `i` of column `name` as the float a model compares,
+/// refused where that float would not be `x` (beyond 2^53 in magnitude:
+/// 2^53 + 1 and 2^53 would be one state).
+pub(crate) fn exact(t: &table::UserTable, name: &str, i: usize, x: i64) -> anyhow::Result<f64> {
+    const EXACT: u64 = 1 << 53;
+    if x.unsigned_abs() > EXACT {
+        bail!(
+            "{}: {}: column `{name}` is {x}, too large to be held exactly as a number; expected integers of at most 2^53 = {EXACT} in magnitude",
+            t.origin,
+            t.place(i)
+        );
+    }
+    Ok(x as f64)
 }
 
 /// `(player_x 12.5, fruit_x 0, fruit_y NaN)`.

@@ -129,11 +129,6 @@ impl UserTable {
             None => format!("row {i}"),
         }
     }
-
-    /// Row `i`'s line in a CSV file; its index in a Parquet file.
-    pub(crate) fn line(&self, i: usize) -> usize {
-        self.lines.as_ref().map_or(i, |l| l[i])
-    }
 }
 
 /// Whether a user's table at `path` is CSV: its name ends in `.csv` (any

@@ -155,6 +155,40 @@ fn the_authors_tables_import_and_give_the_spec_blind_spot_counts() {
     }
     let again = blind_counts(&data);
     assert_eq!((again["catcher strict"], again["catcher lenient"]), (450, 121));
+    // As Polars would write them: Int64 components and actions, and only
+    // the columns a Q table needs (state_id, greedy_action and is_greedy
+    // are derived, not read). The same Q tables result.
+    use blindspots::table::{Column, DType, Frame, UserColumn, dynamic_spec, encode, read_user_table};
+    for world in ["source", "target"] {
+        let path = copies.0.join(format!("{world}.parquet"));
+        let t = read_user_table(&path, &fs::read(&path).unwrap(), &[]).unwrap();
+        // The components (the target's end with `type`) and the action.
+        let names: Vec<&str> = t
+            .names()
+            .into_iter()
+            .filter(|n| !["state_id", "q", "greedy_action", "is_greedy"].contains(n))
+            .collect();
+        let mut cols: Vec<(String, DType, bool)> =
+            names.iter().map(|n| (n.to_string(), DType::I64, false)).collect();
+        cols.push(("q".into(), DType::F64, false));
+        let spec = dynamic_spec("q", &cols);
+        let mut columns: Vec<(&str, Column)> = Vec::new();
+        for n in names {
+            let Some(UserColumn::Int(v)) = t.column(n) else {
+                panic!("{n}")
+            };
+            columns.push((n, Column::I64(v.iter().map(|x| x.unwrap()).collect())));
+        }
+        let Some(UserColumn::Float(v)) = t.column("q") else {
+            panic!("q")
+        };
+        columns.push(("q", Column::F64(v.iter().map(|x| x.unwrap()).collect())));
+        fs::write(&path, encode(&Frame::new(spec, columns).unwrap())).unwrap();
+    }
+    run_ok(&cfg, &data);
+    for world in ["source", "target"] {
+        assert_eq!(q(&data, world), q(&dir.0, world), "{world}, from Int64 columns");
+    }
 }
 
 #[test]

@@ -88,34 +88,50 @@ pub fn q_frame<D: Domain>(d: &D, q: &[f64]) -> anyhow::Result<Frame> {
 /// user's table may list states in any order; every (state, action) must
 /// appear exactly once. `origin` names the file in errors.
 pub fn q_from_frame<D: Domain>(d: &D, f: &Frame, origin: &str) -> anyhow::Result<Vec<f64>> {
+    let comps: Vec<&[i32]> = d.component_names().iter().map(|n| f.i32(n)).collect();
+    q_from_columns(d, &comps, f.i32("action"), f.f64("q"), origin, &|row| {
+        format!("row {row}")
+    })
+}
+
+/// A Q table from its columns, one row per state and action: the state's
+/// components, the action and its value; `place` names a row in errors.
+pub fn q_from_columns<D: Domain>(
+    d: &D,
+    comps: &[&[i32]],
+    actions: &[i32],
+    values: &[f64],
+    origin: &str,
+    place: &dyn Fn(usize) -> String,
+) -> anyhow::Result<Vec<f64>> {
     let na = d.n_actions();
     let mut q = vec![0.0; d.n_states() * na];
     let mut seen = vec![false; q.len()];
-    let comps: Vec<&[i32]> = d.component_names().iter().map(|n| f.i32(n)).collect();
-    let actions = f.i32("action");
-    let values = f.f64("q");
     let mut state = vec![0i32; comps.len()];
-    for row in 0..f.len() {
+    for row in 0..actions.len() {
         for (c, col) in comps.iter().enumerate() {
             state[c] = col[row];
         }
+        let at = place(row);
         let s = d
             .state_id(&state)
-            .with_context(|| format!("{origin}: row {row}: {state:?} is not a {} state", d.name()))?;
+            .with_context(|| format!("{origin}: {at}: {state:?} is not a {} state", d.name()))?;
         let a = actions[row];
         if a < 0 || a as usize >= na {
+            let all: Vec<String> = (0..na).map(|a| a.to_string()).collect();
             bail!(
-                "{origin}: row {row}: column `action` is {a}; expected 0..{}",
-                na - 1
+                "{origin}: {at}: column `action` is {a}; expected {} or {}",
+                all[..na - 1].join(", "),
+                all[na - 1]
             );
         }
         let cell = s * na + a as usize;
         if std::mem::replace(&mut seen[cell], true) {
-            bail!("{origin}: row {row}: state {state:?} action {a} appears twice");
+            bail!("{origin}: {at}: state {state:?} action {a} appears twice");
         }
         if !values[row].is_finite() {
             bail!(
-                "{origin}: row {row}: column `q` is {}; expected a finite number",
+                "{origin}: {at}: column `q` is {}; expected a finite number",
                 values[row]
             );
         }

@@ -9,9 +9,9 @@
 
 use std::path::Path;
 
-use anyhow::{Context, anyhow};
+use anyhow::{Context, anyhow, bail};
 
-use super::domains::{DomainName, q_frame, q_from_frame, spec_for};
+use super::domains::{DomainName, q_frame, q_from_columns};
 use super::{PolicySource, StudyConfig, TrainDomain, tables};
 use crate::domain::Domain;
 use crate::pipeline::{Ctx, Outputs, Partition, Read, Stage};
@@ -250,8 +250,56 @@ fn import_q<D: Domain>(ctx: &Ctx<'_, StudyConfig>, d: &D, path: &Path) -> anyhow
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("parquet"))
     {
-        let frame = table::decode(path, &bytes, spec_for(&tables::Q, d))?;
-        q_from_frame(d, &frame, &origin)
+        // The state components, `action` and `q`, of any integer (and for
+        // `q` float) type, as Polars or pandas write them; the `q` table's
+        // other columns (state_id, greedy_action, is_greedy) are derived
+        // here, never read.
+        let t = table::read_user_table(path, &bytes, &[])?;
+        let ints = |name: &str, what: &str| -> anyhow::Result<Vec<i32>> {
+            let expected = format!("integers ({what})");
+            let c = t.column(name).with_context(|| {
+                format!(
+                    "{origin}: no column `{name}`; expected {what}; its columns are {}",
+                    t.names().join(", ")
+                )
+            })?;
+            let table::UserColumn::Int(v) = c else {
+                bail!("{origin}: {}", t.not_numeric(name, c, &expected));
+            };
+            v.iter()
+                .enumerate()
+                .map(|(i, x)| match x.map(i32::try_from) {
+                    Some(Ok(x)) => Ok(x),
+                    Some(Err(_)) => bail!(
+                        "{origin}: {}: column `{name}` is {}; expected {expected}",
+                        t.place(i),
+                        x.unwrap_or(0)
+                    ),
+                    None => bail!(
+                        "{origin}: {}: column `{name}` is empty; expected {expected}",
+                        t.place(i)
+                    ),
+                })
+                .collect()
+        };
+        let what = format!("a {} state component", d.name());
+        let comps: Vec<Vec<i32>> = d
+            .component_names()
+            .iter()
+            .map(|n| ints(n, &what))
+            .collect::<anyhow::Result<_>>()?;
+        let actions = ints("action", "an action index")?;
+        let values: Vec<f64> = match t.column("q") {
+            Some(table::UserColumn::Float(v)) => v.iter().copied().map(|x| x.unwrap_or(f64::NAN)).collect(),
+            Some(table::UserColumn::Int(v)) => v.iter().map(|x| x.map_or(f64::NAN, |x| x as f64)).collect(),
+            Some(other) => bail!("{origin}: {}", t.not_numeric("q", other, "numbers (Q values)")),
+            None => bail!(
+                "{origin}: no column `q`; expected the Q values; its columns are {}",
+                t.names().join(", ")
+            ),
+        };
+        let comps: Vec<&[i32]> = comps.iter().map(Vec::as_slice).collect();
+        q_from_columns(d, &comps, &actions, &values, &origin, &|i| t.place(i))
     } else {
         let text = String::from_utf8(bytes).with_context(|| format!("{origin}: not UTF-8 text"))?;
         rl::parse_reference_q(d, &text).map_err(|e| anyhow!("{origin}: {e}"))

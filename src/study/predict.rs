@@ -124,7 +124,7 @@ pub(crate) fn check_model_partition(
         .collect();
     if !stale.is_empty() {
         ui.warn(&format!(
-            "the model {path} is stale ({}); its decisions may not be what the current config and tables make: `blindspots run` updates it",
+            "the model {path} is stale ({}); its decisions may not be what the current config and tables make: `blindspots status` says what changed, `blindspots run` updates it",
             stale.join("; ")
         ));
     }

@@ -1127,6 +1127,40 @@ fn bad_configuration_is_rejected_with_its_position() {
         stderr(&out)
     );
 
+    // A domain left out needs no settings; one listed needs them all, and
+    // the error points at `domains`.
+    let mut in_flappy = false;
+    let no_flappy: String = small
+        .lines()
+        .filter(|l| {
+            if l.starts_with('[') {
+                in_flappy = l.starts_with("[train.flappy");
+            }
+            !in_flappy
+        })
+        .map(|l| format!("{l}\n"))
+        .collect::<String>()
+        .replace(
+            "lenient_percentile = { catcher = 0.95, flappy = 0.7 }",
+            "lenient_percentile = { catcher = 0.95 }",
+        );
+    let cfg = write(&dir.0, "both.toml", &no_flappy);
+    let out = blindspots(&cfg, &data, &["run", "--dry-run"], None);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out)
+            .contains("both.toml:3:11: `domains` lists \"flappy\" but there is no [train.flappy] table"),
+        "{}",
+        stderr(&out)
+    );
+    let cfg = write(
+        &dir.0,
+        "catcher.toml",
+        &no_flappy.replace("domains = [\"catcher\", \"flappy\"]", "domains = [\"catcher\"]"),
+    );
+    let out = blindspots(&cfg, &data, &["run", "--dry-run"], None);
+    assert!(out.status.success(), "{}", stderr(&out));
+
     // Budgets in either form: the value at fault, and what is accepted.
     let budgets = small.lines().find(|l| l.starts_with("budgets = ")).unwrap();
     for (value, says) in [

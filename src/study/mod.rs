@@ -263,12 +263,21 @@ impl Budgets {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
-    pub catcher: TrainDomain,
-    pub flappy: TrainDomain,
+    /// Needed for the domains `domains` lists (checked in `finish`).
+    #[serde(default)]
+    pub catcher: Option<TrainDomain>,
+    #[serde(default)]
+    pub flappy: Option<TrainDomain>,
 }
 
 impl TrainConfig {
     pub fn get(&self, d: DomainName) -> &TrainDomain {
+        self.slot(d)
+            .as_ref()
+            .expect("a listed domain has its [train] table (checked when the config is loaded)")
+    }
+
+    fn slot(&self, d: DomainName) -> &Option<TrainDomain> {
         match d {
             DomainName::Catcher => &self.catcher,
             DomainName::Flappy => &self.flappy,
@@ -335,15 +344,24 @@ pub struct OracleConfig {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LenientPercentile {
-    pub catcher: Fraction,
-    pub flappy: Fraction,
+    /// Needed for the domains `domains` lists (checked in `finish`).
+    #[serde(default)]
+    pub catcher: Option<Fraction>,
+    #[serde(default)]
+    pub flappy: Option<Fraction>,
 }
 
 impl LenientPercentile {
     pub fn get(&self, d: DomainName) -> f64 {
+        self.slot(d)
+            .expect("a listed domain has its percentile (checked when the config is loaded)")
+            .0
+    }
+
+    fn slot(&self, d: DomainName) -> Option<Fraction> {
         match d {
-            DomainName::Catcher => self.catcher.0,
-            DomainName::Flappy => self.flappy.0,
+            DomainName::Catcher => self.catcher,
+            DomainName::Flappy => self.flappy,
         }
     }
 }
@@ -371,10 +389,30 @@ impl PipelineConfig for StudyConfig {
                 "`domains` is empty: list at least one of \"catcher\", \"flappy\"".into(),
             ));
         }
+        // A domain the study leaves out needs no settings; one it lists
+        // needs them all.
+        for &d in &self.domains {
+            let name = d.name();
+            if self.train.slot(d).is_none() {
+                return Err(src.error_at(
+                    "domains",
+                    format!("`domains` lists \"{name}\" but there is no [train.{name}] table; add one (pipeline.toml has one for each domain), or leave \"{name}\" out"),
+                ));
+            }
+            if self.oracle.lenient_percentile.slot(d).is_none() {
+                return Err(src.error_at(
+                    "oracle.lenient_percentile",
+                    format!("oracle.lenient_percentile has no `{name}`, and `domains` lists \"{name}\"; expected {name} = a fraction (pipeline.toml: catcher = 0.95, flappy = 0.7)"),
+                ));
+            }
+        }
         for d in [DomainName::Catcher, DomainName::Flappy] {
             let t = match d {
                 DomainName::Catcher => &mut self.train.catcher,
                 DomainName::Flappy => &mut self.train.flappy,
+            };
+            let Some(t) = t.as_mut() else {
+                continue;
             };
             let span = Some(t.policy.span());
             let name = d.name();
@@ -408,6 +446,9 @@ impl PipelineConfig for StudyConfig {
             }
         }
         for (d, t) in [("catcher", &self.train.catcher), ("flappy", &self.train.flappy)] {
+            let Some(t) = t else {
+                continue;
+            };
             if let Some((field, value, allowed)) = t.q_learning.problem() {
                 return Err(src.error_at(
                     &format!("train.{d}.q_learning.{field}"),
@@ -428,9 +469,10 @@ impl PipelineConfig for StudyConfig {
         check_runs(src, "split.runs", self.split.runs.0)?;
         // Episodes cost time, not memory; the bound keeps a typo (an extra
         // few zeros) from running for days.
+        let eval = |t: &Option<TrainDomain>| t.as_ref().map_or(0, |t| t.eval_episodes.0);
         for (key, v) in [
-            ("train.catcher.eval_episodes", self.train.catcher.eval_episodes.0),
-            ("train.flappy.eval_episodes", self.train.flappy.eval_episodes.0),
+            ("train.catcher.eval_episodes", eval(&self.train.catcher)),
+            ("train.flappy.eval_episodes", eval(&self.train.flappy)),
             ("visits.episodes", self.visits.episodes.0),
             ("evaluate.oil_episodes", self.evaluate.oil_episodes.0),
         ] {

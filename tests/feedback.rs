@@ -1115,3 +1115,36 @@ fn a_command_of_the_other_kind_of_study_is_named_as_such() {
     assert!(err.contains("`ingest` is a command of a feedback study"), "{err}");
     assert!(!data.exists(), "nothing is written");
 }
+
+#[test]
+fn tables_lists_a_feedback_studys_own_columns() {
+    // The tables shared with the paper's study have no simulator state
+    // components here, and `states` has the config's features.
+    let dir = scratch("tables-columns");
+    let out = blindspots(
+        &example().join("study.toml"),
+        &dir.0.join("data"),
+        &["tables", "--json"],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let columns = |table: &str| -> Vec<String> {
+        let t = v
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["table"] == table)
+            .unwrap();
+        t["columns"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["name"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let labels = columns("labels");
+    assert!(labels.iter().all(|c| !c.starts_with('<')), "{labels:?}");
+    assert!(labels.contains(&"sim_state_id".to_string()), "{labels:?}");
+    let states = columns("states");
+    assert_eq!(&states[2..5], ["x", "y", "speed"], "{states:?}");
+}

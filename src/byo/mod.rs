@@ -200,6 +200,17 @@ impl PipelineConfig for FeedbackConfig {
         self.cluster.shards(stage)
     }
 
+    /// The tables shared with the paper's study carry no simulator state
+    /// components here (a feedback study's states are its features, in
+    /// `states` alone).
+    fn placeholder_columns(&self, placeholder: &str) -> Option<Vec<String>> {
+        match placeholder {
+            crate::table::COMPONENTS => Some(Vec::new()),
+            tables::FEATURES => Some(self.input.features.clone()),
+            _ => None,
+        }
+    }
+
     fn finish(&mut self, src: &Source<'_>) -> Result<(), ConfigError> {
         if self.study != StudyKind::Feedback {
             return Err(src.error_at(

@@ -69,6 +69,13 @@ pub trait PipelineConfig: DeserializeOwned + Send + Sync {
     fn shards(&self, _stage: &str) -> u32 {
         1
     }
+
+    /// The columns a spec's placeholder column (`<features>`, say) stands
+    /// for in every table of this study, for `tables`; `None` where they
+    /// differ by partition (or the study has no such placeholder).
+    fn placeholder_columns(&self, _placeholder: &str) -> Option<Vec<String>> {
+        None
+    }
 }
 
 /// How a stage's partitioning reads in help texts, `dag` and data/README.md:

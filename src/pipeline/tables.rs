@@ -86,10 +86,16 @@ impl<C: PipelineConfig> Session<'_, C> {
                     columns: t
                         .columns
                         .iter()
-                        .map(|c| ColumnInfo {
-                            name: c.name.to_string(),
-                            dtype: c.dtype.name().to_string(),
-                            nullable: c.nullable,
+                        .flat_map(|c| {
+                            let names = match self.cfg.placeholder_columns(c.name) {
+                                Some(names) => names,
+                                None => vec![c.name.to_string()],
+                            };
+                            names.into_iter().map(|name| ColumnInfo {
+                                name,
+                                dtype: c.dtype.name().to_string(),
+                                nullable: c.nullable,
+                            })
                         })
                         .collect(),
                 };

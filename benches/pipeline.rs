@@ -46,8 +46,18 @@ fn main() {
     let only_model =
         std::env::var("BENCH_ONLY").is_ok_and(|v| ["model", "tree", "ds", "al"].contains(&v.as_str()));
     for w in [World::Source, World::Target].into_iter().filter(|_| !only_model) {
-        q_learning(&Catcher::new(w), &cfg.train.catcher.q_learning);
-        q_learning(&Flappy::new(w), &cfg.train.flappy.q_learning);
+        q_learning(
+            &Catcher::new(w),
+            &cfg.train
+                .get(blindspots::study::domains::DomainName::Catcher)
+                .q_learning,
+        );
+        q_learning(
+            &Flappy::new(w),
+            &cfg.train
+                .get(blindspots::study::domains::DomainName::Flappy)
+                .q_learning,
+        );
     }
 
     let (s, t) = (Catcher::new(World::Source), Catcher::new(World::Target));

@@ -103,6 +103,17 @@ impl Ui {
     }
 }
 
+/// The actions `0..n` as alternatives, for messages: `0, 1 or 2`, `0 or
+/// 1`, `0`, or `none`.
+pub fn actions(n: usize) -> String {
+    let all: Vec<String> = (0..n).map(|a| a.to_string()).collect();
+    match all.split_last() {
+        None => "none".into(),
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+    }
+}
+
 /// `n` and a noun, plural unless `n` is 1: `1 partition`, `3 partitions`.
 pub fn count(n: usize, noun: &str) -> String {
     if n == 1 {

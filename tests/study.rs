@@ -801,7 +801,10 @@ fn check_predict(data: &Path) {
     // An empty cell is refused with its line, or with --allow-unknown is a
     // row the model knows nothing of (as in a feedback study); the column
     // is then written as floats, null there.
-    let csv = data.parent().unwrap().join("gaps.csv");
+    let csv = data
+        .parent()
+        .unwrap()
+        .join(format!("gaps-{}.csv", std::process::id()));
     fs::write(&csv, "player_x,fruit_x,fruit_y\n0,0,50\n0,,50\n").unwrap();
     let mut with_csv: Vec<&str> = full.clone();
     let at = with_csv.iter().position(|&a| a == "--states").unwrap();
@@ -809,8 +812,22 @@ fn check_predict(data: &Path) {
     let res = blindspots(&fixture("small.toml"), data, &with_csv, None);
     assert_eq!(res.status.code(), Some(2));
     assert!(
-        stderr(&res).contains("gaps.csv: line 3: column `fruit_x` is empty")
+        stderr(&res).contains(": line 3: column `fruit_x` is empty")
             && stderr(&res).contains("--allow-unknown"),
+        "{}",
+        stderr(&res)
+    );
+    // A component too large to be held exactly as a number is refused, or
+    // with --allow-unknown off the lattice too, and written back as it came.
+    fs::write(
+        &csv,
+        "player_x,fruit_x,fruit_y\n0,0,50\n0,,50\n9007199254740993,0,50\n",
+    )
+    .unwrap();
+    let res = blindspots(&fixture("small.toml"), data, &with_csv, None);
+    assert_eq!(res.status.code(), Some(2));
+    assert!(
+        stderr(&res).contains(": line 4: column `player_x` is 9007199254740993, too large"),
         "{}",
         stderr(&res)
     );
@@ -820,16 +837,25 @@ fn check_predict(data: &Path) {
     let t = table::read_user_table(&out, &fs::read(&out).unwrap(), &[]).unwrap();
     assert_eq!(
         t.column("valid"),
-        Some(&table::UserColumn::Bool(vec![Some(true), Some(false)]))
+        Some(&table::UserColumn::Bool(vec![
+            Some(true),
+            Some(false),
+            Some(false)
+        ]))
     );
     assert_eq!(
         t.column("fruit_x"),
-        Some(&table::UserColumn::Float(vec![Some(0.0), None]))
+        Some(&table::UserColumn::Float(vec![Some(0.0), None, Some(0.0)]))
     );
     assert_eq!(
         t.column("player_x"),
-        Some(&table::UserColumn::Int(vec![Some(0), Some(0)]))
+        Some(&table::UserColumn::Int(vec![
+            Some(0),
+            Some(0),
+            Some(9007199254740993)
+        ]))
     );
+    fs::remove_file(&csv).unwrap();
 }
 
 #[test]
@@ -1042,7 +1068,8 @@ fn check_compare(one: &Path, two: &Path) {
     let res = blindspots(&small, one, &["compare", swapped.to_str().unwrap()], None);
     assert_eq!(res.status.code(), Some(2));
     assert!(
-        stderr(&res).contains("table2.parquet: not the table the report run recorded"),
+        stderr(&res)
+            .contains("table2.parquet: is not what its run wrote (altered, swapped or copied in since)"),
         "{}",
         stderr(&res)
     );
@@ -1413,6 +1440,19 @@ fn bad_imported_tables_are_named_with_the_line() {
             "{err}"
         );
     }
+    // With --keep-going the partitions that read it fail, FlappyBird's run.
+    let out = blindspots(&cfg, &data, &["run", "--stage", "train", "--keep-going"], None);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("the partitions that read them will fail")
+            && err.contains("failed (each error is above): train domain=catcher/world="),
+        "{err}"
+    );
+    assert!(
+        data.join("q/domain=flappy/world=source/part-0.parquet").exists(),
+        "{err}"
+    );
 
     // A device as the Q table (read for ever) or a folder: refused at once.
     for (path, says) in [

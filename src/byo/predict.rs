@@ -52,6 +52,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
             "numbers, the feature columns of input.features ({})",
             names.join(", ")
         ),
+        a.allow_unknown,
     )?;
     let cols = &features.cols;
     let range = feature_ranges(cfg, data)?;
@@ -129,7 +130,10 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
         ui,
         (specs, columns),
         None,
-        ["row without finite features", "rows without finite features"],
+        [
+            "row the model knows nothing of",
+            "rows the model knows nothing of",
+        ],
         &model,
     )
 }

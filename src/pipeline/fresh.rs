@@ -217,7 +217,7 @@ pub(super) fn check(loaded: Loaded, now: &Expected<'_>) -> Check {
 }
 
 /// A file against its record entry.
-enum File {
+pub(crate) enum File {
     Missing,
     /// There, but it cannot be read: why.
     Unreadable(String),
@@ -232,13 +232,27 @@ enum File {
     },
 }
 
-fn compare(p: &Path, known: Option<&FileEntry>) -> File {
+pub(crate) fn compare(p: &Path, known: Option<&FileEntry>) -> File {
     match (manifest::read_hash(p, known), known) {
         (Err(e), _) => File::Unreadable(e.to_string()),
         (Ok(None), _) => File::Missing,
         (Ok(Some(_)), None) => File::Unrecorded,
         (Ok(Some((h, _))), Some(k)) if h != k.hash => File::Changed,
         (Ok(Some((_, st))), Some(k)) => File::Same { restat: st != k.stat },
+    }
+}
+
+impl File {
+    /// Why the file is not what its record says, for messages; `None` when
+    /// it is.
+    pub(crate) fn why_not(&self) -> Option<String> {
+        match self {
+            File::Missing => Some("is missing".into()),
+            File::Unreadable(e) => Some(format!("cannot be read ({e})")),
+            File::Unrecorded => Some("is not in the record of a run".into()),
+            File::Changed => Some("is not what its run wrote (altered, swapped or copied in since)".into()),
+            File::Same { .. } => None,
+        }
     }
 }
 

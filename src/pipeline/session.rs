@@ -466,16 +466,26 @@ impl<C: PipelineConfig> Session<'_, C> {
                 (name, would, n)
             })
             .collect();
-        self.check_user_files(&would)?;
+        // Under keep_going the partitions that read a missing file fail on
+        // their own (and what reads them is left out); else nothing runs.
+        if let Some(missing) = self.missing_user_files(&would) {
+            if !sel.keep_going {
+                bail!("{missing}; nothing ran (--keep-going would run what does not read them)");
+            }
+            self.ui.warn(&format!(
+                "{missing}: the partitions that read them will fail, and what reads those is left out"
+            ));
+        }
         Ok(would)
     }
 
     /// The files of the user's that the partitions `would` run read (a Q
-    /// table, a feedback log) must be there, and be files: a run would
-    /// otherwise stop at the first partition reading one, after the work
-    /// before it, so it is refused before anything runs (and a dry run
-    /// says so).
-    fn check_user_files(&self, would: &[(String, Vec<Partition>, usize)]) -> anyhow::Result<()> {
+    /// table, a feedback log) that are not there, or no regular files, as a
+    /// message naming each with a partition that reads it. A run would stop
+    /// at the first partition reading one, after the work before it, so it
+    /// is refused before anything runs (and a dry run says so), unless it
+    /// keeps going.
+    fn missing_user_files(&self, would: &[(String, Vec<Partition>, usize)]) -> Option<String> {
         let mut missing: BTreeMap<PathBuf, Vec<String>> = BTreeMap::new();
         for (name, parts, _) in would {
             let stage =
@@ -485,13 +495,17 @@ impl<C: PipelineConfig> Session<'_, C> {
                     if let Input::File(f) = input
                         && !f.is_file()
                     {
-                        missing.entry(f).or_default().push(format!("{name} {p}"));
+                        let readers = missing.entry(f).or_default();
+                        let reader = format!("{name} {p}");
+                        if !readers.contains(&reader) {
+                            readers.push(reader);
+                        }
                     }
                 }
             }
         }
         if missing.is_empty() {
-            return Ok(());
+            return None;
         }
         let listed: Vec<String> = missing
             .iter()
@@ -508,8 +522,8 @@ impl<C: PipelineConfig> Session<'_, C> {
                 format!("{} {what} (read by {}{more})", f.display(), readers[0])
             })
             .collect();
-        bail!(
-            "{} the run needs {}: {}; nothing ran",
+        Some(format!(
+            "{} the run needs {}: {}",
             crate::ui::count(missing.len(), "input file"),
             if missing.len() == 1 {
                 "is not there"
@@ -517,7 +531,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                 "are not there"
             },
             listed.join("; ")
-        );
+        ))
     }
 
     /// The stages and partitions a selection covers, in data-flow order,
@@ -752,6 +766,11 @@ impl<C: PipelineConfig> Session<'_, C> {
                     ),
                 };
                 progress.finish();
+                // Under keep_going the run goes on: say the error now, not
+                // when the stage's last partition ends.
+                if let (Err(e), true) = (&result, sel.keep_going) {
+                    self.ui.error(&format!("{e:#}"));
+                }
                 if work.contains_key(&key) {
                     let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                     line.set_message(format!("{n}/{total} partitions ({} {part})", stage.name()));
@@ -776,8 +795,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                         ran_here.push(part);
                     }
                     Ok(false) => summary.fresh += 1,
-                    Err(e) if sel.keep_going => {
-                        self.ui.error(&format!("{e:#}"));
+                    Err(_) if sel.keep_going => {
                         failed.insert((i, part.clone()));
                         failures.push(format!("{} {part}", stage.name()));
                     }

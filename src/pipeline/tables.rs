@@ -106,8 +106,10 @@ impl<C: PipelineConfig> Session<'_, C> {
                         crate::manifest::Loaded::Found(r) => r.outputs.into_iter().find(|e| e.path == at),
                         _ => None,
                     };
-                    let now = crate::manifest::current_hash(f, recorded.as_ref());
-                    if recorded.is_none_or(|e| now.is_none_or(|(h, _)| h != e.hash)) {
+                    if matches!(
+                        super::fresh::compare(f, recorded.as_ref()),
+                        super::fresh::File::Changed | super::fresh::File::Unrecorded
+                    ) {
                         info.altered_files.push(at.clone());
                     }
                     info.bytes += f.metadata().map_or(0, |m| m.len());

@@ -23,13 +23,10 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
             ));
         };
         let a: usize = action.parse().ok().filter(|&a| a < n_actions).ok_or_else(|| {
-            let actions: Vec<String> = (0..n_actions).map(|a| a.to_string()).collect();
-            let listed = match actions.split_last() {
-                Some((last, [])) => last.clone(),
-                Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
-                None => "none".into(),
-            };
-            format!("line {n}: expected an action {listed}, found `{action}`")
+            format!(
+                "line {n}: expected an action {}, found `{action}`",
+                crate::ui::actions(n_actions)
+            )
         })?;
         let v: f64 = value
             .parse()

@@ -200,7 +200,7 @@ fn check_recorded(other: &Path) -> anyhow::Result<()> {
             manifest::record_path(other, "report", "").display()
         ),
         Loaded::Corrupt(why) => bail!(
-            "{}: the report's record is damaged ({why}); run `blindspots report` for that study",
+            "{}: the report's record cannot be used ({why}); run `blindspots report` for that study",
             other.display()
         ),
     };
@@ -208,10 +208,9 @@ fn check_recorded(other: &Path) -> anyhow::Result<()> {
         let rel = format!("report/{name}.parquet");
         let path = other.join(&rel);
         let entry = record.outputs.iter().find(|e| e.path == rel);
-        let now = manifest::current_hash(&path, entry);
-        if entry.is_none_or(|e| now.as_ref().is_none_or(|(h, _)| *h != e.hash)) {
+        if let Some(why) = crate::pipeline::fresh::compare(&path, entry).why_not() {
             bail!(
-                "{}: not the table the report run recorded (altered, swapped or copied in since); run `blindspots report` for that study, with its own config",
+                "{}: {why}; run `blindspots report` for that study, with its own config",
                 path.display()
             );
         }

@@ -112,27 +112,33 @@ pub fn q_from_columns<D: Domain>(
         for (c, col) in comps.iter().enumerate() {
             state[c] = col[row];
         }
-        let at = place(row);
         let s = d
             .state_id(&state)
-            .with_context(|| format!("{origin}: {at}: {state:?} is not a {} state", d.name()))?;
+            .with_context(|| format!("{origin}: {}: {state:?} is not a {} state", place(row), d.name()))?;
         let a = actions[row];
         if a < 0 || a as usize >= na {
-            let all: Vec<String> = (0..na).map(|a| a.to_string()).collect();
             bail!(
-                "{origin}: {at}: column `action` is {a}; expected {} or {}",
-                all[..na - 1].join(", "),
-                all[na - 1]
+                "{origin}: {}: column `action` is {a}; expected {}",
+                place(row),
+                crate::ui::actions(na)
             );
         }
         let cell = s * na + a as usize;
         if std::mem::replace(&mut seen[cell], true) {
-            bail!("{origin}: {at}: state {state:?} action {a} appears twice");
+            bail!(
+                "{origin}: {}: state {state:?} action {a} appears twice",
+                place(row)
+            );
         }
         if !values[row].is_finite() {
+            let v = if values[row].is_nan() {
+                "empty or NaN".to_string()
+            } else {
+                values[row].to_string()
+            };
             bail!(
-                "{origin}: {at}: column `q` is {}; expected a finite number",
-                values[row]
+                "{origin}: {}: column `q` is {v}; expected a finite number",
+                place(row)
             );
         }
         q[cell] = values[row];

@@ -293,7 +293,7 @@ fn predict_with<D: Domain>(
     );
     let bytes = table::read_input_file(&a.states)?;
     let t = table::read_user_table(&a.states, &bytes, &[])?;
-    let features = Features::read(&t, names, &expected)?;
+    let features = Features::read(&t, names, &expected, a.allow_unknown)?;
     let n = t.n_rows;
     let mut x = vec![0.0; names.len()];
     let mut decisions = Decisions::with_capacity(n);
@@ -360,15 +360,22 @@ fn predict_with<D: Domain>(
 /// as numbers, `None` where a cell is empty (CSV) or null (Parquet).
 pub(crate) struct Features {
     pub cols: Vec<Vec<Option<f64>>>,
-    /// Per column, whether it came as integers.
-    ints: Vec<bool>,
+    /// Per column, its integers when it came as integers (written back as
+    /// they came, even those too large for `cols` to hold exactly).
+    ints: Vec<Option<Vec<Option<i64>>>>,
 }
 
 impl Features {
     /// Columns `names` of `t`: integer or float columns of any width, each
-    /// integer within 2^53 (so that it is the float the model compares);
-    /// `expected` says in errors what they are.
-    pub(crate) fn read(t: &table::UserTable, names: &[&str], expected: &str) -> anyhow::Result<Features> {
+    /// integer within 2^53 (so that it is the float the model compares),
+    /// or with `lenient` (--allow-unknown) NaN beyond, a row the model
+    /// knows nothing of; `expected` says in errors what they are.
+    pub(crate) fn read(
+        t: &table::UserTable,
+        names: &[&str],
+        expected: &str,
+        lenient: bool,
+    ) -> anyhow::Result<Features> {
         let mut out = Features {
             cols: Vec::with_capacity(names.len()),
             ints: Vec::with_capacity(names.len()),
@@ -381,12 +388,21 @@ impl Features {
                     t.names().join(", ")
                 )
             })?;
-            out.ints.push(matches!(c, table::UserColumn::Int(_)));
+            out.ints.push(match c {
+                table::UserColumn::Int(v) => Some(v.clone()),
+                _ => None,
+            });
             out.cols.push(match c {
                 table::UserColumn::Int(v) => v
                     .iter()
                     .enumerate()
-                    .map(|(i, x)| x.map(|x| exact(t, n, i, x)).transpose())
+                    .map(|(i, x)| {
+                        x.map(|x| match exact(t, n, i, x) {
+                            Err(_) if lenient => Ok(f64::NAN),
+                            other => other,
+                        })
+                        .transpose()
+                    })
                     .collect::<anyhow::Result<_>>()?,
                 table::UserColumn::Float(v) => v.clone(),
                 other => bail!("{}: {}", t.origin, t.not_numeric(n, other, expected)),
@@ -404,11 +420,9 @@ impl Features {
         columns: &mut Vec<Column>,
     ) {
         for ((name, col), ints) in names.iter().zip(self.cols).zip(self.ints) {
-            if ints && col.iter().all(Option::is_some) {
+            if let Some(ints) = ints.filter(|v| v.iter().all(Option::is_some)) {
                 specs.push((name.to_string(), DType::I64, false));
-                columns.push(Column::I64(
-                    col.iter().map(|x| x.expect("no gaps") as i64).collect(),
-                ));
+                columns.push(Column::I64(ints.into_iter().flatten().collect()));
             } else {
                 specs.push((name.to_string(), DType::F64, true));
                 columns.push(Column::OptF64(col));

@@ -1,6 +1,7 @@
-//! Tables users bring (the feedback study's states and feedback): Parquet
-//! or CSV, any column types, read whole and typed per column, so that the
-//! caller can check each column's values and name the row at fault.
+//! Tables users bring (the feedback study's states and feedback, the states
+//! `predict` decides for, an imported Q table): Parquet or CSV, any column
+//! types, read whole and typed per column, so that the caller can check
+//! each column's values and name the row at fault.
 
 use std::path::Path;
 
@@ -18,8 +19,8 @@ pub enum UserColumn {
     Float(Vec<Option<f64>>),
     Bool(Vec<Option<bool>>),
     Str(Vec<Option<String>>),
-    /// A column of a type the feedback study never reads (a date, a list):
-    /// its type's name, for errors.
+    /// A column of a type the tool never reads (a date, a list, unsigned
+    /// integers beyond 2^63 - 1): its type's name, for errors, and its rows.
     Other(String, usize),
 }
 
@@ -204,14 +205,13 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
     let mut n_rows = 0;
     for b in reader {
         let b = b.map_err(|e| corrupt(&e))?;
-        for (k, (name, col)) in columns.iter_mut().enumerate() {
-            append(b.column(k).as_ref(), col).map_err(|(i, v)| {
-                TableError::Input(format!(
-                    "{}: column `{name}` row {}: {v} is beyond the 64-bit signed integers",
-                    path.display(),
-                    n_rows + i
-                ))
-            })?;
+        for (k, (_, col)) in columns.iter_mut().enumerate() {
+            // An unsigned column with a value beyond the 64-bit signed
+            // integers (a hash, say) is no number the tool can take; it is
+            // refused only where a caller reads it, by its type.
+            if append(b.column(k).as_ref(), col).is_err() {
+                *col = UserColumn::Other("UInt64 (values beyond 2^63 - 1)".into(), n_rows + b.num_rows());
+            }
         }
         n_rows += b.num_rows();
     }
@@ -224,7 +224,8 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
 }
 
 /// Appends an Arrow array to a column of its kind; an unsigned value above
-/// `i64::MAX` is returned with its index in `a`.
+/// `i64::MAX` is returned with its index in `a` (the column is then left
+/// part-filled: the caller makes it [`UserColumn::Other`]).
 fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), (usize, u64)> {
     fn prim<T: arrow_array::ArrowPrimitiveType, U>(
         a: &dyn Array,
@@ -470,6 +471,38 @@ mod tests {
 
     fn csv(text: &str) -> Result<UserTable, TableError> {
         read_user_table(Path::new("t.csv"), text.as_bytes(), &["name"])
+    }
+
+    #[test]
+    fn an_unsigned_column_beyond_the_signed_integers_is_refused_only_where_read() {
+        // A hash id (UInt64, half its values at 2^63 or more) beside a
+        // state component: the table reads, the hash is of a type no
+        // caller takes, the component is numbers.
+        use std::sync::Arc;
+        let batch = arrow_array::RecordBatch::try_from_iter([
+            (
+                "x",
+                Arc::new(arrow_array::Int32Array::from(vec![1, 2])) as arrow_array::ArrayRef,
+            ),
+            (
+                "h",
+                Arc::new(arrow_array::UInt64Array::from(vec![7, u64::MAX])) as arrow_array::ArrayRef,
+            ),
+        ])
+        .unwrap();
+        let mut bytes = Vec::new();
+        let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, batch.schema(), None).unwrap();
+        w.write(&batch).unwrap();
+        w.close().unwrap();
+        let t = read_user_table(Path::new("s.parquet"), &bytes, &[]).unwrap();
+        assert_eq!(t.column("x"), Some(&UserColumn::Int(vec![Some(1), Some(2)])));
+        let h = t.column("h").unwrap();
+        assert_eq!(h.len(), 2);
+        assert!(
+            t.not_numeric("h", h, "numbers")
+                .contains("UInt64 (values beyond 2^63 - 1)"),
+            "{h:?}"
+        );
     }
 
     #[test]

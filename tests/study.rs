@@ -793,7 +793,7 @@ fn check_predict(data: &Path) {
     let res = blindspots(&fixture("small.toml"), data, &full, None);
     assert_eq!(res.status.code(), Some(2));
     assert!(
-        stderr(&res).contains("no column `fruit_x`; expected numbers, the catcher state components"),
+        stderr(&res).contains("no column `fruit_x` (numbers, the catcher state components"),
         "{}",
         stderr(&res)
     );

@@ -127,14 +127,13 @@ fn find<'t>(
     key: &str,
 ) -> anyhow::Result<Option<(&'t str, &'t UserColumn)>> {
     match configured {
-        Some(name) => match t.columns.iter().find(|(n, _)| n == name) {
-            Some((n, c)) => Ok(Some((n.as_str(), c))),
-            None => bail!(
-                "{}: no column `{name}` (input.columns.{key}); its columns are {}",
-                t.origin,
-                t.names().join(", ")
-            ),
-        },
+        Some(name) => {
+            t.require(name, &format!("input.columns.{key}"))?;
+            Ok(t.columns
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(n, c)| (n.as_str(), c)))
+        }
         None => Ok(defaults
             .iter()
             .find_map(|d| t.columns.iter().find(|(n, _)| n == d))
@@ -290,13 +289,7 @@ fn read_states(cfg: &FeedbackConfig, t: &UserTable) -> anyhow::Result<States> {
     }
     let mut features = Vec::with_capacity(cfg.input.features.len());
     for (i, f) in cfg.input.features.iter().enumerate() {
-        let c = t.column(f).with_context(|| {
-            format!(
-                "{}: no column `{f}` (input.features.{i}); its columns are {}",
-                t.origin,
-                t.names().join(", ")
-            )
-        })?;
+        let c = t.require(f, &format!("input.features.{i}"))?;
         features.push(numbers(t, f, c, "a number (a feature in input.features)")?);
     }
     let weight = match find(t, &cols.weight, &["weight"], "weight")? {

@@ -381,13 +381,7 @@ impl Features {
             ints: Vec::with_capacity(names.len()),
         };
         for &n in names {
-            let c = t.column(n).with_context(|| {
-                format!(
-                    "{}: no column `{n}`; expected {expected}; its columns are {}",
-                    t.origin,
-                    t.names().join(", ")
-                )
-            })?;
+            let c = t.require(n, expected)?;
             out.ints.push(match c {
                 table::UserColumn::Int(v) => Some(v.clone()),
                 _ => None,

@@ -257,12 +257,7 @@ fn import_q<D: Domain>(ctx: &Ctx<'_, StudyConfig>, d: &D, path: &Path) -> anyhow
         let t = table::read_user_table(path, &bytes, &[])?;
         let ints = |name: &str, what: &str| -> anyhow::Result<Vec<i32>> {
             let expected = format!("integers ({what})");
-            let c = t.column(name).with_context(|| {
-                format!(
-                    "{origin}: no column `{name}`; expected {what}; its columns are {}",
-                    t.names().join(", ")
-                )
-            })?;
+            let c = t.require(name, what)?;
             let table::UserColumn::Int(v) = c else {
                 bail!("{origin}: {}", t.not_numeric(name, c, &expected));
             };
@@ -289,14 +284,10 @@ fn import_q<D: Domain>(ctx: &Ctx<'_, StudyConfig>, d: &D, path: &Path) -> anyhow
             .map(|n| ints(n, &what))
             .collect::<anyhow::Result<_>>()?;
         let actions = ints("action", "an action index")?;
-        let values: Vec<f64> = match t.column("q") {
-            Some(table::UserColumn::Float(v)) => v.iter().copied().map(|x| x.unwrap_or(f64::NAN)).collect(),
-            Some(table::UserColumn::Int(v)) => v.iter().map(|x| x.map_or(f64::NAN, |x| x as f64)).collect(),
-            Some(other) => bail!("{origin}: {}", t.not_numeric("q", other, "numbers (Q values)")),
-            None => bail!(
-                "{origin}: no column `q`; expected the Q values; its columns are {}",
-                t.names().join(", ")
-            ),
+        let values: Vec<f64> = match t.require("q", "the Q values")? {
+            table::UserColumn::Float(v) => v.iter().copied().map(|x| x.unwrap_or(f64::NAN)).collect(),
+            table::UserColumn::Int(v) => v.iter().map(|x| x.map_or(f64::NAN, |x| x as f64)).collect(),
+            other => bail!("{origin}: {}", t.not_numeric("q", other, "numbers (Q values)")),
         };
         let comps: Vec<&[i32]> = comps.iter().map(Vec::as_slice).collect();
         q_from_columns(d, &comps, &actions, &values, &origin, &|i| t.place(i))

@@ -102,6 +102,19 @@ impl UserTable {
         self.columns.iter().find(|(n, _)| n == name).map(|(_, c)| c)
     }
 
+    /// Column `name`, or an error naming the file, what the column is
+    /// for (`what`: `input.features.2`, `an action index`) and the
+    /// columns the table has.
+    pub fn require(&self, name: &str, what: &str) -> Result<&UserColumn, TableError> {
+        self.column(name).ok_or_else(|| {
+            TableError::Input(format!(
+                "{}: no column `{name}` ({what}); its columns are {}",
+                self.origin,
+                self.names().join(", ")
+            ))
+        })
+    }
+
     pub fn names(&self) -> Vec<&str> {
         self.columns.iter().map(|(n, _)| n.as_str()).collect()
     }

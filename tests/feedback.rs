@@ -328,25 +328,23 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
     // A value that is no number is named with its line.
     let bad = write(dir, "bad.csv", "x,y,speed\n0,0,0\n1,zz,0\n");
     let out_path = dir.join("predictions3.parquet");
-    let run = predict_run(config, data, &bad, &out_path);
-    let err = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("bad.csv: line 3: column `y` is \"zz\" (a string column)"),
-        "{err}"
+    predict_refused(
+        config,
+        data,
+        &bad,
+        &out_path,
+        "bad.csv: line 3: column `y` is \"zz\" (a string column)",
     );
-    assert!(!out_path.exists());
     // A state beyond the states file's values is one the model knows
     // nothing of: refused, or with --allow-unknown never called safe.
     let far = write(dir, "far.csv", "x,y,speed\n0,0,0\n100,0,0\n");
-    let run = predict_run(config, data, &far, &out_path);
-    let err = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("far.csv: line 3: column `x` is 100, outside the states file's 0 to"),
-        "{err}"
+    predict_refused(
+        config,
+        data,
+        &far,
+        &out_path,
+        "far.csv: line 3: column `x` is 100, outside the states file's 0 to",
     );
-    assert!(!out_path.exists());
     let far_out = dir.join("far-out.csv");
     let run = blindspots(
         config,
@@ -397,14 +395,23 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
     )
     .unwrap();
     fs::write(&empty, table::encode(&frame)).unwrap();
-    let run = predict_run(config, data, &empty, &out_path);
+    predict_refused(
+        config,
+        data,
+        &empty,
+        &out_path,
+        "empty.parquet: column `x` is a string column; expected numbers",
+    );
+}
+
+/// `predict` on `states` fails with exit 2, saying `says`, and writes
+/// nothing to `out`.
+fn predict_refused(config: &Path, data: &Path, states: &Path, out: &Path, says: &str) {
+    let run = predict_run(config, data, states, out);
     let err = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("empty.parquet: column `x` is a string column; expected numbers"),
-        "{err}"
-    );
-    assert!(!out_path.exists());
+    assert!(err.contains(says), "expected {says:?} in: {err}");
+    assert!(!out.exists());
 }
 
 /// Writes `name` in `dir` and returns its path.

@@ -114,6 +114,17 @@ pub fn actions(n: usize) -> String {
     }
 }
 
+/// A user's number as people read it, in its shortest exact form: a whole
+/// number without decimals (`240`), and in powers of ten from 10^15 up and
+/// below 10^-4 (`0.25`, `1.5e308`, `3.7e-12`).
+pub fn number(x: f64) -> String {
+    if x.is_finite() && x != 0.0 && (x.abs() >= 1e15 || x.abs() < 1e-4) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
 /// `n` and a noun, plural unless `n` is 1: `1 partition`, `3 partitions`.
 pub fn count(n: usize, noun: &str) -> String {
     if n == 1 {
@@ -165,4 +176,16 @@ fn proc_bytes(path: &str, key: &str) -> Option<u64> {
 pub fn to_stderr(text: &str) {
     use std::io::Write as _;
     let _ = writeln!(std::io::stderr(), "{text}");
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn numbers_read_as_written_and_extremes_in_powers_of_ten() {
+        let shown: Vec<String> = [240.0, -3.0, 0.25, 1.5e308, 3.729362286387872e-12, 1e15, 0.0]
+            .into_iter()
+            .map(super::number)
+            .collect();
+        assert_eq!(shown, ["240", "-3", "0.25", "1.5e308", "3.729362286387872e-12", "1e15", "0"]);
+    }
 }

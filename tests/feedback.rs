@@ -1155,3 +1155,77 @@ fn tables_lists_a_feedback_studys_own_columns() {
     let states = columns("states");
     assert_eq!(&states[2..5], ["x", "y", "speed"], "{states:?}");
 }
+
+/// Observers with a single label each (a crowd of one-off workers) tell
+/// Dawid-Skene nothing: the run warns, and `aggregate.min_observer_labels`
+/// pools them into one observer, which here is exactly the observer they
+/// were split from.
+#[test]
+fn one_off_observers_are_warned_of_and_pooled_on_request() {
+    let dir = scratch("one-off");
+    for f in ["states.csv", "study.toml"] {
+        fs::copy(example().join(f), dir.0.join(f)).unwrap();
+    }
+    let config = dir.0.join("study.toml");
+    // The example's feedback, and the same with each of guesser's labels
+    // from an observer of its own.
+    let text = fs::read_to_string(example().join("feedback.csv")).unwrap();
+    let mut n = 0;
+    let split: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if l.ends_with(",guesser,1") || l.ends_with(",guesser,0") {
+                n += 1;
+                l.replace(",guesser,", &format!(",guesser-{n},"))
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    assert!(n > 500, "{n}");
+    let run = |feedback: &str, data: &str, set: &[&str]| {
+        fs::write(dir.0.join("feedback.csv"), feedback).unwrap();
+        let data = dir.0.join(data);
+        let mut args = vec!["-q"];
+        for s in set {
+            args.extend(["--set", s]);
+        }
+        args.extend(["run", "--stage", "aggregate"]);
+        let out = blindspots(&config, &data, &args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        (data, String::from_utf8_lossy(&out.stderr).to_string())
+    };
+    let (whole, said) = run(&text, "whole", &[]);
+    assert!(!said.contains("min_observer_labels"), "{said}");
+    let (lonely, said) = run(&(split.join("\n") + "\n"), "lonely", &[]);
+    assert!(
+        said.contains("of the labels come from observers with no other label there")
+            && said.contains("set aggregate.min_observer_labels"),
+        "{said}"
+    );
+    let (pooled, said) = run(&(split.join("\n") + "\n"), "pooled", &["aggregate.min_observer_labels=2"]);
+    assert!(!said.contains("min_observer_labels"), "{said}");
+    let labels = |data: &Path| read(data, labels_spec(), "method=ds");
+    let (a, b, c) = (labels(&whole), labels(&lonely), labels(&pooled));
+    assert_eq!(a.i32("label"), c.i32("label"));
+    for (x, y) in a.f64("p_blind").iter().zip(c.f64("p_blind")) {
+        assert!((x - y).abs() < 1e-9, "{x} against {y}");
+    }
+    // Unpooled, the one-off labels carry nothing, and DS labels differ.
+    assert_ne!(a.f64("p_blind"), b.f64("p_blind"));
+    // Every one-off observer has the pooled confusion: guesser's.
+    let params = |data: &Path| read(data, &tables::DS_PARAMS, "method=ds");
+    let (p, q) = (params(&whole), params(&pooled));
+    let guesser: Vec<f64> = (0..p.len())
+        .filter(|&i| p.str("observer")[i] == "guesser")
+        .map(|i| p.f64("pi_1_1")[i])
+        .collect();
+    let one_off: Vec<f64> = (0..q.len())
+        .filter(|&i| q.str("observer")[i] == "guesser-1")
+        .map(|i| q.f64("pi_1_1")[i])
+        .collect();
+    assert_eq!(guesser.len(), one_off.len());
+    for (x, y) in guesser.iter().zip(&one_off) {
+        assert!((x - y).abs() < 1e-9, "{x} against {y}");
+    }
+}

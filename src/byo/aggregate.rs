@@ -64,6 +64,11 @@ impl Stage<FeedbackConfig> for Aggregate {
             v["variant"] = serde_json::json!(cfg.aggregate.ds_variant);
             v["max_iter"] = serde_json::json!(cfg.aggregate.max_iter.0);
             v["tol"] = serde_json::json!(cfg.aggregate.tol);
+            // Only when set: folders fitted before the setting existed stay
+            // fresh.
+            if cfg.aggregate.min_observer_labels.0 > 1 {
+                v["min_observer_labels"] = serde_json::json!(cfg.aggregate.min_observer_labels.0);
+            }
         }
         v
     }
@@ -108,24 +113,96 @@ impl Stage<FeedbackConfig> for Aggregate {
             Method::Al => Aggregation::Al,
         };
         let keys = cells(cfg);
-        let outs: Vec<CellResult> = keys
+        let pool_below = if variant.is_some() {
+            cfg.aggregate.min_observer_labels.0
+        } else {
+            1
+        };
+        let cells: Vec<(CellResult, Observers)> = keys
             .par_iter()
             .map(|key| {
                 let rows = cell_rows(ctx, fb.len(), *key);
+                let who = Observers::of_cell(&rows, observer, observers.len(), pool_below);
+                let pooled = who.pooled(observer);
                 let obs = CellObservations {
                     rows: &rows,
                     sim_state: sim,
                     label,
                     reviewed: fb.bool("reviewed"),
-                    observer: Some(observer),
-                    n_observers: observers.len(),
+                    observer: Some(pooled.as_deref().unwrap_or(observer)),
+                    n_observers: who.n_ds,
                 };
-                aggregate_cell(&obs, n_states, truth.as_deref(), how)
+                (aggregate_cell(&obs, n_states, truth.as_deref(), how), who)
             })
             .collect();
+        if variant.is_some()
+            && let Some((key, who)) = keys
+                .iter()
+                .zip(cells.iter().map(|c| &c.1))
+                .max_by(|a, b| a.1.lonely_share.total_cmp(&b.1.lonely_share))
+            && who.lonely_share >= 0.1
+        {
+            ctx.ui.warn(&format!(
+                "{origin}: at budget {}, run {}, {:.0}% of the labels come from observers with no other label there: \
+                 Dawid-Skene estimates an observer's reliability from their own labels, so such labels count for nothing \
+                 in method=ds (where most labels are so, it finds no blind spot anywhere); set aggregate.min_observer_labels \
+                 (e.g. 5) to pool the observers with fewer labels into one",
+                key.budget,
+                key.run,
+                100.0 * who.lonely_share
+            ));
+        }
+        let (outs, who): (Vec<CellResult>, Vec<Observers>) = cells.into_iter().unzip();
         let labels = labels_frame(tables::LABELS.with_components(&[]), &keys, &outs, Vec::new())?;
-        let params = ds_params_frame(&keys, &outs, variant, &observers)?;
+        let params = ds_params_frame(&keys, &outs, variant, &observers, &|cell, o| who[cell].index[o])?;
         Ok(vec![labels, params].into())
+    }
+}
+
+/// Who Dawid-Skene takes a cell's labels to be from: each observer with at
+/// least `pool_below` labels in the cell on their own, the others (those
+/// without a label there too, so that they are shown the pooled confusion)
+/// as one pooled observer (index `n` of `n` observers). `pool_below` 1
+/// pools nobody.
+struct Observers {
+    /// Per observer, their index in DS.
+    index: Vec<usize>,
+    /// Observers DS estimates a confusion for.
+    n_ds: usize,
+    /// The share of the cell's labels whose observer (as DS sees them) gave
+    /// no other label in it.
+    lonely_share: f64,
+}
+
+impl Observers {
+    fn of_cell(rows: &[u32], observer: &[i32], n: usize, pool_below: u64) -> Observers {
+        let mut labels = vec![0u64; n];
+        for &r in rows {
+            labels[observer[r as usize] as usize] += 1;
+        }
+        let index: Vec<usize> = (0..n)
+            .map(|o| if pool_below > 1 && labels[o] < pool_below { n } else { o })
+            .collect();
+        let n_ds = if index.contains(&n) { n + 1 } else { n };
+        let mut per_ds = vec![0u64; n_ds];
+        for (o, &l) in labels.iter().enumerate() {
+            per_ds[index[o]] += l;
+        }
+        let lonely = per_ds.iter().filter(|&&l| l == 1).count();
+        Observers {
+            index,
+            n_ds,
+            lonely_share: if rows.is_empty() {
+                0.0
+            } else {
+                lonely as f64 / rows.len() as f64
+            },
+        }
+    }
+
+    /// Every feedback row's observer as DS sees it, where some are pooled.
+    fn pooled(&self, observer: &[i32]) -> Option<Vec<i32>> {
+        (self.n_ds > self.index.len()).then(|| observer.iter().map(|&o| self.index[o as usize] as i32).collect())
     }
 }
 

@@ -173,6 +173,16 @@ pub struct AggregateConfig {
     pub tol: f64,
     /// "classic" (free confusion per observer) or "constrained".
     pub ds_variant: DsVariant,
+    /// Optional (default 1): in a cell, the observers with fewer labels
+    /// than this are one observer to Dawid-Skene (one confusion for them
+    /// all), since an observer's confusion is estimated from their labels
+    /// alone, and one label gives it no information.
+    #[serde(default = "one_label")]
+    pub min_observer_labels: Positive,
+}
+
+fn one_label() -> Positive {
+    Positive(1)
 }
 
 #[derive(Clone, Debug, Deserialize)]

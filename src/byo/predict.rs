@@ -67,13 +67,14 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
                 Some(v) if v.is_finite() => {
                     if !a.allow_unknown {
                         bail!(
-                            "{}: {}: column `{}` is {v}, outside the states file's {} to {}; the model knows nothing there: \
+                            "{}: {}: column `{}` is {}, outside the states file's {} to {}; the model knows nothing there: \
                              expected a value in that range, or pass --allow-unknown to mark such rows valid = false",
                             t.origin,
                             t.place(i),
                             names[c],
-                            range[c].0,
-                            range[c].1
+                            crate::ui::number(v),
+                            crate::ui::number(range[c].0),
+                            crate::ui::number(range[c].1)
                         );
                     }
                     ok = false;
@@ -85,7 +86,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
                             t.origin,
                             t.place(i),
                             names[c],
-                            other.map_or("empty".to_string(), |v| v.to_string())
+                            other.map_or("empty".to_string(), crate::ui::number)
                         );
                     }
                     ok = false;

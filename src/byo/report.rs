@@ -31,7 +31,8 @@ impl Stage<FeedbackConfig> for Report {
     fn version(&self) -> u32 {
         // 2: says when runs share their labels.
         // 3: a figure over one run has no standard error.
-        3
+        // 4: very large or small feature values in powers of ten.
+        4
     }
     fn headline(&self) -> Option<&'static str> {
         Some("REPORT.md")

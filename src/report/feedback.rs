@@ -313,7 +313,7 @@ pub fn build(r: &FeedbackReport) -> Report {
     let mut data = Vec::new();
     for t in &r.top {
         let mut row = vec![t.key.clone()];
-        row.extend(t.features.iter().map(|x| format!("{x}")));
+        row.extend(t.features.iter().map(|&x| crate::ui::number(x)));
         row.push(format!("{:.4}", t.weight));
         row.push(super::md::mean_and_sem(t.p_blind, t.p_blind_se, 3));
         row.push(format!("{:.2}", t.ask_share));

@@ -254,7 +254,7 @@ fn frames<D: Domain>(
         outs,
         component_columns(source, states),
     )?;
-    let params = ds_params_frame(order, outs, variant, &["oracle".to_string()])?;
+    let params = ds_params_frame(order, outs, variant, &["oracle".to_string()], &|_, o| o)?;
 
     let q = || {
         outs.iter()
@@ -340,15 +340,17 @@ pub(crate) fn ds_params_frame(
     outs: &[CellResult],
     variant: Option<DsVariant>,
     observers: &[String],
+    ds_index: &(dyn Fn(usize, usize) -> usize + Sync),
 ) -> anyhow::Result<Frame> {
-    let mut rows: Vec<(&CellKey, &agg::DsResult, DsVariant, usize)> = Vec::new();
-    for (k, o) in order.iter().zip(outs) {
+    // (cell, its result, variant, observer, the observer's index in DS)
+    let mut rows: Vec<(&CellKey, &agg::DsResult, DsVariant, usize, usize)> = Vec::new();
+    for (c, (k, o)) in order.iter().zip(outs).enumerate() {
         if let (Some(r), Some(v)) = (o.ds.as_ref(), variant) {
-            rows.extend((0..observers.len()).map(|ob| (k, r, v, ob)));
+            rows.extend((0..observers.len()).map(|ob| (k, r, v, ob, ds_index(c, ob))));
         }
     }
     let f64s = |f: &dyn Fn(&agg::DsResult, usize) -> f64| {
-        Column::F64(rows.iter().map(|(_, r, _, o)| f(r, *o)).collect())
+        Column::F64(rows.iter().map(|(_, r, _, _, i)| f(r, *i)).collect())
     };
     let pi = |j: usize, l: usize| f64s(&move |r, o| r.pi(o, j, l));
     Ok(Frame::new(
@@ -361,11 +363,11 @@ pub(crate) fn ds_params_frame(
             ),
             (
                 "observer",
-                Column::Str(rows.iter().map(|(.., o)| observers[*o].clone()).collect()),
+                Column::Str(rows.iter().map(|(_, _, _, o, _)| observers[*o].clone()).collect()),
             ),
             (
                 "variant",
-                Column::Str(rows.iter().map(|(_, _, v, _)| v.name().to_string()).collect()),
+                Column::Str(rows.iter().map(|(_, _, v, ..)| v.name().to_string()).collect()),
             ),
             ("prior_blind", f64s(&|r, _| r.prior[1])),
             ("pi_0_0", pi(0, 0)),

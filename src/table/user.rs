@@ -54,7 +54,8 @@ impl UserColumn {
     pub fn show(&self, i: usize) -> String {
         match self {
             UserColumn::Int(v) => v[i].map_or("null".into(), |x| x.to_string()),
-            UserColumn::Float(v) => v[i].map_or("null".into(), |x| x.to_string()),
+            // `240.0`, not `240`: the value is a float's.
+            UserColumn::Float(v) => v[i].map_or("null".into(), |x| format!("{x:?}")),
             UserColumn::Bool(v) => v[i].map_or("null".into(), |x| x.to_string()),
             UserColumn::Str(v) => v[i].as_ref().map_or("null".into(), |x| format!("{x:?}")),
             UserColumn::Other(t, _) => format!("a {t} value"),
@@ -322,17 +323,20 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
             "line 1: one column, named {only:?}; expected fields separated by commas (this file seems to separate them by {sep:?})"
         )));
     }
-    if let Some(i) = header.iter().position(|h| h.trim().is_empty()) {
-        return Err(err(format!(
-            "line 1: column {} has no name; name every column",
-            i + 1
-        )));
+    // A column without a name (the index pandas' `to_csv` and R's
+    // `write.csv` write first) cannot be asked for by name: it is dropped,
+    // its fields still counted in every row.
+    let named: Vec<bool> = header.iter().map(|h| !h.trim().is_empty()).collect();
+    if !named.contains(&true) {
+        return Err(err("line 1: no column has a name; expected a header line naming the columns".into()));
     }
     let mut fields: Vec<Vec<String>> = vec![Vec::new(); header.len()];
     let mut lines = Vec::new();
     for (line, rec) in records {
-        if rec.len() == 1 && rec[0].trim().is_empty() {
-            continue; // a blank line, or one of spaces
+        // A blank line, one of spaces, or one of empty fields (the rows of
+        // bare commas spreadsheets leave below their data).
+        if rec.iter().all(|f| f.trim().is_empty()) {
+            continue;
         }
         if rec.len() != header.len() {
             return Err(err(format!(
@@ -349,6 +353,8 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
     let columns = header
         .into_iter()
         .zip(fields)
+        .zip(named)
+        .filter_map(|(c, named)| named.then_some(c))
         .map(|(h, f)| {
             let h = h.trim().to_string();
             let c = if as_text.contains(&h.as_str()) {
@@ -654,5 +660,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("neither a Parquet file nor named *.csv"), "{e}");
+        let e = csv(" ,\n1,2\n").unwrap_err().to_string();
+        assert!(e.contains("line 1: no column has a name"), "{e}");
+    }
+
+    #[test]
+    fn an_unnamed_index_column_and_rows_of_empty_fields_are_left_out() {
+        // pandas' `to_csv()` (an unnamed index first), R's `write.csv`
+        // (`""`), and a spreadsheet's rows of bare commas below the data.
+        for text in [
+            ",key,x\n0,a,1\n1,b,2\n,,\n , ,\n",
+            "\"\",\"key\",\"x\"\r\n\"1\",\"a\",1\r\n\"2\",\"b\",2\r\n",
+        ] {
+            let t = read_user_table(Path::new("t.csv"), text.as_bytes(), &["key"]).unwrap();
+            assert_eq!(t.n_rows, 2, "{text:?}");
+            let names: Vec<&str> = t.columns.iter().map(|(n, _)| n.as_str()).collect();
+            assert_eq!(names, ["key", "x"], "{text:?}");
+            assert_eq!(t.column("x"), Some(&UserColumn::Int(vec![Some(1), Some(2)])));
+        }
+        // A row with some field filled is still a row, and still counted.
+        let t = csv(",key\n0,\n,\n").unwrap();
+        assert_eq!(t.n_rows, 1);
+        assert!(t.column("key").unwrap().is_null(0));
     }
 }

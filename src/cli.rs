@@ -79,9 +79,10 @@ struct Global {
     #[arg(long, global = true, value_name = "PATH", default_value = "pipeline.toml")]
     config: PathBuf,
     /// The folder all tables and manifest records are written to (one study's: a folder
-    /// another kind of study wrote is refused), relative to the working folder; a feedback
-    /// study's default is data-<its config's folder name>, or data-<its file stem> for a
-    /// config in the working folder
+    /// another kind of study wrote is refused), relative to the working folder. By default
+    /// data for pipeline.toml, data-<file stem> for another paper config (data-quick for
+    /// studies/quick.toml), and for a feedback study data-<its config's folder name>, or
+    /// data-<its file stem> for a config in the working folder
     #[arg(long, global = true, value_name = "DIR", default_value = "data")]
     data: PathBuf,
     /// Override a setting of the config file, e.g. --set model.n_configs=5 or

@@ -58,7 +58,7 @@ fn main() -> ExitCode {
                 "a feedback study (a config with `study = \"feedback\"`, e.g. examples/icy-gridworld/study.toml), not of the paper's study",
             );
             run(
-                blindspots::study::pipeline(),
+                blindspots::study::pipeline_with_data(blindspots::study::default_data(&args)),
                 blindspots::study::ABOUT,
                 &extras,
                 args,

@@ -1554,3 +1554,27 @@ fn output_into_a_closed_pipe_ends_quietly() {
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     assert!(stderr(&out).is_empty(), "{}", stderr(&out));
 }
+
+/// Without --data, pipeline.toml's tables go to `data`, and another
+/// config's to `data-<its stem>`: a second study never writes over the
+/// shipped one's tables.
+#[test]
+fn a_config_other_than_pipeline_toml_has_a_data_folder_of_its_own() {
+    let dir = scratch("default-data");
+    let text = fs::read_to_string(fixture("small.toml")).unwrap();
+    for name in ["pipeline.toml", "small.toml"] {
+        fs::write(dir.0.join(name), &text).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_blindspots"))
+            .current_dir(&dir.0)
+            .args(["--config", name, "-q", "train"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+    }
+    assert!(dir.0.join("data/q").is_dir());
+    assert!(dir.0.join("data-small/q").is_dir());
+    assert_eq!(
+        fs::read_dir(&dir.0).unwrap().filter(|e| e.as_ref().unwrap().path().is_dir()).count(),
+        2
+    );
+}

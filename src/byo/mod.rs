@@ -374,7 +374,7 @@ pub fn extras() -> Extras<FeedbackConfig> {
 }
 
 /// The config file the command line names: `--config`, else pipeline.toml.
-fn config_path(args: &[std::ffi::OsString]) -> PathBuf {
+pub(crate) fn config_path(args: &[std::ffi::OsString]) -> PathBuf {
     let mut path = PathBuf::from("pipeline.toml");
     let mut it = args.iter().skip(1);
     while let Some(a) = it.next() {

@@ -640,6 +640,25 @@ impl std::fmt::Display for CellKey {
 
 /// The study's stages in data-flow order.
 pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
+    pipeline_with_data("data")
+}
+
+/// The paper study's data folder when `--data` is not given: `data` for a
+/// config named `pipeline.toml`, `data-<its file stem>` for any other
+/// (`data-quick` for studies/quick.toml), so that another study's run never
+/// writes over the shipped one's tables.
+pub fn default_data(args: &[std::ffi::OsString]) -> &'static str {
+    let path = crate::byo::config_path(args);
+    match path.file_stem().map(|s| s.to_string_lossy().into_owned()) {
+        Some(stem) if path.file_name().is_some_and(|n| n != "pipeline.toml") => {
+            Box::leak(format!("data-{stem}").into_boxed_str())
+        }
+        _ => "data",
+    }
+}
+
+/// The pipeline with `data` as the default data folder.
+pub fn pipeline_with_data(data: &'static str) -> anyhow::Result<Pipeline<StudyConfig>> {
     Ok(Pipeline::new(
         "blindspots",
         vec![
@@ -657,7 +676,7 @@ pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
             Box::new(report::Report),
         ],
     )?
-    .with_study("paper", "data")
+    .with_study("paper", data)
     .with_size_settings("split.runs, collect.budgets"))
 }
 

@@ -90,8 +90,8 @@ struct Global {
     #[arg(long = "set", global = true, value_name = "KEY=VALUE", value_parser = parse_filter)]
     sets: Vec<(String, String)>,
     /// Seconds that `run`, a stage's command or `gc` waits for a partition or the folder
-    /// another blindspots process holds (its lock names the holder's pid) before giving up
-    /// with an error
+    /// another blindspots process holds before giving up with an error (naming the holder's
+    /// pid for a partition; the folder is held by every run at once)
     #[arg(long, global = true, value_name = "SECONDS", allow_negative_numbers = true, default_value_t = crate::pipeline::LOCK_TIMEOUT.as_secs())]
     lock_timeout: u64,
     /// Refuse a run (`run`, or a stage's command) whose memory estimate exceeds this (e.g. 4G,
@@ -415,9 +415,10 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
                     "Remove what the config would not write: files in a table's or a stage's folder that no \
                      current partition wrote (a stray part-1.parquet, the tables of a dropped domain), the \
                      manifest records of partitions the config no longer has and the outputs they list, then \
-                     the folders left empty. Nothing else under --data is touched, links are removed as links, \
-                     and temporary files of a write in progress are kept. It waits while a run writes the \
-                     folder (and a run waits for it); --dry-run lists what would go.",
+                     the folders left empty, and the temporary files a killed write left. Nothing else under \
+                     --data is touched, and links are removed as links. It waits while a run writes the \
+                     folder (so no write is in progress while it looks; a run waits for it too); --dry-run \
+                     lists what would go.",
                 ),
         ));
     for (i, stage) in pipeline.stages().iter().enumerate() {

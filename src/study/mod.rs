@@ -504,6 +504,15 @@ impl PipelineConfig for StudyConfig {
         for (key, v) in [("claim_k", r.claim_k), ("wide_margin", r.wide_margin)] {
             src.finite(&format!("report.{key}"), v, false)?;
         }
+        if r.wide_margin > 1.0 {
+            return Err(src.error_at(
+                "report.wide_margin",
+                format!(
+                    "report.wide_margin = {}: an F1 margin, at most 1 (F1 lies in [0, 1])",
+                    r.wide_margin
+                ),
+            ));
+        }
         if let Some(b) = r.table_budget
             && !budgets.contains(&b.0)
         {

@@ -179,7 +179,8 @@ struct StatusArgs {
 #[derive(Args, Debug)]
 struct TablesArgs {
     /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, unreadable_files,
-    /// altered_files (not what their run recorded), glob (relative to --data), schema_keys, columns: [{name, type, nullable}]}
+    /// altered_files (not what their run recorded), stray_files (Parquet files of no partition, which the glob reads
+    /// too), glob (relative to --data), schema_keys, columns: [{name, type, nullable}]}
     #[arg(long)]
     json: bool,
 }
@@ -594,6 +595,15 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
                 }
             ),
         };
+        let stray = match r.stray_files.len() {
+            0 => String::new(),
+            n => format!(
+                "  ({} of no partition, which the glob reads too: {}`gc` removes {})",
+                crate::ui::count(n, "file"),
+                if verbose { "" } else { "-v names them, " },
+                if n == 1 { "it" } else { "them" }
+            ),
+        };
         let per = if r.schema_keys.is_empty() {
             String::new()
         } else {
@@ -603,7 +613,7 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
             )
         };
         outln!(
-            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}{per}{unreadable}{altered}",
+            "{:name_w$}  {:stage_w$}  {:>10}  {:>12}  {:>9}  {}{per}{unreadable}{altered}{stray}",
             r.table,
             r.stage,
             format!("{}/{}", r.written, r.partitions),
@@ -629,6 +639,9 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
                     "",
                     data.join(file).display()
                 );
+            }
+            for file in &r.stray_files {
+                outln!("{:name_w$}  of no partition: {}", "", data.join(file).display());
             }
         }
     }

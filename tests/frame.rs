@@ -1716,6 +1716,24 @@ fn tables_lists_each_table_with_its_partitions_rows_and_size() {
         assert_eq!(after[t]["rows"], rows, "{}", after[t]);
         assert_eq!(after[t]["unreadable"], 0);
         assert_eq!(after[t]["altered_files"], serde_json::json!([]), "{}", after[t]);
+        assert_eq!(after[t]["stray_files"], serde_json::json!([]), "{}", after[t]);
+    }
+    // Copies the glob would read, beside a partition's file and at the
+    // table's root, are named as of no partition (a non-Parquet file,
+    // which no glob reads, is not).
+    let group_a = s.file("values", "group=a");
+    let root = group_a.parent().unwrap().parent().unwrap().to_path_buf();
+    fs::copy(&group_a, group_a.with_file_name("part-1.parquet")).unwrap();
+    fs::copy(&group_a, root.join("extra.parquet")).unwrap();
+    fs::write(root.join("notes.txt"), "mine").unwrap();
+    let stray = json(&s);
+    assert_eq!(
+        stray[0]["stray_files"],
+        serde_json::json!(["values/extra.parquet", "values/group=a/part-1.parquet"])
+    );
+    assert_eq!(stray[0]["rows"], 4000);
+    for f in [group_a.with_file_name("part-1.parquet"), root.join("extra.parquet"), root.join("notes.txt")] {
+        fs::remove_file(f).unwrap();
     }
     // A readable table swapped in for another partition's is no longer
     // what its run recorded, and is named as such.

@@ -133,7 +133,7 @@ impl Garbage {
 /// Every file (anything but a folder) under `root`, links not followed,
 /// Snakemake's timestamps left out. A root that is itself a link is not
 /// walked: a run refuses it, and gc leaves it to the user.
-fn walk(root: &Path) -> Vec<PathBuf> {
+pub(super) fn walk(root: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     if !root.symlink_metadata().is_ok_and(|m| m.is_dir()) {
         return out;

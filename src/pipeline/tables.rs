@@ -32,6 +32,11 @@ pub struct TableInfo {
     /// a partition with no readable record. A glob over the table reads
     /// them too; `status` says why each partition is stale.
     pub altered_files: Vec<String>,
+    /// Parquet files in the table's folder that belong to no partition of
+    /// the config (a copied part-1.parquet, a dropped domain's tables, a
+    /// file at the table's root): the glob reads them too, `gc` removes
+    /// them. Relative to the data folder.
+    pub stray_files: Vec<String>,
     /// A glob of its files, relative to the data folder, that Polars can
     /// scan as one table: where the files' columns differ by partition
     /// (state components per domain), those of one value of `schema_keys`.
@@ -77,6 +82,7 @@ impl<C: PipelineConfig> Session<'_, C> {
                     unreadable: 0,
                     unreadable_files: Vec::new(),
                     altered_files: Vec::new(),
+                    stray_files: Vec::new(),
                     glob: if stage.partition_keys().is_empty() {
                         format!("{}/part-0.parquet", t.name)
                     } else {
@@ -99,6 +105,14 @@ impl<C: PipelineConfig> Session<'_, C> {
                         })
                         .collect(),
                 };
+                let own: std::collections::BTreeSet<PathBuf> =
+                    parts.iter().map(|p| table_path(&self.data, t, p)).collect();
+                info.stray_files = super::gc::walk(&self.data.join(t.name))
+                    .into_iter()
+                    .filter(|f| !own.contains(f) && f.extension().is_some_and(|e| e == "parquet"))
+                    .map(|f| f.strip_prefix(&self.data).unwrap_or(&f).display().to_string())
+                    .collect();
+                info.stray_files.sort();
                 let mut schemas: Vec<(&super::Partition, Vec<String>)> = Vec::new();
                 for (p, f) in &files {
                     let at = f.strip_prefix(&self.data).unwrap_or(f).display().to_string();

@@ -739,6 +739,19 @@ fn dispatch<C: PipelineConfig>(
     let guard_out = |out: &std::path::Path| {
         crate::pipeline::check_out(out, &global.data, &global.config, &pipeline.external_files(&cfg))
     };
+    if global.data.exists() && !global.data.is_dir() {
+        bail!("--data {}: not a folder", global.data.display());
+    }
+    let session = Session {
+        pipeline,
+        cfg: &cfg,
+        data: global.data.clone(),
+        ui: &ui,
+        lock_timeout: std::time::Duration::from_secs(global.lock_timeout),
+    };
+    // Every command that reads the data folder refuses the other kind of
+    // study's (`dag` reads none).
+    session.claim_data(false)?;
     if let ("predict", Some(predict)) = (name, extras.predict) {
         let args = PredictArgs::from_arg_matches(sub)?;
         let target = crate::pipeline::out_target(&args.out)?;
@@ -758,16 +771,6 @@ fn dispatch<C: PipelineConfig>(
         }
         return compare(&cfg, &global.data, &ui, &args);
     }
-    if global.data.exists() && !global.data.is_dir() {
-        bail!("--data {}: not a folder", global.data.display());
-    }
-    let session = Session {
-        pipeline,
-        cfg: &cfg,
-        data: global.data.clone(),
-        ui: &ui,
-        lock_timeout: std::time::Duration::from_secs(global.lock_timeout),
-    };
     let (selection, dry_run) = match name {
         "tables" => {
             let args = TablesArgs::from_arg_matches(sub)?;
@@ -828,13 +831,10 @@ fn dispatch<C: PipelineConfig>(
         }
         "gc" => {
             let args = GcArgs::from_arg_matches(sub)?;
-            session.claim_data(false)?;
             return gc(&session, &ui, args.dry_run, global.verbose);
         }
         "status" => {
             let args = StatusArgs::from_arg_matches(sub)?;
-            // Another study's folder is refused here as `run` refuses it.
-            session.claim_data(false)?;
             let rows = session.status();
             let all_fresh = rows.iter().all(|r| r.fresh);
             let code = if all_fresh { Exit::Success } else { Exit::Stale };
@@ -907,7 +907,6 @@ fn dispatch<C: PipelineConfig>(
         }
     };
     if dry_run {
-        session.claim_data(false)?;
         let plan = session.dry_run(&selection)?;
         let total: usize = plan.iter().map(|(_, would, _)| would.len()).sum();
         for (stage, would, of) in plan.iter().filter(|(_, would, _)| !would.is_empty()) {

@@ -1078,7 +1078,32 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     // the paper's (records of stages it does not have, from before the
     // marker).
     let paper = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/small.toml");
-    for cmd in [&["run"][..], &["gc"], &["status"], &["run", "--dry-run"]] {
+    let states_csv = dir.0.join("states.csv").display().to_string();
+    let out_file = dir.0.join("p.parquet").display().to_string();
+    let predict = [
+        "predict",
+        "--model",
+        "domain=catcher/oracle=strict/type=R-AM/method=ds",
+        "--run",
+        "0",
+        "--budget",
+        "2",
+        "--states",
+        &states_csv,
+        "--out",
+        &out_file,
+    ];
+    let other = dir.0.join("other").display().to_string();
+    for cmd in [
+        &["run"][..],
+        &["gc"],
+        &["status"],
+        &["run", "--dry-run"],
+        &["tables"],
+        &["snakefile"],
+        &predict,
+        &["compare", &other],
+    ] {
         let out = blindspots(&paper, &data, cmd);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{cmd:?}: {err}");

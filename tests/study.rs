@@ -336,6 +336,27 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
         "{}",
         stderr(&out)
     );
+    // collect.max_steps bounds feedback episodes: it makes the trajectory
+    // types' collect partitions stale, not the random types'.
+    let out = blindspots(
+        &fixture("small.toml"),
+        &one.0,
+        &["--set", "model.calibration=nearest", "--set", "collect.max_steps=99", "status", "--json"],
+        None,
+    );
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let stale: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["stage"] == "collect" && r["fresh"] == false)
+        .map(|r| r["partition"].as_str().unwrap())
+        .collect();
+    assert_eq!(stale.len(), 12, "{stale:?}");
+    assert!(
+        stale.iter().all(|p| ["D-A", "D-AM", "C"].iter().any(|t| p.ends_with(&format!("type={t}")))),
+        "{stale:?}"
+    );
 }
 
 /// Every (budget, run) cell is present; random types give exactly B

@@ -62,8 +62,17 @@ impl Stage<StudyConfig> for Collect {
         }
         out
     }
-    fn settings(&self, cfg: &StudyConfig, _: &Partition) -> serde_json::Value {
-        serde_json::json!({ "budgets": cfg.collect.budgets.values(), "max_steps": cfg.collect.max_steps.0 })
+    fn settings(&self, cfg: &StudyConfig, part: &Partition) -> serde_json::Value {
+        let mut v = serde_json::json!({ "budgets": cfg.collect.budgets.values() });
+        // Random feedback draws states, not episodes: max_steps is not its.
+        if part
+            .get("type")
+            .parse::<feedback::FeedbackType>()
+            .is_ok_and(|t| !t.is_random())
+        {
+            v["max_steps"] = serde_json::json!(cfg.collect.max_steps.0);
+        }
+        v
     }
     fn run(&self, ctx: &Ctx<'_, StudyConfig>) -> anyhow::Result<Outputs> {
         let d = ctx.partition.get("domain").parse::<DomainName>()?;

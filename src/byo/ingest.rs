@@ -185,6 +185,143 @@ fn numbers(t: &UserTable, name: &str, c: &UserColumn, expected: &str) -> anyhow:
     Ok(v)
 }
 
+/// The labels' times, which only order them: integers exactly whatever
+/// their size (so do dates, date-times and durations, in their own unit,
+/// and ISO 8601 text, as nanoseconds since 1970 UTC), floats as floats.
+enum Times {
+    Ints(Vec<i64>),
+    Floats(Vec<f64>),
+}
+
+fn times(t: &UserTable, name: &str, c: &UserColumn) -> anyhow::Result<Times> {
+    const EXPECTED: &str = "the label's time: a number, a date or date-time (Parquet), \
+                            or ISO 8601 text such as 2024-05-01, 2024-05-01 12:30:00 or 2024-05-01T12:30:00.5+02:00";
+    let ints = |v: &[Option<i64>]| -> anyhow::Result<Times> {
+        v.iter()
+            .enumerate()
+            .map(|(i, x)| x.ok_or_else(|| null(t, name, i, EXPECTED)))
+            .collect::<anyhow::Result<_>>()
+            .map(Times::Ints)
+    };
+    match c {
+        UserColumn::Int(v) | UserColumn::Time(_, v) => ints(v),
+        UserColumn::Str(v) => {
+            let mut zoned = None;
+            let mut out = Vec::with_capacity(v.len());
+            for (i, x) in v.iter().enumerate() {
+                let x = x.as_deref().ok_or_else(|| null(t, name, i, EXPECTED))?;
+                let Some((ns, has_offset)) = parse_iso_time(x) else {
+                    bail!(
+                        "{}: {}: column `{name}` is {x:?}, no date-time; expected {EXPECTED}",
+                        t.origin,
+                        t.place(i)
+                    );
+                };
+                if *zoned.get_or_insert(has_offset) != has_offset {
+                    bail!(
+                        "{}: {}: column `{name}` is {x:?}, {} a UTC offset where the first time is {}: \
+                         expected every time with an offset (or Z), or none",
+                        t.origin,
+                        t.place(i),
+                        if has_offset { "with" } else { "without" },
+                        if has_offset { "without" } else { "with" }
+                    );
+                }
+                out.push(ns);
+            }
+            Ok(Times::Ints(out))
+        }
+        other => Ok(Times::Floats(numbers(t, name, other, EXPECTED)?)),
+    }
+}
+
+/// An ISO 8601 date (`2024-05-01`) or date-time (`T` or a space, then
+/// `HH:MM`, `:SS` and a fraction optional, then `Z`, `+HH:MM`, `+HHMM` or
+/// `+HH`, or nothing): nanoseconds since 1970-01-01 (UTC when an offset is
+/// given), and whether one was. `None` for anything else, or beyond the
+/// years 1677 to 2262 that 64-bit nanoseconds hold.
+fn parse_iso_time(s: &str) -> Option<(i64, bool)> {
+    let s = s.trim();
+    let digits = |r: std::ops::Range<usize>| -> Option<i64> {
+        let d = s.get(r)?;
+        d.bytes().all(|c| c.is_ascii_digit()).then(|| d.parse().ok())?
+    };
+    let at = |i: usize| s.as_bytes().get(i).copied();
+    if at(4) != Some(b'-') || at(7) != Some(b'-') {
+        return None;
+    }
+    let (y, m, d) = (digits(0..4)?, digits(5..7)?, digits(8..10)?);
+    let leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+    let month_days = [31, if leap { 29 } else { 28 }, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31];
+    if !(1..=12).contains(&m) || d < 1 || d > month_days[m as usize - 1] {
+        return None;
+    }
+    // Days since 1970-01-01 of the proleptic Gregorian calendar, counted
+    // in 400-year eras from 0000-03-01.
+    let ya = if m <= 2 { y - 1 } else { y };
+    let era = ya.div_euclid(400);
+    let yoe = ya - era * 400;
+    let doy = (153 * (if m > 2 { m - 3 } else { m + 9 }) + 2) / 5 + d - 1;
+    let days = era * 146_097 + yoe * 365 + yoe / 4 - yoe / 100 + doy - 719_468;
+    let mut secs = i128::from(days) * 86_400;
+    let mut nanos: i128 = 0;
+    let mut i = 10;
+    let mut has_offset = false;
+    if i < s.len() {
+        if !matches!(at(i), Some(b'T' | b't' | b' ')) {
+            return None;
+        }
+        let (hh, mm) = (digits(i + 1..i + 3)?, digits(i + 4..i + 6)?);
+        if at(i + 3) != Some(b':') || hh > 23 || mm > 59 {
+            return None;
+        }
+        secs += i128::from(hh * 3600 + mm * 60);
+        i += 6;
+        if at(i) == Some(b':') {
+            let ss = digits(i + 1..i + 3)?;
+            if ss > 59 {
+                return None;
+            }
+            secs += i128::from(ss);
+            i += 3;
+            if matches!(at(i), Some(b'.' | b',')) {
+                let start = i + 1;
+                i = start;
+                while at(i).is_some_and(|c| c.is_ascii_digit()) {
+                    i += 1;
+                }
+                if i == start {
+                    return None;
+                }
+                // Nanoseconds: the first nine digits.
+                let frac = &s[start..i.min(start + 9)];
+                nanos = frac.parse::<i128>().ok()? * 10i128.pow(9 - frac.len() as u32);
+            }
+        }
+        match at(i) {
+            None => {}
+            Some(b'Z' | b'z') if i + 1 == s.len() => has_offset = true,
+            Some(sign @ (b'+' | b'-')) => {
+                let rest = &s[i + 1..];
+                let (oh, om) = match rest.len() {
+                    2 => (digits(i + 1..i + 3)?, 0),
+                    4 => (digits(i + 1..i + 3)?, digits(i + 3..i + 5)?),
+                    5 if at(i + 3) == Some(b':') => (digits(i + 1..i + 3)?, digits(i + 4..i + 6)?),
+                    _ => return None,
+                };
+                if oh > 23 || om > 59 {
+                    return None;
+                }
+                let offset = i128::from(oh * 3600 + om * 60);
+                secs -= if sign == b'+' { offset } else { -offset };
+                has_offset = true;
+            }
+            _ => return None,
+        }
+    }
+    i64::try_from(secs * 1_000_000_000 + nanos).ok().map(|ns| (ns, has_offset))
+}
+
 /// A 0/1 column: integers or floats 0 and 1, or booleans; in a column of
 /// strings (a CSV column with some other value, a Parquet string column),
 /// each value as text: `0`, `1`, `true` or `false`.
@@ -434,8 +571,8 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         Some((name, c)) => zero_one(t, name, c, "1 for a verified answer, 0 for a bare label")?,
     };
     let time = match find(t, &cols.time, &defaults(&["time", "episode"]), "time")? {
-        None => (0..n).map(|i| i as f64).collect(),
-        Some((name, c)) => numbers(t, name, c, "the label's time (a number)")?,
+        None => Times::Floats((0..n).map(|i| i as f64).collect()),
+        Some((name, c)) => times(t, name, c)?,
     };
     let observer_names = match find(t, &cols.observer, &defaults(&OBSERVER_NAMES), "observer")? {
         None => vec!["all".to_string(); n],
@@ -453,9 +590,18 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     let observer: Vec<i32> = observer_names.iter().map(|o| index[o.as_str()]).collect();
     let observers: Vec<String> = observers.into_iter().map(str::to_string).collect();
     let mut order: Vec<usize> = (0..n).collect();
-    // -0 and 0 are one time (total_cmp alone puts -0 first), so their
-    // labels keep file order.
-    order.sort_by(|&a, &b| (time[a] + 0.0).total_cmp(&(time[b] + 0.0)));
+    // A stable sort: labels of one time keep file order.
+    let time: Vec<f64> = match time {
+        Times::Ints(v) => {
+            order.sort_by_key(|&i| v[i]);
+            v.iter().map(|&x| x as f64).collect()
+        }
+        Times::Floats(v) => {
+            // -0 and 0 are one time (total_cmp alone puts -0 first).
+            order.sort_by(|&a, &b| (v[a] + 0.0).total_cmp(&(v[b] + 0.0)));
+            v
+        }
+    };
     let pick = |v: &[i32]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
     let pickb = |v: &[bool]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
     Ok(Feedback {
@@ -627,7 +773,36 @@ fn frames(cfg: &FeedbackConfig, s: States, f: Feedback) -> anyhow::Result<Vec<Fr
 
 #[cfg(test)]
 mod tests {
-    use super::natural_order;
+    use super::{natural_order, parse_iso_time};
+
+    #[test]
+    fn iso_8601_times_are_nanoseconds_since_1970() {
+        let s = 1_714_566_600_i64 * 1_000_000_000; // 2024-05-01 12:30 UTC
+        for (text, want) in [
+            ("1970-01-01", Some((0, false))),
+            ("2024-05-01T12:30:00Z", Some((s, true))),
+            ("2024-05-01T12:30Z", Some((s, true))),
+            ("2024-05-01 14:30:00+02:00", Some((s, true))),
+            ("2024-05-01T10:00:00-0230", Some((s, true))),
+            ("2024-05-01T13:30:00+01", Some((s, true))),
+            ("2024-05-01 12:30:00.5", Some((s + 500_000_000, false))),
+            (" 2024-05-01t12:30:00,123456789123z ", Some((s + 123_456_789, true))),
+            ("1969-12-31T23:59:59.999999999Z", Some((-1, true))),
+            ("2000-02-29", Some((951_782_400 * 1_000_000_000, false))),
+            ("2001-02-29", None),
+            ("2024-13-01", None),
+            ("2024-05-01T24:00", None),
+            ("2024-05-01T12:30:00.", None),
+            ("2024-05-01T12:30:00 UTC", None),
+            ("2024-5-1", None),
+            ("1600-01-01", None),
+            ("2262-04-12", None),
+            ("20240501", None),
+            ("", None),
+        ] {
+            assert_eq!(parse_iso_time(text), want, "{text:?}");
+        }
+    }
 
     #[test]
     fn observers_are_ordered_as_a_person_counts() {

@@ -19,6 +19,10 @@ pub enum UserColumn {
     Float(Vec<Option<f64>>),
     Bool(Vec<Option<bool>>),
     Str(Vec<Option<String>>),
+    /// Dates, date-times and durations (Parquet): their type's name, and
+    /// each value in the type's own unit (days, or ticks of its
+    /// resolution), which orders them. Only a time column takes them.
+    Time(String, Vec<Option<i64>>),
     /// A column of a type the tool never reads (a date, a list, unsigned
     /// integers beyond 2^63 - 1): its type's name, for errors, and its rows.
     Other(String, usize),
@@ -31,6 +35,7 @@ impl UserColumn {
             UserColumn::Float(v) => v.len(),
             UserColumn::Bool(v) => v.len(),
             UserColumn::Str(v) => v.len(),
+            UserColumn::Time(_, v) => v.len(),
             UserColumn::Other(_, n) => *n,
         }
     }
@@ -46,7 +51,7 @@ impl UserColumn {
             UserColumn::Float(_) => "float",
             UserColumn::Bool(_) => "boolean",
             UserColumn::Str(_) => "string",
-            UserColumn::Other(t, _) => t,
+            UserColumn::Time(t, _) | UserColumn::Other(t, _) => t,
         }
     }
 
@@ -58,6 +63,7 @@ impl UserColumn {
             UserColumn::Float(v) => v[i].map_or("null".into(), |x| format!("{x:?}")),
             UserColumn::Bool(v) => v[i].map_or("null".into(), |x| x.to_string()),
             UserColumn::Str(v) => v[i].as_ref().map_or("null".into(), |x| format!("{x:?}")),
+            UserColumn::Time(t, v) => v[i].map_or("null".into(), |x| format!("a {t} value ({x})")),
             UserColumn::Other(t, _) => format!("a {t} value"),
         }
     }
@@ -67,7 +73,7 @@ impl UserColumn {
     /// one (numbers as text), when there are no rows, and for a column of
     /// another type (a date), which is wrong by its type alone.
     fn first_non_number(&self) -> Option<usize> {
-        if matches!(self, UserColumn::Other(..)) {
+        if matches!(self, UserColumn::Other(..) | UserColumn::Time(..)) {
             return None;
         }
         (0..self.len()).find(|&i| {
@@ -82,6 +88,7 @@ impl UserColumn {
             UserColumn::Float(v) => v[i].is_none(),
             UserColumn::Bool(v) => v[i].is_none(),
             UserColumn::Str(v) => v[i].is_none(),
+            UserColumn::Time(_, v) => v[i].is_none(),
             UserColumn::Other(..) => false,
         }
     }
@@ -204,6 +211,14 @@ fn read_parquet(path: &Path, bytes: &[u8]) -> Result<UserTable, TableError> {
                 UserColumn::Bool(Vec::new())
             } else if matches!(
                 t,
+                arrow_schema::DataType::Date32
+                    | arrow_schema::DataType::Date64
+                    | arrow_schema::DataType::Timestamp(..)
+                    | arrow_schema::DataType::Duration(_)
+            ) {
+                UserColumn::Time(super::type_name(t), Vec::new())
+            } else if matches!(
+                t,
                 arrow_schema::DataType::Utf8
                     | arrow_schema::DataType::LargeUtf8
                     | arrow_schema::DataType::Utf8View
@@ -293,6 +308,18 @@ fn append(a: &dyn Array, out: &mut UserColumn) -> Result<(), (usize, u64)> {
             } else if let Some(s) = any.downcast_ref::<StringViewArray>() {
                 v.extend((0..s.len()).map(|i| (!s.is_null(i)).then(|| s.value(i).to_string())));
             }
+        }
+        UserColumn::Time(_, v) => {
+            let _ = prim::<Date32Type, _>(a, v, i64::from)
+                || prim::<Date64Type, _>(a, v, |x| x)
+                || prim::<TimestampSecondType, _>(a, v, |x| x)
+                || prim::<TimestampMillisecondType, _>(a, v, |x| x)
+                || prim::<TimestampMicrosecondType, _>(a, v, |x| x)
+                || prim::<TimestampNanosecondType, _>(a, v, |x| x)
+                || prim::<DurationSecondType, _>(a, v, |x| x)
+                || prim::<DurationMillisecondType, _>(a, v, |x| x)
+                || prim::<DurationMicrosecondType, _>(a, v, |x| x)
+                || prim::<DurationNanosecondType, _>(a, v, |x| x);
         }
         UserColumn::Other(_, n) => *n += a.len(),
     }

@@ -158,3 +158,40 @@ def test_user_files_written_by_polars_are_read(tmp_path, compression):
     # Without a `blind` column the truth table is empty, and the CSV's is not.
     assert pl.read_parquet(ours / "truth" / "part-0.parquet").height == 0
     assert pl.read_parquet(theirs / "truth" / "part-0.parquet").height == 432
+
+
+def test_times_as_datetimes_and_iso_text_order_the_labels_as_numbers_do(tmp_path):
+    """A feedback log's `time` as a Parquet Datetime column (Polars' and
+    pandas' timestamps), or as ISO 8601 text in a CSV file, with offsets of
+    several time zones, orders the labels as the example's float seconds do:
+    the labels come out byte for byte the same."""
+    feedback = pl.read_csv(EXAMPLE / "feedback.csv")
+    stamp = pl.from_epoch((pl.col("time") * 1e6).round().cast(pl.Int64), time_unit="us")
+    parquet = feedback.with_columns(stamp.dt.replace_time_zone("UTC").alias("time"))
+    parquet.write_parquet(tmp_path / "feedback.parquet")
+    # Every other label written in Kolkata's time (+05:30), as text.
+    local = stamp.dt.replace_time_zone("UTC").dt.convert_time_zone("Asia/Kolkata")
+    text = feedback.with_row_index().with_columns(
+        pl.when(pl.col("index") % 2 == 0)
+        .then(stamp.dt.replace_time_zone("UTC").dt.strftime("%Y-%m-%dT%H:%M:%S%.6fZ"))
+        .otherwise(local.dt.strftime("%Y-%m-%d %H:%M:%S%.6f%:z"))
+        .alias("time")
+    ).drop("index")
+    assert text["time"].str.contains(r"\+05:30$").any()
+    text.write_csv(tmp_path / "feedback_iso.csv")
+    ours = {}
+    for name in ["feedback.parquet", "feedback_iso.csv"]:
+        config = tmp_path / f"{name}.toml"
+        config.write_text(
+            CONFIG.read_text()
+            .replace('states = "states.csv"', f'states = "{EXAMPLE / "states.csv"}"')
+            .replace('feedback = "feedback.csv"', f'feedback = "{name}"')
+        )
+        ours[name] = tmp_path / name.replace(".", "-")
+        blindspots(ours[name], "-q", "aggregate", config=config)
+    theirs = tmp_path / "csv"
+    blindspots(theirs, "-q", "aggregate")
+    for m in ["ds", "mv", "al"]:
+        part = Path("labels") / f"method={m}" / "part-0.parquet"
+        for data in ours.values():
+            assert (data / part).read_bytes() == (theirs / part).read_bytes(), (data, m)

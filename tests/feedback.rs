@@ -629,6 +629,31 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         &data,
         &["feedback.csv: line 3: column `key` is \"zz\", which is no state's key"],
     );
+    // A log appended twice (times and all) is taken, with a warning.
+    let twice = "time,key,label\n1,a,1\n2,b,0\n3,c,1\n";
+    let c = small_study(&dir.0, states, &format!("{twice}{}", &twice[14..]), "");
+    let out = blindspots(&c, &data, &["ingest"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("3 labels are the same in time, state, observer and label as an earlier one"),
+        "{err}"
+    );
+    // Without times, repeated labels are ordinary (AL counts them).
+    let c = small_study(&dir.0, states, "key,label\na,1\nb,0\na,1\nb,0\n", "");
+    let out = blindspots(&c, &data, &["ingest"]);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("earlier one"));
+    fs::remove_dir_all(&data).unwrap();
+    // Every label that names no state is counted, the second named.
+    let c = small_study(&dir.0, states, "key,label\na,1\nzz,0\nc,0\nyy,1\nxx,1\n", "");
+    refused(&c, &data, &["line 3: column `key` is \"zz\"", "; 2 more labels name no state either (the next at line 5)"]);
+    let c = small_study(
+        &dir.0,
+        states,
+        "x,y,speed,label\n0,0,0,1\n7,0,0.5,1\n2,0,1,0\n1,0,0,0\n",
+        "",
+    );
+    refused(&c, &data, &["feedback.csv: line 3: features (x = 7, y = 0, speed = 0.5) match no state"]);
 
     let c = small_study(&dir.0, "key,x,y,speed\na,0,0,0\nb,one,0,0\n", fb, "");
     refused(

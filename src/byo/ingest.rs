@@ -88,6 +88,16 @@ impl Stage<FeedbackConfig> for Ingest {
                 feedback.origin
             ));
         }
+        if f.repeats > 0 {
+            ctx.ui.warn(&format!(
+                "{}: {} the same in time, state, observer and label as an earlier one, and {} as {} of {} own; is the log in the file twice?",
+                feedback.origin,
+                if f.repeats == 1 { "1 label is".to_string() } else { format!("{} labels are", f.repeats) },
+                if f.repeats == 1 { "counts" } else { "count" },
+                if f.repeats == 1 { "a label" } else { "labels" },
+                if f.repeats == 1 { "its" } else { "their" },
+            ));
+        }
         let n = f.state.len() as u64;
         if let Some(&b) = ctx.cfg.budgets().iter().find(|&&b| b > n) {
             bail!(
@@ -473,6 +483,9 @@ struct Feedback {
     time: Vec<f64>,
     row: Vec<i64>,
     observers: Vec<String>,
+    /// Labels equal to an earlier one in time, state, observer, label and
+    /// review (0 without a time column).
+    repeats: usize,
 }
 
 fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Result<Feedback> {
@@ -526,23 +539,24 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
             } else {
                 HashMap::new()
             };
-            keys.iter()
-                .enumerate()
-                .map(|(i, k)| {
-                    let found = index.get(k.as_str()).copied().or_else(|| {
+            let found = keys
+                .iter()
+                .map(|k| {
+                    index.get(k.as_str()).copied().or_else(|| {
                         let v = k.trim().parse::<i64>().ok()?;
                         by_value.get(&v).copied().flatten()
-                    });
-                    found.with_context(|| {
-                        format!(
-                            "{}: {}: column `{kname}` is {k:?}, which is no state's key in {} (keys are compared as the text in the files, or by value where one file's keys are integers)",
-                            t.origin,
-                            t.place(i),
-                            cfg.input.states.display()
-                        )
                     })
                 })
-                .collect::<anyhow::Result<_>>()?
+                .collect();
+            every_state_found(t, found, |i| {
+                format!(
+                    "{}: {}: column `{kname}` is {:?}, which is no state's key in {} (keys are compared as the text in the files, or by value where one file's keys are integers)",
+                    t.origin,
+                    t.place(i),
+                    keys[i],
+                    cfg.input.states.display()
+                )
+            })?
         }
         None => by_features(cfg, t, s)?,
     };
@@ -570,7 +584,9 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         None => vec![false; n],
         Some((name, c)) => zero_one(t, name, c, "1 for a verified answer, 0 for a bare label")?,
     };
-    let time = match find(t, &cols.time, &defaults(&["time", "episode"]), "time")? {
+    let time_column = find(t, &cols.time, &defaults(&["time", "episode"]), "time")?;
+    let timed = time_column.is_some();
+    let time = match time_column {
         None => Times::Floats((0..n).map(|i| i as f64).collect()),
         Some((name, c)) => times(t, name, c)?,
     };
@@ -591,16 +607,27 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     let observers: Vec<String> = observers.into_iter().map(str::to_string).collect();
     let mut order: Vec<usize> = (0..n).collect();
     // A stable sort: labels of one time keep file order.
-    let time: Vec<f64> = match time {
+    let (time, time_bits): (Vec<f64>, Vec<u64>) = match time {
         Times::Ints(v) => {
             order.sort_by_key(|&i| v[i]);
-            v.iter().map(|&x| x as f64).collect()
+            (v.iter().map(|&x| x as f64).collect(), v.iter().map(|&x| x as u64).collect())
         }
         Times::Floats(v) => {
             // -0 and 0 are one time (total_cmp alone puts -0 first).
             order.sort_by(|&a, &b| (v[a] + 0.0).total_cmp(&(v[b] + 0.0)));
-            v
+            let bits = v.iter().map(|&x| (x + 0.0).to_bits()).collect();
+            (v, bits)
         }
+    };
+    // With times, a label equal to an earlier one in every column is
+    // likely a copy (a log appended twice).
+    let repeats = if timed {
+        let mut seen = std::collections::HashSet::with_capacity(n);
+        (0..n)
+            .filter(|&i| !seen.insert((time_bits[i], state[i], observer[i], label[i], reviewed[i])))
+            .count()
+    } else {
+        0
     };
     let pick = |v: &[i32]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
     let pickb = |v: &[bool]| order.iter().map(|&i| v[i]).collect::<Vec<_>>();
@@ -612,6 +639,7 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         time: order.iter().map(|&i| time[i]).collect(),
         row: order.iter().map(|&i| i as i64).collect(),
         observers,
+        repeats,
     })
 }
 
@@ -696,25 +724,48 @@ fn by_features(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Resul
         .iter()
         .map(|f| numbers(t, f, t.column(f).expect("checked"), "a state's feature value"))
         .collect::<anyhow::Result<_>>()?;
-    (0..t.n_rows)
+    let found = (0..t.n_rows)
         .map(|i| {
             let v: Vec<u64> = cols.iter().map(|c| bits(c[i])).collect();
-            index.get(&v).copied().with_context(|| {
-                format!(
-                    "{}: {}: features ({}) match no state of {}",
-                    t.origin,
-                    t.place(i),
-                    feats
-                        .iter()
-                        .zip(&cols)
-                        .map(|(f, c)| format!("{f} = {}", c[i]))
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                    cfg.input.states.display()
-                )
-            })
+            index.get(&v).copied()
         })
-        .collect()
+        .collect();
+    every_state_found(t, found, |i| {
+        format!(
+            "{}: {}: features ({}) match no state of {}",
+            t.origin,
+            t.place(i),
+            feats
+                .iter()
+                .zip(&cols)
+                .map(|(f, c)| format!("{f} = {}", crate::ui::number(c[i])))
+                .collect::<Vec<_>>()
+                .join(", "),
+            cfg.input.states.display()
+        )
+    })
+}
+
+/// Each label's state, or an error: `first` says what is wrong with the
+/// first label that names no state, and the error counts the others, so
+/// that a log is mended in one pass.
+fn every_state_found(
+    t: &UserTable,
+    found: Vec<Option<i32>>,
+    first: impl Fn(usize) -> String,
+) -> anyhow::Result<Vec<i32>> {
+    let missing: Vec<usize> = (0..found.len()).filter(|&i| found[i].is_none()).collect();
+    match missing[..] {
+        [] => Ok(found.into_iter().flatten().collect()),
+        [i] => bail!("{}", first(i)),
+        [i, next, ..] => bail!(
+            "{}; {} more {} no state either (the next at {})",
+            first(i),
+            missing.len() - 1,
+            if missing.len() == 2 { "label names" } else { "labels name" },
+            t.place(next)
+        ),
+    }
 }
 
 fn frames(cfg: &FeedbackConfig, s: States, f: Feedback) -> anyhow::Result<Vec<Frame>> {

@@ -3,6 +3,7 @@
 //! types, read whole and typed per column, so that the caller can check
 //! each column's values and name the row at fault.
 
+use std::borrow::Cow;
 use std::path::Path;
 
 use arrow_array::types::*;
@@ -338,11 +339,14 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
         err(format!("line {line}: not UTF-8 text; expected a CSV file"))
     })?;
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let records = split_records(text).map_err(|(line, m)| err(format!("line {line}: {m}")))?;
-    let mut records = records.into_iter();
-    let Some((_, header)) = records.next() else {
+    let mut records = Records::new(text);
+    let mut header: Vec<Cow<str>> = Vec::new();
+    let header_line = records
+        .next_into(&mut header)
+        .map_err(|(line, m)| err(format!("line {line}: {m}")))?;
+    if header_line.is_none() {
         return Err(err("empty; expected a header line naming the columns".into()));
-    };
+    }
     if let [only] = &header[..]
         && let Some(sep) = [';', '\t', '|'].into_iter().find(|&c| only.contains(c))
     {
@@ -357,9 +361,16 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
     if !named.contains(&true) {
         return Err(err("line 1: no column has a name; expected a header line naming the columns".into()));
     }
-    let mut fields: Vec<Vec<String>> = vec![Vec::new(); header.len()];
+    // Fields borrow the text (a quoted field with `""` or a line break in
+    // it is the only one that owns its text), and go to their column as
+    // each record is read.
+    let mut fields: Vec<Vec<Cow<str>>> = vec![Vec::new(); header.len()];
     let mut lines = Vec::new();
-    for (line, rec) in records {
+    let mut rec: Vec<Cow<str>> = Vec::new();
+    while let Some(line) = records
+        .next_into(&mut rec)
+        .map_err(|(line, m)| err(format!("line {line}: {m}")))?
+    {
         // A blank line, one of spaces, or one of empty fields (the rows of
         // bare commas spreadsheets leave below their data).
         if rec.iter().all(|f| f.trim().is_empty()) {
@@ -372,8 +383,10 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
                 header.len()
             )));
         }
-        for (f, v) in fields.iter_mut().zip(rec) {
-            f.push(v);
+        for ((f, v), &keep) in fields.iter_mut().zip(rec.drain(..)).zip(&named) {
+            if keep {
+                f.push(v);
+            }
         }
         lines.push(line);
     }
@@ -391,7 +404,7 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
                         .collect(),
                 )
             } else {
-                infer(f)
+                infer(&f)
             };
             (h, c)
         })
@@ -404,87 +417,124 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
     })
 }
 
-/// A CSV text's records: each with the line it starts on (1-based).
-type Records = Vec<(usize, Vec<String>)>;
+/// A CSV text's records, one at a time.
+struct Records<'a> {
+    text: &'a str,
+    /// Where the next record starts, and its line (1-based).
+    at: usize,
+    line: usize,
+}
 
-/// The records of a CSV text, or the line and what is wrong there.
-fn split_records(text: &str) -> Result<Records, (usize, String)> {
-    let mut out = Vec::new();
-    let mut chars = text.chars().peekable();
-    let mut line = 1;
-    while chars.peek().is_some() {
-        let start = line;
-        let mut rec = Vec::new();
-        let mut field = String::new();
-        let mut quoted = false;
-        // The field's closing quote has passed: only spaces may follow.
-        let mut closed = false;
+impl<'a> Records<'a> {
+    fn new(text: &'a str) -> Self {
+        Records { text, at: 0, line: 1 }
+    }
+
+    /// Reads the next record's fields into `rec` (cleared first): the line
+    /// it starts on, `None` at the end of the text, or the line and what is
+    /// wrong there.
+    fn next_into(&mut self, rec: &mut Vec<Cow<'a, str>>) -> Result<Option<usize>, (usize, String)> {
+        rec.clear();
+        let text = self.text;
+        let bytes = text.as_bytes();
+        if self.at >= bytes.len() {
+            return Ok(None);
+        }
+        let start = self.line;
+        let mut i = self.at;
         loop {
-            let c = chars.next();
-            if closed && !matches!(c, None | Some(',' | '\n' | '\r' | ' ' | '\t')) {
-                return Err((
-                    line,
-                    "text after the closing quote of a field; quote the whole field".into(),
-                ));
+            // One field from `i`: spaces, then a quoted field, or text up
+            // to a comma or the record's end.
+            let mut j = i;
+            while j < bytes.len() && matches!(bytes[j], b' ' | b'\t') {
+                j += 1;
             }
-            match c {
+            if bytes.get(j) == Some(&b'"') {
+                // Quoted: `""` is a quote; line breaks are counted.
+                let mut owned: Option<String> = None;
+                let mut k = j + 1;
+                let mut piece = k;
+                loop {
+                    match bytes.get(k) {
+                        None => return Err((start, "a quoted field is not closed".into())),
+                        Some(b'"') if bytes.get(k + 1) == Some(&b'"') => {
+                            owned.get_or_insert_with(String::new).push_str(&text[piece..=k]);
+                            k += 2;
+                            piece = k;
+                        }
+                        Some(b'"') => break,
+                        Some(b'\n') => {
+                            self.line += 1;
+                            k += 1;
+                        }
+                        Some(b'\r') => {
+                            if bytes.get(k + 1) != Some(&b'\n') {
+                                self.line += 1;
+                            }
+                            k += 1;
+                        }
+                        Some(_) => k += 1,
+                    }
+                }
+                rec.push(match owned {
+                    Some(mut o) => {
+                        o.push_str(&text[piece..k]);
+                        Cow::Owned(o)
+                    }
+                    None => Cow::Borrowed(&text[piece..k]),
+                });
+                // Only spaces may follow the closing quote.
+                k += 1;
+                while k < bytes.len() && matches!(bytes[k], b' ' | b'\t') {
+                    k += 1;
+                }
+                i = k;
+                if !matches!(bytes.get(i), None | Some(b',' | b'\n' | b'\r')) {
+                    return Err((
+                        self.line,
+                        "text after the closing quote of a field; quote the whole field".into(),
+                    ));
+                }
+            } else {
+                let mut k = i;
+                while k < bytes.len() && !matches!(bytes[k], b',' | b'\n' | b'\r') {
+                    k += 1;
+                }
+                rec.push(Cow::Borrowed(&text[i..k]));
+                i = k;
+            }
+            // The field ends at a comma, or the record at LF, CRLF, a lone
+            // CR (old Mac files) or the end of the text.
+            match bytes.get(i) {
+                Some(b',') => i += 1,
+                Some(b'\r') if bytes.get(i + 1) == Some(&b'\n') => {
+                    self.at = i + 2;
+                    break;
+                }
+                Some(b'\n' | b'\r') => {
+                    self.at = i + 1;
+                    break;
+                }
                 None => {
-                    if quoted {
-                        return Err((start, "a quoted field is not closed".into()));
-                    }
-                    rec.push(std::mem::take(&mut field));
+                    self.at = bytes.len();
                     break;
                 }
-                Some('"') if quoted => {
-                    if chars.peek() == Some(&'"') {
-                        chars.next();
-                        field.push('"');
-                    } else {
-                        quoted = false;
-                        closed = true;
-                    }
-                }
-                // Spaces before the opening quote are no part of the field.
-                Some('"') if field.trim().is_empty() && !closed => {
-                    field.clear();
-                    quoted = true;
-                }
-                // Line breaks in a quoted field count as lines: LF, CRLF and
-                // a lone CR, as between records.
-                Some('\n') if quoted => {
-                    line += 1;
-                    field.push('\n');
-                }
-                Some('\r') if quoted => {
-                    if chars.peek() != Some(&'\n') {
-                        line += 1;
-                    }
-                    field.push('\r');
-                }
-                Some(c) if quoted => field.push(c),
-                Some(',') => {
-                    closed = false;
-                    rec.push(std::mem::take(&mut field));
-                }
-                // A record ends at LF, CRLF or a lone CR (old Mac files).
-                Some('\r') if chars.peek() == Some(&'\n') => {}
-                Some('\n' | '\r') => {
-                    line += 1;
-                    rec.push(std::mem::take(&mut field));
-                    break;
-                }
-                Some(c) => field.push(c),
+                Some(_) => unreachable!("a field ends at a comma or a line end"),
             }
         }
-        out.push((start, rec));
+        if self.at <= bytes.len() && self.at > 0 && matches!(bytes[self.at - 1], b'\n' | b'\r') {
+            self.line += 1;
+        }
+        Ok(Some(start))
     }
-    Ok(out)
 }
 
 /// A CSV column typed by what all its non-empty fields parse as.
-fn infer(fields: Vec<String>) -> UserColumn {
+fn infer(fields: &[Cow<str>]) -> UserColumn {
     let present = || fields.iter().filter(|f| !f.trim().is_empty()).map(|f| f.trim());
-    let opt = |f: &String| (!f.trim().is_empty()).then(|| f.trim().to_string());
+    fn opt<'f>(f: &'f Cow<str>) -> Option<&'f str> {
+        Some(f.trim()).filter(|v| !v.is_empty())
+    }
     if present().all(|f| f.parse::<i64>().is_ok()) {
         UserColumn::Int(
             fields
@@ -507,7 +557,7 @@ fn infer(fields: Vec<String>) -> UserColumn {
                 .collect(),
         )
     } else {
-        UserColumn::Str(fields.iter().map(opt).collect())
+        UserColumn::Str(fields.iter().map(|f| opt(f).map(str::to_string)).collect())
     }
 }
 

@@ -27,11 +27,11 @@ impl Stage<FeedbackConfig> for Aggregate {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::AGGREGATE.memory_of(cfg.partition_size())
+    fn memory(&self, cfg: &FeedbackConfig, part: &Partition) -> u64 {
+        crate::study::costs::AGGREGATE.memory_of(cfg.partition_size(part))
     }
-    fn work(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::AGGREGATE.work_of(cfg.partition_size())
+    fn work(&self, cfg: &FeedbackConfig, part: &Partition) -> u64 {
+        crate::study::costs::AGGREGATE.work_of(cfg.partition_size(part))
     }
     fn version(&self) -> u32 {
         1

@@ -34,11 +34,11 @@ impl Stage<FeedbackConfig> for Evaluate {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::EVALUATE.memory_of(cfg.partition_size())
+    fn memory(&self, cfg: &FeedbackConfig, part: &Partition) -> u64 {
+        crate::study::costs::EVALUATE.memory_of(cfg.partition_size(part))
     }
-    fn work(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
-        crate::study::costs::EVALUATE.work_of(cfg.partition_size())
+    fn work(&self, cfg: &FeedbackConfig, part: &Partition) -> u64 {
+        crate::study::costs::EVALUATE.work_of(cfg.partition_size(part))
     }
     fn version(&self) -> u32 {
         // 2: a query rate of nothing is 0, not -0.

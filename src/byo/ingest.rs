@@ -39,6 +39,18 @@ impl Stage<FeedbackConfig> for Ingest {
     fn partition_keys(&self) -> &'static [&'static str] {
         &[]
     }
+    fn memory(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
+        // The files' bytes, and per row the typed columns, keys and
+        // observers as text, and the sorted tables: measured 1.5 GB for a
+        // 5,200,000-row study from CSV (172 MB) and from Parquet (61 MB),
+        // so 330 B a row.
+        let (rows, bytes) = ingest_size(cfg);
+        rows.saturating_mul(330).saturating_add(bytes)
+    }
+    fn work(&self, cfg: &FeedbackConfig, _: &Partition) -> u64 {
+        // 8.4 s for those 5,200,000 rows.
+        ingest_size(cfg).0.saturating_mul(1600)
+    }
     fn reads(&self) -> Vec<Read<FeedbackConfig>> {
         Vec::new()
     }
@@ -107,6 +119,18 @@ impl Stage<FeedbackConfig> for Ingest {
         }
         Ok(frames(ctx.cfg, s, f)?.into())
     }
+}
+
+/// The rows and bytes of the user's two files, as far as they can be read.
+fn ingest_size(cfg: &FeedbackConfig) -> (u64, u64) {
+    [&cfg.input.states, &cfg.input.feedback]
+        .into_iter()
+        .fold((0u64, 0u64), |(rows, bytes), f| {
+            (
+                rows.saturating_add(super::input_rows(f).unwrap_or(0)),
+                bytes.saturating_add(std::fs::metadata(f).map_or(0, |m| m.len())),
+            )
+        })
 }
 
 /// The columns a CSV file's text is kept for, never read as numbers: the

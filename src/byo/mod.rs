@@ -313,8 +313,14 @@ impl ModelStudy for FeedbackConfig {
             .map(|m| Partition::new(&[("method", m.name())]))
             .collect()
     }
-    fn partition_size(&self) -> crate::study::costs::Size {
-        crate::study::costs::size(&self.budgets(), self.sample.runs.0)
+    fn partition_size(&self, part: &Partition) -> crate::study::costs::Size {
+        // A DS or MV cell holds a row per state labelled, at most every
+        // state; an al cell a pooled row per label.
+        let budgets = match (part.get("method").parse::<Method>(), input_rows(&self.input.states)) {
+            (Ok(Method::Ds | Method::Mv), Some(n)) => self.budgets().iter().map(|&b| b.min(n)).collect(),
+            _ => self.budgets(),
+        };
+        crate::study::costs::size(&budgets, self.sample.runs.0)
     }
     fn space_reads() -> Vec<Read<Self>> {
         vec![Read::keys(&tables::STATES, &[])]
@@ -328,6 +334,22 @@ impl ModelStudy for FeedbackConfig {
     fn visit_weights(ctx: &Ctx<'_, Self>, _: &Space) -> anyhow::Result<Vec<f64>> {
         Ok(tables::read_states(ctx)?.weight)
     }
+}
+
+/// About how many rows a user's table holds, for the cost estimates: a
+/// Parquet file's footer says; a CSV file's lines are counted in its first
+/// MiB and scaled to its size. `None` when the file cannot be read.
+pub(crate) fn input_rows(path: &std::path::Path) -> Option<u64> {
+    use std::io::Read as _;
+    if !crate::table::is_csv(path) {
+        return crate::table::footer(path).ok().map(|(n, _)| n);
+    }
+    let size = std::fs::metadata(path).ok()?.len();
+    let mut head = Vec::with_capacity(1 << 20);
+    std::fs::File::open(path).ok()?.take(1 << 20).read_to_end(&mut head).ok()?;
+    let lines = head.iter().filter(|&&b| b == b'\n').count().max(1) as u64;
+    // Less the header line.
+    Some((lines as f64 * size as f64 / head.len().max(1) as f64) as u64).map(|n| n.saturating_sub(1))
 }
 
 /// The feedback study's stages in data-flow order.

@@ -56,13 +56,41 @@ use super::StudyConfig;
 /// forests stream through them a batch of cells at a time.
 pub const BATCH_CELLS: usize = 64;
 
+/// The training rows a batch holds at most, unless a batch of one cell per
+/// thread holds more: a partition of huge cells (a million labels each)
+/// streams through a few cells at a time, and the full protocol's batches
+/// (at most 476,500 rows) are [`BATCH_CELLS`] cells.
+pub const BATCH_ROWS: u64 = 500_000;
+
+/// Cells of `rows` training rows each, in order, cut into batches: at most
+/// [`BATCH_CELLS`] cells and [`BATCH_ROWS`] rows, but at least `threads`
+/// cells (so that every thread has one). The batches change only how much
+/// is in memory at once, never a table's bytes.
+pub fn batches(rows: &[u64], threads: usize) -> Vec<std::ops::Range<usize>> {
+    let mut out = Vec::new();
+    let (mut start, mut sum) = (0, 0u64);
+    for (i, &r) in rows.iter().enumerate() {
+        let n = i - start;
+        if n > 0 && (n >= BATCH_CELLS || (n >= threads.max(1) && sum.saturating_add(r) > BATCH_ROWS)) {
+            out.push(start..i);
+            (start, sum) = (i, 0);
+        }
+        sum = sum.saturating_add(r);
+    }
+    if start < rows.len() {
+        out.push(start..rows.len());
+    }
+    out
+}
+
 /// The size of one partition, as the estimates read it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Size {
     /// Observation rows: every budget's labels, per run.
     pub rows: u64,
-    /// Those of the largest [`BATCH_CELLS`] cells (the largest budgets'):
-    /// at least what any batch of cells holds.
+    /// Those of the largest batch of cells ([`batches`]), at most: of the
+    /// largest [`BATCH_CELLS`] cells (the largest budgets'), or with more
+    /// than [`BATCH_ROWS`] of the largest cell per thread.
     pub batch: u64,
 }
 
@@ -78,6 +106,17 @@ pub fn size(budgets: &[u64], runs: u64) -> Size {
     let mut batch = 0u64;
     let mut desc = budgets.to_vec();
     desc.sort_unstable_by(|a, b| b.cmp(a));
+    // A batch of cells one per thread from the largest.
+    let mut per_thread = rayon::current_num_threads() as u64;
+    let mut threads_rows = 0u64;
+    for &b in &desc {
+        let n = per_thread.min(runs);
+        threads_rows = threads_rows.saturating_add(b.saturating_mul(n));
+        per_thread -= n;
+        if per_thread == 0 {
+            break;
+        }
+    }
     for b in desc {
         let n = left.min(runs);
         batch = batch.saturating_add(b.saturating_mul(n));
@@ -86,7 +125,10 @@ pub fn size(budgets: &[u64], runs: u64) -> Size {
             break;
         }
     }
-    Size { rows, batch }
+    Size {
+        rows,
+        batch: batch.min(BATCH_ROWS.max(threads_rows)),
+    }
 }
 
 /// A stage's costs per observation row of one partition.
@@ -181,6 +223,22 @@ pub fn partition_size(cfg: &StudyConfig) -> Size {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn batches_hold_at_most_64_cells_and_half_a_million_rows_but_a_cell_per_thread() {
+        // The full protocol's cells: 64 at a time.
+        let small = vec![7500u64; 150];
+        assert_eq!(batches(&small, 2), vec![0..64, 64..128, 128..150]);
+        // A million rows a cell: one per thread.
+        let huge = vec![1_000_000u64; 5];
+        assert_eq!(batches(&huge, 2), vec![0..2, 2..4, 4..5]);
+        assert_eq!(batches(&huge, 1), vec![0..1, 1..2, 2..3, 3..4, 4..5]);
+        // Growing cells: the small ones together, until the rows are full.
+        let growing = [100_000u64, 100_000, 200_000, 300_000, 400_000];
+        assert_eq!(batches(&growing, 2), vec![0..3, 3..5]);
+        assert_eq!(batches(&growing, 1), vec![0..3, 3..4, 4..5]);
+        assert_eq!(batches(&[], 2), Vec::<std::ops::Range<usize>>::new());
+    }
 
     #[test]
     fn the_full_protocol_is_estimated_from_its_rows() {

@@ -31,8 +31,8 @@ pub trait ModelStudy: PipelineConfig + Sized + 'static {
     fn model(&self) -> &ModelConfig;
     /// The partitions of `aggregate`, which the model stages share.
     fn model_partitions(&self) -> Vec<Partition>;
-    /// The size of one partition, for the cost estimates.
-    fn partition_size(&self) -> super::costs::Size;
+    /// The size of partition `part`, for the cost estimates.
+    fn partition_size(&self, part: &Partition) -> super::costs::Size;
     /// The tables the states' features are read from (beyond `labels`).
     fn space_reads() -> Vec<Read<Self>>;
     /// The tables `fit` reads the visit weights from, beyond `space_reads`.
@@ -86,7 +86,7 @@ impl ModelStudy for StudyConfig {
     fn model_partitions(&self) -> Vec<Partition> {
         super::aggregate::Aggregate.partitions(self)
     }
-    fn partition_size(&self) -> super::costs::Size {
+    fn partition_size(&self, _: &Partition) -> super::costs::Size {
         super::costs::partition_size(self)
     }
     fn space_reads() -> Vec<Read<Self>> {
@@ -218,11 +218,11 @@ impl<C: ModelStudy> Stage<C> for Oversample {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::OVERSAMPLE.memory_of(cfg.partition_size())
+    fn memory(&self, cfg: &C, part: &Partition) -> u64 {
+        super::costs::OVERSAMPLE.memory_of(cfg.partition_size(part))
     }
-    fn work(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::OVERSAMPLE.work_of(cfg.partition_size())
+    fn work(&self, cfg: &C, part: &Partition) -> u64 {
+        super::costs::OVERSAMPLE.work_of(cfg.partition_size(part))
     }
     fn version(&self) -> u32 {
         // 2: one row per `labels` row, its copies' roles summed.
@@ -473,11 +473,11 @@ impl<C: ModelStudy> Stage<C> for Fit {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::FIT.memory_of(cfg.partition_size())
+    fn memory(&self, cfg: &C, part: &Partition) -> u64 {
+        super::costs::FIT.memory_of(cfg.partition_size(part))
     }
-    fn work(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::FIT.work_of(cfg.partition_size())
+    fn work(&self, cfg: &C, part: &Partition) -> u64 {
+        super::costs::FIT.work_of(cfg.partition_size(part))
     }
     fn version(&self) -> u32 {
         // 2: copies of a row are pooled before the bootstrap (al cells).
@@ -566,10 +566,14 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
     // table's columns before the next batch (see `ForestColumns`), and the
     // table's full row groups encoded: an al partition's forests are ten
     // million nodes and more, never all in memory at once.
-    const BATCH: usize = super::costs::BATCH_CELLS;
+    let rows: Vec<u64> = cells
+        .iter()
+        .map(|c| c.copies.iter().map(|&k| u64::from(k)).sum())
+        .collect();
     let mut table = TableWriter::new(&tables::FOREST);
     let mut fitted: Vec<(Fitted, Option<model::SearchResult>)> = Vec::with_capacity(cells.len());
-    for (batch, preps) in cells.chunks(BATCH).zip(preps.chunks(BATCH)) {
+    for range in super::costs::batches(&rows, rayon::current_num_threads()) {
+        let (batch, preps) = (&cells[range.clone()], &preps[range]);
         let done: Vec<(Fitted, Option<model::SearchResult>)> = batch
             .par_iter()
             .zip(preps)
@@ -660,11 +664,11 @@ impl<C: ModelStudy> Stage<C> for Calibrate {
     fn parallel_inside(&self) -> bool {
         true
     }
-    fn memory(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::CALIBRATE.memory_of(cfg.partition_size())
+    fn memory(&self, cfg: &C, part: &Partition) -> u64 {
+        super::costs::CALIBRATE.memory_of(cfg.partition_size(part))
     }
-    fn work(&self, cfg: &C, _: &Partition) -> u64 {
-        super::costs::CALIBRATE.work_of(cfg.partition_size())
+    fn work(&self, cfg: &C, part: &Partition) -> u64 {
+        super::costs::CALIBRATE.work_of(cfg.partition_size(part))
     }
     fn version(&self) -> u32 {
         // 2: the calibration forest as the fit stage's v4 grows it.

@@ -177,6 +177,8 @@ pub struct Models {
     /// The cells in the `models` table's order (which is the `forest`
     /// table's): key, kind, threshold once read.
     order: Vec<(CellKey, ModelKind, Option<f64>)>,
+    /// Each cell's training rows (`n_rows`), which batch the cells.
+    rows: Vec<u64>,
     /// Where each cell is in `order`.
     index: BTreeMap<CellKey, usize>,
 }
@@ -195,7 +197,14 @@ impl Models {
         mut f: impl FnMut(Vec<(CellKey, Fitted)>) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
         let mut rows = ForestRows::open(&self.forest, &self.origin)?;
-        for cells in self.order.chunks(batch.max(1)) {
+        let threads = rayon::current_num_threads();
+        let batches = super::costs::batches(&self.rows, threads).into_iter().flat_map(|r| {
+            // At most `batch` cells.
+            let b = batch.max(1);
+            (r.start..r.end).step_by(b).map(move |s| s..(s + b).min(r.end))
+        });
+        for range in batches {
+            let cells = &self.order[range];
             let mut out = Vec::with_capacity(cells.len());
             for &(key, kind, _) in cells {
                 out.push((key, self.cell(&mut rows, key, kind)?));
@@ -424,6 +433,7 @@ pub fn models_from(
     origin: &str,
 ) -> anyhow::Result<Models> {
     let mut order = Vec::with_capacity(models.len());
+    let mut cell_rows = Vec::with_capacity(models.len());
     let mut index = BTreeMap::new();
     for i in 0..models.len() {
         let kind = match models.str("kind")[i].as_str() {
@@ -442,12 +452,14 @@ pub fn models_from(
             bail!("{origin}: models row {i}: a second model for {key}");
         }
         order.push((key, kind, None));
+        cell_rows.push(u64::try_from(models.i32("n_rows")[i]).unwrap_or(0));
     }
     Ok(Models {
         n_features,
         forest,
         origin: origin.to_string(),
         order,
+        rows: cell_rows,
         index,
     })
 }

@@ -720,6 +720,8 @@ impl<C: PipelineConfig> Session<'_, C> {
         let mut summary = Summary::default();
         let total = work.len();
         let done = std::sync::atomic::AtomicUsize::new(0);
+        // The partitions running now, by when they started, for the line.
+        let running: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
         // With `keep_going`: the partitions that failed, and those left out
         // because they read one (transitively), as `stage partition`.
         let mut failed: BTreeSet<(usize, Partition)> = BTreeSet::new();
@@ -751,6 +753,11 @@ impl<C: PipelineConfig> Session<'_, C> {
             let force = sel.force && selected;
             let run = |part: &Partition| {
                 let key = (stage.name().to_string(), part.path());
+                if work.contains_key(&key) {
+                    let mut r = running.lock().unwrap_or_else(|e| e.into_inner());
+                    r.push(format!("{} {part}", stage.name()));
+                    line.set_message(progress_message(done.load(std::sync::atomic::Ordering::Relaxed), total, &r));
+                }
                 let progress = Progress::new(line.clone(), work.get(&key).copied().unwrap_or(0));
                 let result = match (sel.shard, selected) {
                     (Some(ShardMode::Run { index, count }), true) => {
@@ -773,7 +780,12 @@ impl<C: PipelineConfig> Session<'_, C> {
                 }
                 if work.contains_key(&key) {
                     let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                    line.set_message(format!("{n}/{total} partitions ({} {part})", stage.name()));
+                    let mut r = running.lock().unwrap_or_else(|e| e.into_inner());
+                    let me = format!("{} {part}", stage.name());
+                    if let Some(at) = r.iter().position(|x| *x == me) {
+                        r.remove(at);
+                    }
+                    line.set_message(progress_message(n, total, &r));
                 }
                 result
             };
@@ -1368,5 +1380,14 @@ mod tests {
             did_you_mean("RAM", &["R-A", "R-AM", "C"]),
             "; did you mean `R-AM`?"
         );
+    }
+}
+
+/// The progress line's message: partitions done, and those running.
+fn progress_message(done: usize, total: usize, running: &[String]) -> String {
+    if running.is_empty() {
+        format!("{done}/{total} partitions done")
+    } else {
+        format!("{done}/{total} partitions done; running {}", running.join(", "))
     }
 }

@@ -83,6 +83,17 @@ fn the_example_recovers_its_observers_and_blind_spots() {
     // reliability the generator planted (3000 labels, 439 to 1043 per
     // observer, so the sampling error alone is up to about 0.03).
     let params = read(&data, &tables::DS_PARAMS, "method=ds");
+    // The report names the cells whose EM stopped unconverged.
+    let unconverged: std::collections::BTreeSet<(i32, i32)> = (0..params.len())
+        .filter(|&i| !params.bool("converged")[i])
+        .map(|i| (params.i32("budget")[i], params.i32("run")[i]))
+        .collect();
+    let report = fs::read_to_string(data.join("report/REPORT.md")).unwrap();
+    assert_eq!(
+        report.contains(&format!("without converging in {} of 25 cells", unconverged.len())),
+        !unconverged.is_empty(),
+        "{unconverged:?}"
+    );
     let planted = planted_observers();
     assert_eq!(planted.len(), 4);
     for (name, (sens, spec)) in &planted {

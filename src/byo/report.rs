@@ -31,7 +31,8 @@ impl Stage<FeedbackConfig> for Report {
     fn version(&self) -> u32 {
         // 2: says when runs share their labels.
         // 3: a figure over one run has no standard error.
-        // 4: very large or small feature values in powers of ten.
+        // 4: very large or small feature values in powers of ten, small
+        // weights in three digits, DS cells stopped unconverged named.
         4
     }
     fn headline(&self) -> Option<&'static str> {
@@ -103,9 +104,13 @@ impl Stage<FeedbackConfig> for Report {
             })
             .collect();
         let mut ds = Vec::new();
+        let mut ds_unconverged = std::collections::BTreeSet::new();
         for p in ds_partitions(cfg, &root) {
             let f = ctx.read(&tables::DS_PARAMS, &p)?;
             for i in 0..f.len() {
+                if !f.bool("converged")[i] {
+                    ds_unconverged.insert((f.i32("budget")[i], f.i32("run")[i]));
+                }
                 ds.push(DsRow {
                     observer: f.str("observer")[i].clone(),
                     budget: f.i32("budget")[i],
@@ -167,6 +172,7 @@ impl Stage<FeedbackConfig> for Report {
             has_truth: truth.is_some(),
             observers,
             ds,
+            ds_unconverged: ds_unconverged.into_iter().collect(),
             evaluation,
             feature_names: cfg.input.features.clone(),
             top_method: top_part.get("method").into(),

@@ -60,6 +60,9 @@ pub struct FeedbackReport {
     pub has_truth: bool,
     pub observers: Vec<ObserverRow>,
     pub ds: Vec<DsRow>,
+    /// The (budget, run) cells whose DS stopped at `max_iter` unconverged,
+    /// by budget then run.
+    pub ds_unconverged: Vec<(i32, i32)>,
     pub evaluation: Vec<EvalRow>,
     pub feature_names: Vec<String>,
     /// The method whose scores rank the states, and its top states.
@@ -119,10 +122,23 @@ pub fn build(r: &FeedbackReport) -> Report {
         "."
     });
     md.push_str(if r.same_labels {
-        " In time order every run holds the same labels, so these estimates do not vary over runs.\n\n"
+        " In time order every run holds the same labels, so these estimates do not vary over runs."
     } else {
-        "\n\n"
+        ""
     });
+    if !r.ds_unconverged.is_empty() {
+        let mut budgets: Vec<i32> = r.ds_unconverged.iter().map(|c| c.0).collect();
+        budgets.dedup();
+        md.push_str(&format!(
+            " Its EM stopped at aggregate.max_iter without converging in {} of {} cells (budget{} {}): \
+             their labels are its last iterate, so raise max_iter or read them with care.",
+            r.ds_unconverged.len(),
+            r.budgets.len() as u64 * r.runs,
+            if budgets.len() == 1 { "" } else { "s" },
+            budgets.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", ")
+        ));
+    }
+    md.push_str("\n\n");
     let mut rows = Vec::new();
     let mut data = Vec::new();
     for o in &r.observers {
@@ -314,7 +330,13 @@ pub fn build(r: &FeedbackReport) -> Report {
     for t in &r.top {
         let mut row = vec![t.key.clone()];
         row.extend(t.features.iter().map(|&x| crate::ui::number(x)));
-        row.push(format!("{:.4}", t.weight));
+        // Four decimals, or three significant digits below 0.001 (a weight
+        // among 50,000 states is 2e-5).
+        row.push(if t.weight >= 1e-3 || t.weight == 0.0 {
+            format!("{:.4}", t.weight)
+        } else {
+            format!("{:.2e}", t.weight)
+        });
         row.push(super::md::mean_and_sem(t.p_blind, t.p_blind_se, 3));
         row.push(format!("{:.2}", t.ask_share));
         if let Some(b) = t.blind {

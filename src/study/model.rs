@@ -573,11 +573,15 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
     let mut table = TableWriter::new(&tables::FOREST);
     let mut fitted: Vec<(Fitted, Option<model::SearchResult>)> = Vec::with_capacity(cells.len());
     for range in super::costs::batches(&rows, rayon::current_num_threads()) {
-        let (batch, preps) = (&cells[range.clone()], &preps[range]);
-        let done: Vec<(Fitted, Option<model::SearchResult>)> = batch
+        let (batch, preps, sizes) = (&cells[range.clone()], &preps[range.clone()], &rows[range]);
+        // The largest cells first, so that no thread is left with a large
+        // one at the end; the results go back in cell order.
+        let mut by_size: Vec<usize> = (0..batch.len()).collect();
+        by_size.sort_by_key(|&i| std::cmp::Reverse(sizes[i]));
+        let mut done: Vec<(usize, anyhow::Result<(Fitted, Option<model::SearchResult>)>)> = by_size
             .par_iter()
-            .zip(preps)
-            .map(|(c, p)| {
+            .map(|&i| {
+                let (c, p) = (&batch[i], &preps[i]);
                 let visit: Vec<f64> = c.rows.state.iter().map(|&s| visits[s as usize]).collect();
                 let out = model::fit_prepared(
                     &c.rows,
@@ -589,9 +593,12 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
                 )
                 .with_context(|| format!("budget {} run {}", c.key.budget, c.key.run));
                 bar.inc();
-                out
+                (i, out)
             })
-            .collect::<anyhow::Result<_>>()?;
+            .collect();
+        done.sort_by_key(|(i, _)| *i);
+        let done: Vec<(Fitted, Option<model::SearchResult>)> =
+            done.into_iter().map(|(_, r)| r).collect::<anyhow::Result<_>>()?;
         let mut forest = store::ForestColumns::default();
         for (c, (mut m, s)) in batch.iter().zip(done) {
             forest.push(c.key, &mut m);

@@ -196,7 +196,17 @@ pub fn build(r: &FeedbackReport) -> Report {
     // Learning curve.
     let score_name = if r.has_truth { "F1" } else { "CV F1" };
     md.push_str(&format!(
-        "## Learning curve\n\n{score_name} and query rate (the share of the agent's visits where the model asks for help) against budget.\n\n"
+        "## Learning curve\n\n{score_name} and query rate (the share of the agent's visits where the model asks for help) against budget. \
+         The predicted blind share is the visit-weighted mean of the forest's P(blind spot): a score of a forest trained on \
+         oversampled blind spots, so above the true share of blind spots (it is no estimate of it); the query rate is what \
+         the agent would do.{}\n\n",
+        if r.methods.iter().any(|m| m == "al") {
+            " An all-labels (AL) model is scored here on the states file, where most states have labels and its trees \
+             repeat each state's own mix of them (a state that noisy observers often flag is flagged); on states without \
+             labels it can score otherwise (`f1_unlabelled` of the `evaluation` table, where there are such states)."
+        } else {
+            ""
+        }
     ));
     let colors = [
         plot::BLUE,

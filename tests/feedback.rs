@@ -90,7 +90,10 @@ fn the_example_recovers_its_observers_and_blind_spots() {
         .collect();
     let report = fs::read_to_string(data.join("report/REPORT.md")).unwrap();
     assert_eq!(
-        report.contains(&format!("without converging in {} of 25 cells", unconverged.len())),
+        report.contains(&format!(
+            "without converging in {} of 25 cells",
+            unconverged.len()
+        )),
         !unconverged.is_empty(),
         "{unconverged:?}"
     );
@@ -657,14 +660,25 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     fs::remove_dir_all(&data).unwrap();
     // Every label that names no state is counted, the second named.
     let c = small_study(&dir.0, states, "key,label\na,1\nzz,0\nc,0\nyy,1\nxx,1\n", "");
-    refused(&c, &data, &["line 3: column `key` is \"zz\"", "; 2 more labels name no state either (the next at line 5)"]);
+    refused(
+        &c,
+        &data,
+        &[
+            "line 3: column `key` is \"zz\"",
+            "; 2 more labels name no state either (the next at line 5)",
+        ],
+    );
     let c = small_study(
         &dir.0,
         states,
         "x,y,speed,label\n0,0,0,1\n7,0,0.5,1\n2,0,1,0\n1,0,0,0\n",
         "",
     );
-    refused(&c, &data, &["feedback.csv: line 3: features (x = 7, y = 0, speed = 0.5) match no state"]);
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: line 3: features (x = 7, y = 0, speed = 0.5) match no state"],
+    );
 
     let c = small_study(&dir.0, "key,x,y,speed\na,0,0,0\nb,one,0,0\n", fb, "");
     refused(
@@ -1264,7 +1278,11 @@ fn one_off_observers_are_warned_of_and_pooled_on_request() {
             && said.contains("set aggregate.min_observer_labels"),
         "{said}"
     );
-    let (pooled, said) = run(&(split.join("\n") + "\n"), "pooled", &["aggregate.min_observer_labels=2"]);
+    let (pooled, said) = run(
+        &(split.join("\n") + "\n"),
+        "pooled",
+        &["aggregate.min_observer_labels=2"],
+    );
     assert!(!said.contains("min_observer_labels"), "{said}");
     let labels = |data: &Path| read(data, labels_spec(), "method=ds");
     let (a, b, c) = (labels(&whole), labels(&lonely), labels(&pooled));

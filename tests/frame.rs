@@ -1287,8 +1287,11 @@ fn a_stray_file_in_a_partition_folder_is_stale_and_a_rerun_removes_it() {
     let part = s.file("values", "group=a");
     let stray = part.with_file_name("part-1.parquet");
     fs::copy(&part, &stray).unwrap();
-    // A temporary file of a write in progress is not a stray.
+    // A temporary file of a write in progress is not a stray, nor is what
+    // a file browser leaves in a folder it shows.
     fs::write(part.with_file_name(".part-0.parquet.tmp.99999"), b"x").unwrap();
+    fs::write(part.with_file_name(".DS_Store"), b"x").unwrap();
+    fs::write(s.file("values", "group=b").with_file_name("Thumbs.db"), b"x").unwrap();
     assert_eq!(
         s.stale(),
         vec![
@@ -1732,7 +1735,11 @@ fn tables_lists_each_table_with_its_partitions_rows_and_size() {
         serde_json::json!(["values/extra.parquet", "values/group=a/part-1.parquet"])
     );
     assert_eq!(stray[0]["rows"], 4000);
-    for f in [group_a.with_file_name("part-1.parquet"), root.join("extra.parquet"), root.join("notes.txt")] {
+    for f in [
+        group_a.with_file_name("part-1.parquet"),
+        root.join("extra.parquet"),
+        root.join("notes.txt"),
+    ] {
         fs::remove_file(f).unwrap();
     }
     // A readable table swapped in for another partition's is no longer

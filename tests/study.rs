@@ -341,7 +341,14 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
     let out = blindspots(
         &fixture("small.toml"),
         &one.0,
-        &["--set", "model.calibration=nearest", "--set", "collect.max_steps=99", "status", "--json"],
+        &[
+            "--set",
+            "model.calibration=nearest",
+            "--set",
+            "collect.max_steps=99",
+            "status",
+            "--json",
+        ],
         None,
     );
     let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -354,7 +361,9 @@ fn our_own_policies_make_sense_and_tables_do_not_depend_on_threads() {
         .collect();
     assert_eq!(stale.len(), 12, "{stale:?}");
     assert!(
-        stale.iter().all(|p| ["D-A", "D-AM", "C"].iter().any(|t| p.ends_with(&format!("type={t}")))),
+        stale.iter().all(|p| ["D-A", "D-AM", "C"]
+            .iter()
+            .any(|t| p.ends_with(&format!("type={t}")))),
         "{stale:?}"
     );
 }
@@ -1595,7 +1604,10 @@ fn a_config_other_than_pipeline_toml_has_a_data_folder_of_its_own() {
     assert!(dir.0.join("data/q").is_dir());
     assert!(dir.0.join("data-small/q").is_dir());
     assert_eq!(
-        fs::read_dir(&dir.0).unwrap().filter(|e| e.as_ref().unwrap().path().is_dir()).count(),
+        fs::read_dir(&dir.0)
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().path().is_dir())
+            .count(),
         2
     );
 }

@@ -181,7 +181,13 @@ impl Observers {
             labels[observer[r as usize] as usize] += 1;
         }
         let index: Vec<usize> = (0..n)
-            .map(|o| if pool_below > 1 && labels[o] < pool_below { n } else { o })
+            .map(|o| {
+                if pool_below > 1 && labels[o] < pool_below {
+                    n
+                } else {
+                    o
+                }
+            })
             .collect();
         let n_ds = if index.contains(&n) { n + 1 } else { n };
         let mut per_ds = vec![0u64; n_ds];
@@ -202,7 +208,8 @@ impl Observers {
 
     /// Every feedback row's observer as DS sees it, where some are pooled.
     fn pooled(&self, observer: &[i32]) -> Option<Vec<i32>> {
-        (self.n_ds > self.index.len()).then(|| observer.iter().map(|&o| self.index[o as usize] as i32).collect())
+        (self.n_ds > self.index.len())
+            .then(|| observer.iter().map(|&o| self.index[o as usize] as i32).collect())
     }
 }
 

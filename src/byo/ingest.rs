@@ -286,7 +286,20 @@ fn parse_iso_time(s: &str) -> Option<(i64, bool)> {
     }
     let (y, m, d) = (digits(0..4)?, digits(5..7)?, digits(8..10)?);
     let leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
-    let month_days = [31, if leap { 29 } else { 28 }, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31];
+    let month_days = [
+        31,
+        if leap { 29 } else { 28 },
+        31,
+        30,
+        31,
+        30,
+        31,
+        31,
+        30,
+        31,
+        30,
+        31,
+    ];
     if !(1..=12).contains(&m) || d < 1 || d > month_days[m as usize - 1] {
         return None;
     }
@@ -353,7 +366,9 @@ fn parse_iso_time(s: &str) -> Option<(i64, bool)> {
             _ => return None,
         }
     }
-    i64::try_from(secs * 1_000_000_000 + nanos).ok().map(|ns| (ns, has_offset))
+    i64::try_from(secs * 1_000_000_000 + nanos)
+        .ok()
+        .map(|ns| (ns, has_offset))
 }
 
 /// A 0/1 column: integers or floats 0 and 1, or booleans; in a column of
@@ -634,7 +649,10 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
     let (time, time_bits): (Vec<f64>, Vec<u64>) = match time {
         Times::Ints(v) => {
             order.sort_by_key(|&i| v[i]);
-            (v.iter().map(|&x| x as f64).collect(), v.iter().map(|&x| x as u64).collect())
+            (
+                v.iter().map(|&x| x as f64).collect(),
+                v.iter().map(|&x| x as u64).collect(),
+            )
         }
         Times::Floats(v) => {
             // -0 and 0 are one time (total_cmp alone puts -0 first).
@@ -786,7 +804,11 @@ fn every_state_found(
             "{}; {} more {} no state either (the next at {})",
             first(i),
             missing.len() - 1,
-            if missing.len() == 2 { "label names" } else { "labels name" },
+            if missing.len() == 2 {
+                "label names"
+            } else {
+                "labels name"
+            },
             t.place(next)
         ),
     }
@@ -861,7 +883,10 @@ mod tests {
             ("2024-05-01T10:00:00-0230", Some((s, true))),
             ("2024-05-01T13:30:00+01", Some((s, true))),
             ("2024-05-01 12:30:00.5", Some((s + 500_000_000, false))),
-            (" 2024-05-01t12:30:00,123456789123z ", Some((s + 123_456_789, true))),
+            (
+                " 2024-05-01t12:30:00,123456789123z ",
+                Some((s + 123_456_789, true)),
+            ),
             ("1969-12-31T23:59:59.999999999Z", Some((-1, true))),
             ("2000-02-29", Some((951_782_400 * 1_000_000_000, false))),
             ("2001-02-29", None),

@@ -316,7 +316,10 @@ impl ModelStudy for FeedbackConfig {
     fn partition_size(&self, part: &Partition) -> crate::study::costs::Size {
         // A DS or MV cell holds a row per state labelled, at most every
         // state; an al cell a pooled row per label.
-        let budgets = match (part.get("method").parse::<Method>(), input_rows(&self.input.states)) {
+        let budgets = match (
+            part.get("method").parse::<Method>(),
+            input_rows(&self.input.states),
+        ) {
             (Ok(Method::Ds | Method::Mv), Some(n)) => self.budgets().iter().map(|&b| b.min(n)).collect(),
             _ => self.budgets(),
         };
@@ -346,7 +349,11 @@ pub(crate) fn input_rows(path: &std::path::Path) -> Option<u64> {
     }
     let size = std::fs::metadata(path).ok()?.len();
     let mut head = Vec::with_capacity(1 << 20);
-    std::fs::File::open(path).ok()?.take(1 << 20).read_to_end(&mut head).ok()?;
+    std::fs::File::open(path)
+        .ok()?
+        .take(1 << 20)
+        .read_to_end(&mut head)
+        .ok()?;
     let lines = head.iter().filter(|&&b| b == b'\n').count().max(1) as u64;
     // Less the header line.
     Some((lines as f64 * size as f64 / head.len().max(1) as f64) as u64).map(|n| n.saturating_sub(1))

@@ -269,10 +269,15 @@ pub(super) fn folders(tables: &[(String, PathBuf)], files_dir: &Path) -> Vec<Pat
 }
 
 /// A file in a partition's folder that is never stray: a temporary file of
-/// a write in progress, or the marker Snakemake keeps in a `directory()`
-/// output (the report's folder, in a generated Snakefile).
+/// a write in progress, the marker Snakemake keeps in a `directory()`
+/// output (the report's folder, in a generated Snakefile), or what a file
+/// browser leaves in a folder it shows (macOS Finder's `.DS_Store`,
+/// Windows Explorer's `Thumbs.db` and `desktop.ini`), which no glob of
+/// the tables reads.
 pub(super) fn never_stray(name: &str) -> bool {
-    crate::table::is_temporary(name) || name == SNAKEMAKE_TIMESTAMP
+    crate::table::is_temporary(name)
+        || name == SNAKEMAKE_TIMESTAMP
+        || [".DS_Store", "Thumbs.db", "desktop.ini"].contains(&name)
 }
 
 /// What Snakemake leaves in an output folder.

@@ -756,7 +756,11 @@ impl<C: PipelineConfig> Session<'_, C> {
                 if work.contains_key(&key) {
                     let mut r = running.lock().unwrap_or_else(|e| e.into_inner());
                     r.push(format!("{} {part}", stage.name()));
-                    line.set_message(progress_message(done.load(std::sync::atomic::Ordering::Relaxed), total, &r));
+                    line.set_message(progress_message(
+                        done.load(std::sync::atomic::Ordering::Relaxed),
+                        total,
+                        &r,
+                    ));
                 }
                 let progress = Progress::new(line.clone(), work.get(&key).copied().unwrap_or(0));
                 let result = match (sel.shard, selected) {
@@ -1362,6 +1366,15 @@ fn edit_distance(a: &str, b: &str) -> usize {
     row[b.len()]
 }
 
+/// The progress line's message: partitions done, and those running.
+fn progress_message(done: usize, total: usize, running: &[String]) -> String {
+    if running.is_empty() {
+        format!("{done}/{total} partitions done")
+    } else {
+        format!("{done}/{total} partitions done; running {}", running.join(", "))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1380,14 +1393,5 @@ mod tests {
             did_you_mean("RAM", &["R-A", "R-AM", "C"]),
             "; did you mean `R-AM`?"
         );
-    }
-}
-
-/// The progress line's message: partitions done, and those running.
-fn progress_message(done: usize, total: usize, running: &[String]) -> String {
-    if running.is_empty() {
-        format!("{done}/{total} partitions done")
-    } else {
-        format!("{done}/{total} partitions done; running {}", running.join(", "))
     }
 }

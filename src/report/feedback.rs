@@ -135,7 +135,11 @@ pub fn build(r: &FeedbackReport) -> Report {
             r.ds_unconverged.len(),
             r.budgets.len() as u64 * r.runs,
             if budgets.len() == 1 { "" } else { "s" },
-            budgets.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", ")
+            budgets
+                .iter()
+                .map(|b| b.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
     }
     md.push_str("\n\n");

@@ -578,7 +578,8 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
         // one at the end; the results go back in cell order.
         let mut by_size: Vec<usize> = (0..batch.len()).collect();
         by_size.sort_by_key(|&i| std::cmp::Reverse(sizes[i]));
-        let mut done: Vec<(usize, anyhow::Result<(Fitted, Option<model::SearchResult>)>)> = by_size
+        type Done = (Fitted, Option<model::SearchResult>);
+        let mut done: Vec<(usize, anyhow::Result<Done>)> = by_size
             .par_iter()
             .map(|&i| {
                 let (c, p) = (&batch[i], &preps[i]);
@@ -597,8 +598,7 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
             })
             .collect();
         done.sort_by_key(|(i, _)| *i);
-        let done: Vec<(Fitted, Option<model::SearchResult>)> =
-            done.into_iter().map(|(_, r)| r).collect::<anyhow::Result<_>>()?;
+        let done: Vec<Done> = done.into_iter().map(|(_, r)| r).collect::<anyhow::Result<_>>()?;
         let mut forest = store::ForestColumns::default();
         for (c, (mut m, s)) in batch.iter().zip(done) {
             forest.push(c.key, &mut m);

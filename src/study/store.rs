@@ -198,11 +198,13 @@ impl Models {
     ) -> anyhow::Result<()> {
         let mut rows = ForestRows::open(&self.forest, &self.origin)?;
         let threads = rayon::current_num_threads();
-        let batches = super::costs::batches(&self.rows, threads).into_iter().flat_map(|r| {
-            // At most `batch` cells.
-            let b = batch.max(1);
-            (r.start..r.end).step_by(b).map(move |s| s..(s + b).min(r.end))
-        });
+        let batches = super::costs::batches(&self.rows, threads)
+            .into_iter()
+            .flat_map(|r| {
+                // At most `batch` cells.
+                let b = batch.max(1);
+                (r.start..r.end).step_by(b).map(move |s| s..(s + b).min(r.end))
+            });
         for range in batches {
             let cells = &self.order[range];
             let mut out = Vec::with_capacity(cells.len());

@@ -359,7 +359,9 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
     // its fields still counted in every row.
     let named: Vec<bool> = header.iter().map(|h| !h.trim().is_empty()).collect();
     if !named.contains(&true) {
-        return Err(err("line 1: no column has a name; expected a header line naming the columns".into()));
+        return Err(err(
+            "line 1: no column has a name; expected a header line naming the columns".into(),
+        ));
     }
     // Fields borrow the text (a quoted field with `""` or a line break in
     // it is the only one that owns its text), and go to their column as
@@ -532,7 +534,7 @@ impl<'a> Records<'a> {
 /// A CSV column typed by what all its non-empty fields parse as.
 fn infer(fields: &[Cow<str>]) -> UserColumn {
     let present = || fields.iter().filter(|f| !f.trim().is_empty()).map(|f| f.trim());
-    fn opt<'f>(f: &'f Cow<str>) -> Option<&'f str> {
+    fn opt(f: &str) -> Option<&str> {
         Some(f.trim()).filter(|v| !v.is_empty())
     }
     if present().all(|f| f.parse::<i64>().is_ok()) {

@@ -179,8 +179,8 @@ struct StatusArgs {
 #[derive(Args, Debug)]
 struct TablesArgs {
     /// Print a JSON array of {table, stage, doc, keys, partitions, written, rows, bytes, unreadable, unreadable_files,
-    /// altered_files (not what their run recorded), stray_files (Parquet files of no partition, which the glob reads
-    /// too), glob (relative to --data), schema_keys, columns: [{name, type, nullable}]}
+    /// altered_files (not what their run recorded), stray_files (Parquet files of no partition, which a glob over
+    /// the table's folder reads too), glob (relative to --data), schema_keys, columns: [{name, type, nullable}]}
     #[arg(long)]
     json: bool,
 }
@@ -598,7 +598,7 @@ fn print_tables(rows: &[crate::pipeline::TableInfo], data: &std::path::Path, ver
         let stray = match r.stray_files.len() {
             0 => String::new(),
             n => format!(
-                "  ({} of no partition, which the glob reads too: {}`gc` removes {})",
+                "  ({} of no partition, which a glob over the table's folder reads too: {}`gc` removes {})",
                 crate::ui::count(n, "file"),
                 if verbose { "" } else { "-v names them, " },
                 if n == 1 { "it" } else { "them" }

@@ -650,13 +650,24 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(
-        err.contains("3 labels are the same in time, state, observer and label as an earlier one"),
+        err.contains("3 labels are the same in time, state, observer, label and review as an earlier one"),
         "{err}"
     );
-    // Without times, repeated labels are ordinary (AL counts them).
-    let c = small_study(&dir.0, states, "key,label\na,1\nb,0\na,1\nb,0\n", "");
-    let out = blindspots(&c, &data, &["ingest"]);
-    assert!(!String::from_utf8_lossy(&out.stderr).contains("earlier one"));
+    // Without times, or with an episode or a day for a time, repeated
+    // labels are ordinary (AL counts them).
+    for fb in [
+        "key,label\na,1\nb,0\na,1\nb,0\n",
+        "episode,key,label\n1,a,1\n1,b,0\n1,a,1\n1,b,0\n",
+        "time,key,label\n2024-05-01,a,1\n2024-05-01,b,0\n2024-05-01,a,1\n2024-05-01,b,0\n",
+    ] {
+        let c = small_study(&dir.0, states, fb, "");
+        let out = blindspots(&c, &data, &["ingest"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            !String::from_utf8_lossy(&out.stderr).contains("earlier one"),
+            "{fb}"
+        );
+    }
     fs::remove_dir_all(&data).unwrap();
     // Every label that names no state is counted, the second named.
     let c = small_study(&dir.0, states, "key,label\na,1\nzz,0\nc,0\nyy,1\nxx,1\n", "");

@@ -102,7 +102,7 @@ impl Stage<FeedbackConfig> for Ingest {
         }
         if f.repeats > 0 {
             ctx.ui.warn(&format!(
-                "{}: {} the same in time, state, observer and label as an earlier one, and {} as {} of {} own; is the log in the file twice?",
+                "{}: {} the same in time, state, observer, label and review as an earlier one, and {} as {} of {} own; is the log in the file twice?",
                 feedback.origin,
                 if f.repeats == 1 { "1 label is".to_string() } else { format!("{} labels are", f.repeats) },
                 if f.repeats == 1 { "counts" } else { "count" },
@@ -624,7 +624,13 @@ fn read_feedback(cfg: &FeedbackConfig, t: &UserTable, s: &States) -> anyhow::Res
         Some((name, c)) => zero_one(t, name, c, "1 for a verified answer, 0 for a bare label")?,
     };
     let time_column = find(t, &cols.time, &defaults(&["time", "episode"]), "time")?;
-    let timed = time_column.is_some();
+    // Equal times say a label is a copy only on a clock finer than an
+    // episode or a day.
+    let timed = time_column.is_some_and(|(name, c)| {
+        name != "episode"
+            && !matches!(c, UserColumn::Time(t, _) if t == "Date")
+            && !matches!(c, UserColumn::Str(v) if v.iter().flatten().all(|s| s.trim().len() <= 10))
+    });
     let time = match time_column {
         None => Times::Floats((0..n).map(|i| i as f64).collect()),
         Some((name, c)) => times(t, name, c)?,

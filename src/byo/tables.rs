@@ -66,7 +66,7 @@ pub static FEEDBACK: TableSpec = TableSpec {
         col(
             "time",
             DType::F64,
-            "the file's time value (its row number without a time column; a date or date-time in its type's unit, ISO 8601 text in nanoseconds since 1970 UTC)",
+            "the file's time value (its row number without a time column; a date or date-time in its type's unit, ISO 8601 text in nanoseconds since 1970 UTC; as a float, so rounded beyond 2^53, where `row` and the table's order keep the exact order)",
         ),
         col("row", DType::I64, "the label's row in the feedback file, 0-based"),
     ],

@@ -34,8 +34,8 @@ pub struct TableInfo {
     pub altered_files: Vec<String>,
     /// Parquet files in the table's folder that belong to no partition of
     /// the config (a copied part-1.parquet, a dropped domain's tables, a
-    /// file at the table's root): the glob reads them too, `gc` removes
-    /// them. Relative to the data folder.
+    /// file at the table's root): a glob over the table's folder reads them
+    /// too, `gc` removes them. Relative to the data folder.
     pub stray_files: Vec<String>,
     /// A glob of its files, relative to the data folder, that Polars can
     /// scan as one table: where the files' columns differ by partition

@@ -202,7 +202,7 @@ pub fn build(r: &FeedbackReport) -> Report {
     md.push_str(&format!(
         "## Learning curve\n\n{score_name} and query rate (the share of the agent's visits where the model asks for help) against budget. \
          The predicted blind share is the visit-weighted mean of the forest's P(blind spot): a score of a forest trained on \
-         oversampled blind spots, so above the true share of blind spots (it is no estimate of it); the query rate is what \
+         oversampled blind spots, so not calibrated to the true share of blind spots (usually above it); the query rate is what \
          the agent would do.{}\n\n",
         if r.methods.iter().any(|m| m == "al") {
             " An all-labels (AL) model is scored here on the states file, where most states have labels and its trees \

@@ -62,16 +62,23 @@ pub const BATCH_CELLS: usize = 64;
 /// (at most 476,500 rows) are [`BATCH_CELLS`] cells.
 pub const BATCH_ROWS: u64 = 500_000;
 
+/// The most cells a batch takes beyond [`BATCH_ROWS`], one per thread up
+/// to this many: the estimates assume this many, so that they bound the
+/// peak on any machine and a Snakefile's `mem_mb` does not depend on the
+/// one that wrote it.
+pub const BATCH_THREADS: usize = 4;
+
 /// Cells of `rows` training rows each, in order, cut into batches: at most
-/// [`BATCH_CELLS`] cells and [`BATCH_ROWS`] rows, but at least `threads`
-/// cells (so that every thread has one). The batches change only how much
-/// is in memory at once, never a table's bytes.
+/// [`BATCH_CELLS`] cells and [`BATCH_ROWS`] rows, but at least one cell
+/// per thread (`threads`, at most [`BATCH_THREADS`]). The batches change
+/// only how much is in memory at once, never a table's bytes.
 pub fn batches(rows: &[u64], threads: usize) -> Vec<std::ops::Range<usize>> {
+    let least = threads.clamp(1, BATCH_THREADS);
     let mut out = Vec::new();
     let (mut start, mut sum) = (0, 0u64);
     for (i, &r) in rows.iter().enumerate() {
         let n = i - start;
-        if n > 0 && (n >= BATCH_CELLS || (n >= threads.max(1) && sum.saturating_add(r) > BATCH_ROWS)) {
+        if n > 0 && (n >= BATCH_CELLS || (n >= least && sum.saturating_add(r) > BATCH_ROWS)) {
             out.push(start..i);
             (start, sum) = (i, 0);
         }
@@ -89,8 +96,8 @@ pub struct Size {
     /// Observation rows: every budget's labels, per run.
     pub rows: u64,
     /// Those of the largest batch of cells ([`batches`]), at most: of the
-    /// largest [`BATCH_CELLS`] cells (the largest budgets'), or with more
-    /// than [`BATCH_ROWS`] of the largest cell per thread.
+    /// largest [`BATCH_CELLS`] cells (the largest budgets'), or beyond
+    /// [`BATCH_ROWS`] those of the largest [`BATCH_THREADS`].
     pub batch: u64,
 }
 
@@ -100,34 +107,25 @@ pub fn size(budgets: &[u64], runs: u64) -> Size {
         .iter()
         .fold(0u64, |a, &b| a.saturating_add(b))
         .saturating_mul(runs);
-    // The largest cells first: `runs` of the largest budget, then of the
-    // next, until a batch is full.
-    let mut left = BATCH_CELLS as u64;
-    let mut batch = 0u64;
     let mut desc = budgets.to_vec();
     desc.sort_unstable_by(|a, b| b.cmp(a));
-    // A batch of cells one per thread from the largest.
-    let mut per_thread = rayon::current_num_threads() as u64;
-    let mut threads_rows = 0u64;
-    for &b in &desc {
-        let n = per_thread.min(runs);
-        threads_rows = threads_rows.saturating_add(b.saturating_mul(n));
-        per_thread -= n;
-        if per_thread == 0 {
-            break;
+    // The rows of the largest `k` cells: `runs` of the largest budget,
+    // then of the next, until there are `k`.
+    let largest = |k: usize| {
+        let (mut left, mut sum) = (k as u64, 0u64);
+        for &b in &desc {
+            let n = left.min(runs);
+            sum = sum.saturating_add(b.saturating_mul(n));
+            left -= n;
+            if left == 0 {
+                break;
+            }
         }
-    }
-    for b in desc {
-        let n = left.min(runs);
-        batch = batch.saturating_add(b.saturating_mul(n));
-        left -= n;
-        if left == 0 {
-            break;
-        }
-    }
+        sum
+    };
     Size {
         rows,
-        batch: batch.min(BATCH_ROWS.max(threads_rows)),
+        batch: largest(BATCH_CELLS).min(BATCH_ROWS.max(largest(BATCH_THREADS))),
     }
 }
 
@@ -225,7 +223,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn batches_hold_at_most_64_cells_and_half_a_million_rows_but_a_cell_per_thread() {
+    fn batches_hold_at_most_64_cells_and_half_a_million_rows_but_a_cell_per_thread_up_to_four() {
         // The full protocol's cells: 64 at a time.
         let small = vec![7500u64; 150];
         assert_eq!(batches(&small, 2), vec![0..64, 64..128, 128..150]);
@@ -233,6 +231,8 @@ mod tests {
         let huge = vec![1_000_000u64; 5];
         assert_eq!(batches(&huge, 2), vec![0..2, 2..4, 4..5]);
         assert_eq!(batches(&huge, 1), vec![0..1, 1..2, 2..3, 3..4, 4..5]);
+        // At most BATCH_THREADS of them, however many threads.
+        assert_eq!(batches(&huge, 64), vec![0..4, 4..5]);
         // Growing cells: the small ones together, until the rows are full.
         let growing = [100_000u64, 100_000, 200_000, 300_000, 400_000];
         assert_eq!(batches(&growing, 2), vec![0..3, 3..5]);

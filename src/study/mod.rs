@@ -654,8 +654,9 @@ pub fn pipeline() -> anyhow::Result<Pipeline<StudyConfig>> {
 
 /// The paper study's data folder when `--data` is not given: `data` for a
 /// config named `pipeline.toml`, `data-<its file stem>` for any other
-/// (`data-quick` for studies/quick.toml), so that another study's run never
-/// writes over the shipped one's tables.
+/// (`data-quick` for studies/quick.toml), so that another config's run
+/// does not write over the shipped study's tables (a config named
+/// pipeline.toml elsewhere still has `data`).
 pub fn default_data(args: &[std::ffi::OsString]) -> &'static str {
     let path = crate::byo::config_path(args);
     match path.file_stem().map(|s| s.to_string_lossy().into_owned()) {

@@ -574,14 +574,16 @@ fn fit<C: ModelStudy>(ctx: &Ctx<'_, C>) -> anyhow::Result<Vec<Table>> {
     let mut fitted: Vec<(Fitted, Option<model::SearchResult>)> = Vec::with_capacity(cells.len());
     for range in super::costs::batches(&rows, rayon::current_num_threads()) {
         let (batch, preps, sizes) = (&cells[range.clone()], &preps[range.clone()], &rows[range]);
-        // The largest cells first, so that no thread is left with a large
-        // one at the end; the results go back in cell order.
+        // The largest cells handed out first (`par_bridge` takes them in
+        // this order as threads come free), so that no thread is left with
+        // a large one at the end; the results go back in cell order.
         let mut by_size: Vec<usize> = (0..batch.len()).collect();
         by_size.sort_by_key(|&i| std::cmp::Reverse(sizes[i]));
         type Done = (Fitted, Option<model::SearchResult>);
         let mut done: Vec<(usize, anyhow::Result<Done>)> = by_size
-            .par_iter()
-            .map(|&i| {
+            .into_iter()
+            .par_bridge()
+            .map(|i| {
                 let (c, p) = (&batch[i], &preps[i]);
                 let visit: Vec<f64> = c.rows.state.iter().map(|&s| visits[s as usize]).collect();
                 let out = model::fit_prepared(

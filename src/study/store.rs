@@ -189,8 +189,9 @@ impl Models {
         self.index.keys()
     }
 
-    /// Every cell's fitted model, its trees checked, `batch` cells at a
-    /// time in the tables' order, handed to `f`.
+    /// Every cell's fitted model, its trees checked, a batch at a time in
+    /// the tables' order (`costs::batches` of the cells' training rows, at
+    /// most `batch` cells), handed to `f`.
     pub fn each(
         &self,
         batch: usize,

@@ -363,8 +363,8 @@ fn read_csv(origin: &str, bytes: &[u8], as_text: &[&str]) -> Result<UserTable, T
             "line 1: no column has a name; expected a header line naming the columns".into(),
         ));
     }
-    // Fields borrow the text (a quoted field with `""` or a line break in
-    // it is the only one that owns its text), and go to their column as
+    // Fields borrow the text (a quoted field with `""` in it is the only
+    // one that owns its text), and go to their column as
     // each record is read.
     let mut fields: Vec<Vec<Cow<str>>> = vec![Vec::new(); header.len()];
     let mut lines = Vec::new();

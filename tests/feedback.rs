@@ -650,7 +650,7 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(
-        err.contains("3 labels are the same in time, state, observer, label and review as an earlier one"),
+        err.contains("3 labels equal to an earlier one in time, state, observer, label and review"),
         "{err}"
     );
     // Without times, or with an episode or a day for a time, repeated

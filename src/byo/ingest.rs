@@ -102,12 +102,9 @@ impl Stage<FeedbackConfig> for Ingest {
         }
         if f.repeats > 0 {
             ctx.ui.warn(&format!(
-                "{}: {} the same in time, state, observer, label and review as an earlier one, and {} as {} of {} own; is the log in the file twice?",
+                "{}: {} equal to an earlier one in time, state, observer, label and review, each counted as a label of its own; is the log in the file twice?",
                 feedback.origin,
-                if f.repeats == 1 { "1 label is".to_string() } else { format!("{} labels are", f.repeats) },
-                if f.repeats == 1 { "counts" } else { "count" },
-                if f.repeats == 1 { "a label" } else { "labels" },
-                if f.repeats == 1 { "its" } else { "their" },
+                crate::ui::count(f.repeats, "label")
             ));
         }
         let n = f.state.len() as u64;

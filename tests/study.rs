@@ -1321,6 +1321,11 @@ fn bad_configuration_is_rejected_with_its_position() {
             "report.claim_k = inf: expected a finite number of at least 0",
         ),
         (
+            "wide_margin = 0.1",
+            "wide_margin = 1.5",
+            "report.wide_margin = 1.5: an F1 margin, at most 1",
+        ),
+        (
             "tol = 1e-5",
             "tol = inf",
             "aggregate.tol = inf: expected a finite number above 0",

@@ -277,6 +277,11 @@ fn predict(config: &Path, data: &Path, states: &Path, out: &Path) -> table::User
 
 /// The `predict` run of [`predict`], whatever its outcome.
 fn predict_run(config: &Path, data: &Path, states: &Path, out: &Path) -> Output {
+    predict_run_with(config, data, states, out, &[])
+}
+
+/// [`predict_run`] with `extra` options.
+fn predict_run_with(config: &Path, data: &Path, states: &Path, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "predict",
         "--model",
@@ -286,6 +291,7 @@ fn predict_run(config: &Path, data: &Path, states: &Path, out: &Path) -> Output 
         "--budget",
         "3000",
     ];
+    args.extend(extra);
     args.extend([
         "--states",
         states.to_str().unwrap(),
@@ -360,24 +366,7 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
         "far.csv: line 3: column `x` is 100, outside the states file's 0 to",
     );
     let far_out = dir.join("far-out.csv");
-    let run = blindspots(
-        config,
-        data,
-        &[
-            "predict",
-            "--model",
-            "method=ds",
-            "--run",
-            "0",
-            "--budget",
-            "3000",
-            "--allow-unknown",
-            "--states",
-            far.to_str().unwrap(),
-            "--out",
-            far_out.to_str().unwrap(),
-        ],
-    );
+    let run = predict_run_with(config, data, &far, &far_out, &["--allow-unknown"]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let t4 = table::read_user_table(&far_out, &fs::read(&far_out).unwrap(), &[]).unwrap();
     assert_eq!(

@@ -94,6 +94,11 @@ fn note(ctx_cfg: &TestConfig, stage: &str, part: &Partition) {
     if ctx_cfg.delay_ms > 0 {
         std::thread::sleep(Duration::from_millis(ctx_cfg.delay_ms));
     }
+    log_line(ctx_cfg, &format!("{stage} {part}"));
+}
+
+/// Appends `line` to the config's log, if it names one.
+fn log_line(ctx_cfg: &TestConfig, line: &str) {
     if let Some(log) = &ctx_cfg.log {
         let mut f = fs::OpenOptions::new()
             .create(true)
@@ -101,7 +106,7 @@ fn note(ctx_cfg: &TestConfig, stage: &str, part: &Partition) {
             .open(log)
             .unwrap();
         // One write per line: O_APPEND keeps concurrent writers' lines whole.
-        f.write_all(format!("{stage} {part}\n").as_bytes()).unwrap();
+        f.write_all(format!("{line}\n").as_bytes()).unwrap();
     }
 }
 
@@ -142,6 +147,9 @@ impl Stage<TestConfig> for Gen {
     fn settings(&self, cfg: &TestConfig, part: &Partition) -> serde_json::Value {
         let g = part.get("group");
         serde_json::json!({"n": cfg.generate.n, "cap": cfg.generate.cap, "offset": cfg.generate.offset.get(g).copied().unwrap_or(0.0)})
+    }
+    fn done(&self, cfg: &TestConfig) {
+        log_line(cfg, "gen: done");
     }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "gen", ctx.partition);
@@ -197,6 +205,9 @@ impl Stage<TestConfig> for Square {
     fn settings(&self, _: &TestConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({})
     }
+    fn done(&self, cfg: &TestConfig) {
+        log_line(cfg, "square: done");
+    }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "square", ctx.partition);
         if ctx.cfg.panic_group.as_deref() == Some(ctx.partition.get("group")) {
@@ -238,6 +249,9 @@ impl Stage<TestConfig> for Sum {
     }
     fn settings(&self, cfg: &TestConfig, _: &Partition) -> serde_json::Value {
         serde_json::json!({"factor": cfg.sum.factor})
+    }
+    fn done(&self, cfg: &TestConfig) {
+        log_line(cfg, "sum: done");
     }
     fn run(&self, ctx: &Ctx<'_, TestConfig>) -> anyhow::Result<Outputs> {
         note(ctx.cfg, "sum", ctx.partition);
@@ -939,6 +953,38 @@ fn stage_selection_downstream_and_force() {
 }
 
 #[test]
+fn a_stage_is_told_once_when_its_partitions_have_ended_before_the_next_starts() {
+    // What a stage keeps between its partitions (aggregate's observation
+    // tables) is dropped there, so later stages do not carry it.
+    let s = Study::new("done");
+    let log = s.log();
+    s.write_config(&CONFIG.replace("seed = 42", &format!("seed = 42\nlog = {log:?}")));
+    s.run();
+    let lines: Vec<String> = fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    let at = |l: &str| {
+        lines
+            .iter()
+            .position(|x| x == l)
+            .unwrap_or_else(|| panic!("{l}: {lines:?}"))
+    };
+    for stage in ["gen", "square", "sum"] {
+        let done = format!("{stage}: done");
+        assert_eq!(lines.iter().filter(|l| **l == done).count(), 1, "{lines:?}");
+        let ends = lines
+            .iter()
+            .rposition(|l| l.starts_with(&format!("{stage} ")))
+            .unwrap();
+        assert!(ends < at(&done), "{lines:?}");
+    }
+    assert!(at("gen: done") < at("square group=a") && at("gen: done") < at("square group=b"));
+    assert!(at("square: done") < at("sum (all)"), "{lines:?}");
+}
+
+#[test]
 fn tables_are_identical_whatever_the_thread_count() {
     let one = Study::new("threads1");
     let two = Study::new("threads2");
@@ -1057,6 +1103,7 @@ fn two_runs_at_once_never_run_a_partition_twice() {
     let lines: Vec<String> = fs::read_to_string(&log)
         .unwrap()
         .lines()
+        .filter(|l| !l.ends_with(": done"))
         .map(str::to_string)
         .collect();
     let mut sorted = lines.clone();

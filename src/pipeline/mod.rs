@@ -339,6 +339,11 @@ pub trait Stage<C>: Send + Sync {
     fn parallel_inside(&self) -> bool {
         false
     }
+    /// Called once a run has ended this stage's partitions (however they
+    /// ended), before the next stage starts: drops what the stage keeps
+    /// from one partition to the next, so that later stages do not carry
+    /// it in memory.
+    fn done(&self, _cfg: &C) {}
     /// About how much work one partition is, in nanoseconds of one thread:
     /// it apportions the run's progress line among partitions (the ETA
     /// comes from the rate of the work done). [`DEFAULT_WORK`] unless the

@@ -803,6 +803,7 @@ impl<C: PipelineConfig> Session<'_, C> {
             } else {
                 parts.par_iter().map(run).collect()
             };
+            stage.done(self.cfg);
             let mut ran_here = Vec::new();
             for (part, ran) in parts.iter().zip(results) {
                 match ran {

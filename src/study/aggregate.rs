@@ -100,7 +100,17 @@ impl Stage<StudyConfig> for Aggregate {
         let d = ctx.partition.get("domain").parse::<DomainName>()?;
         crate::with_domain!(d, |source, _target| aggregate(ctx, &source)).map(Outputs::from)
     }
+    /// The observation tables kept for the next partitions go: a hundred
+    /// MB each on the full protocol, which `fit` would otherwise carry.
+    fn done(&self, _: &StudyConfig) {
+        RECENT.lock().unwrap_or_else(|e| e.into_inner()).clear();
+    }
 }
+
+/// The observation tables [`read_observations`] keeps, with the file's
+/// stat when read.
+type Recent = std::sync::Mutex<Vec<((std::path::PathBuf, crate::manifest::Stat), std::sync::Arc<Frame>)>>;
+static RECENT: Recent = std::sync::Mutex::new(Vec::new());
 
 /// The columns of `observations` this stage uses, shared between the ds, mv
 /// and al partitions of one feedback type: the table is by far the largest
@@ -108,20 +118,19 @@ impl Stage<StudyConfig> for Aggregate {
 /// stage's time. An entry is reused only while the file's stat (size,
 /// times, inode) is unchanged, so a rewritten file is always read again;
 /// the most recent tables are kept, one per thread (partitions run one per
-/// thread at a time, in the order that keeps a type's methods together).
+/// thread at a time, in the order that keeps a type's methods together),
+/// until the stage is done ([`Stage::done`]).
 fn read_observations(
     ctx: &Ctx<'_, StudyConfig>,
     spec: &'static TableSpec,
     part: &Partition,
 ) -> anyhow::Result<std::sync::Arc<Frame>> {
-    use std::sync::{Arc, Mutex};
-    type Key = (std::path::PathBuf, crate::manifest::Stat);
-    static CACHE: Mutex<Vec<(Key, Arc<Frame>)>> = Mutex::new(Vec::new());
+    use std::sync::Arc;
     let keep = rayon::current_num_threads().max(2);
     let path = ctx.path_of(spec, part);
     let key = crate::manifest::Stat::of(&path).ok().map(|s| (path.clone(), s));
     if let Some(k) = &key {
-        let cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+        let cache = RECENT.lock().unwrap_or_else(|e| e.into_inner());
         if let Some((_, f)) = cache.iter().find(|(c, _)| c == k) {
             return Ok(f.clone());
         }
@@ -132,7 +141,7 @@ fn read_observations(
         Some(&["run", "budget", "sim_state_id", "label", "reviewed"]),
     )?);
     if let Some(k) = key {
-        let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+        let mut cache = RECENT.lock().unwrap_or_else(|e| e.into_inner());
         cache.push((k, frame.clone()));
         if cache.len() > keep {
             cache.remove(0);

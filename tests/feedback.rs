@@ -1010,6 +1010,32 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     seen.sort();
     seen.dedup();
     assert_eq!(seen, [0, 1, 2]);
+    // predict keeps the integer key an integer, so its output joins back
+    // onto the states file (a text key would not join an integer one).
+    let out = dir.0.join("int-predictions.parquet");
+    let p = blindspots(
+        &c,
+        &data,
+        &[
+            "predict",
+            "--model",
+            "method=ds",
+            "--run",
+            "0",
+            "--budget",
+            "4",
+            "--states",
+            int_states.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    let t = table::read_user_table(&out, &fs::read(&out).unwrap(), &[]).unwrap();
+    assert_eq!(
+        t.column("key"),
+        Some(&table::UserColumn::Int(vec![Some(240), Some(7), Some(10)]))
+    );
     let _ = fs::remove_dir_all(&data);
 
     // States keyed `id` and a crowd-kit file keyed `task`: `key` names the

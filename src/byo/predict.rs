@@ -107,23 +107,25 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
     let mut specs = vec![("row".to_string(), DType::I64, false)];
     let mut columns = vec![Column::I64((0..n as i64).collect())];
     if let Some((k, c)) = key {
-        specs.push((k.to_string(), DType::Str, true));
-        let shown: Vec<Option<String>> = (0..n)
-            .map(|i| match c {
-                UserColumn::Str(v) => v[i].clone(),
-                UserColumn::Int(v) => v[i].map(|x| x.to_string()),
-                other => (!other.is_null(i)).then(|| other.show(i)),
-            })
-            .collect();
-        if let Some(i) = shown.iter().position(Option::is_none) {
+        // The key keeps its type where the output has one (an integer key
+        // of a Parquet file stays an integer, so the predictions join back
+        // onto the file), else it is the text the file shows.
+        let empty = (0..n).find(|&i| c.is_null(i));
+        if let Some(i) = empty {
             bail!(
                 "{}: {}: column `{k}` is empty; give every row a key, or drop the column",
                 t.origin,
                 t.place(i)
             );
         }
-        columns.push(Column::Str(shown.into_iter().flatten().collect()));
-        specs.last_mut().expect("pushed").2 = false;
+        let (dtype, column) = match c {
+            UserColumn::Int(v) => (DType::I64, Column::I64(v.iter().flatten().copied().collect())),
+            UserColumn::Float(v) => (DType::F64, Column::F64(v.iter().flatten().copied().collect())),
+            UserColumn::Str(v) => (DType::Str, Column::Str(v.iter().flatten().cloned().collect())),
+            other => (DType::Str, Column::Str((0..n).map(|i| other.show(i)).collect())),
+        };
+        specs.push((k.to_string(), dtype, false));
+        columns.push(column);
     }
     features.into_columns(&names, &mut specs, &mut columns);
     decisions.write(

@@ -95,3 +95,17 @@ def test_the_readme_model_answers_as_predict_does_in_a_feedback_study(tmp_path):
                 kind, _ = agree(load_model, FEEDBACK_CONFIG, sets, data_dir, f"method={method}", run, budget,
                                 EXAMPLE / "states.csv", ["x", "y", "speed"], tmp_path)
                 assert kind == "forest"
+    # predict keeps an integer key an integer, so its output joins back onto
+    # the states table on it (a text key would not join an Int64 one).
+    mine = (
+        pl.read_csv(EXAMPLE / "states.csv")
+        .drop("key")
+        .with_columns((pl.int_range(pl.len(), dtype=pl.Int64) * 7).alias("key"))
+    )
+    mine.write_parquet(tmp_path / "mine.parquet")
+    out = predicted(FEEDBACK_CONFIG, sets, data_dir, "method=ds", 0, 1000, tmp_path / "mine.parquet",
+                    tmp_path / "mine-p.parquet")
+    assert out.schema["key"] == pl.Int64
+    joined = mine.join(out.select("key", "p_blind", "blind_spot"), on="key")
+    assert joined.height == mine.height == out.height
+    assert joined.sort("key")["p_blind"].to_list() == out.sort("key")["p_blind"].to_list()

@@ -428,27 +428,31 @@ impl Bag {
     /// Fills the bag from the drawable rows' (times drawn, distinct copies
     /// drawn), given their copies: points in ascending order, each summing
     /// its rows in ascending order.
-    fn fill(&mut self, data: &Binned, rows: &Drawable, drawn: impl Fn(usize, usize) -> (u32, u32)) {
-        self.points.clear();
-        self.rows.clear();
+    fn fill(&mut self, rows: &Drawable, drawn: impl Fn(usize, usize) -> (u32, u32)) {
+        // Every point's slot written, and kept when drawn: no branch on
+        // which points were drawn (that is random).
+        let n = rows.points.len();
+        self.points.resize(n, 0);
+        self.rows.resize(n, Totals::default());
+        let mut kept = 0;
         let mut start = 0;
         for &(p, end) in &rows.points {
             let mut a = Totals::default();
-            for &(r, c0, c1) in &rows.rows[start..end as usize] {
-                let (times, distinct) = drawn(c0 as usize, c1 as usize);
-                let (w, y) = (data.w[r as usize], data.y[r as usize]);
-                let weight = f64::from(times) * w;
-                // Branch-free: which rows were drawn is random.
-                a.pos += if y { weight } else { 0.0 };
-                a.neg += if y { 0.0 } else { weight };
+            for r in &rows.rows[start..end as usize] {
+                let (times, distinct) = drawn(r.c0 as usize, r.c1 as usize);
+                let times = f64::from(times);
+                // One of the two weights is 0: the sum gains exactly 0.
+                a.pos += times * r.pos;
+                a.neg += times * r.neg;
                 a.count += distinct;
             }
             start = end as usize;
-            if a.count > 0 {
-                self.points.push(p);
-                self.rows.push(a);
-            }
+            self.points[kept] = p;
+            self.rows[kept] = a;
+            kept += usize::from(a.count > 0);
         }
+        self.points.truncate(kept);
+        self.rows.truncate(kept);
     }
 }
 
@@ -456,10 +460,20 @@ impl Bag {
 /// weight above 0), grouped by point.
 #[derive(Default)]
 struct Drawable {
-    /// (pooled row, its copies `c0..c1`), by point, ascending within one.
-    rows: Vec<(u32, u32, u32)>,
+    /// By point, ascending within one.
+    rows: Vec<DrawableRow>,
     /// (point, end of its entries in `rows`), ascending.
     points: Vec<(u32, u32)>,
+}
+
+/// A pooled row as a bootstrap draws it: its copies `c0..c1` and its sample
+/// weight as blind-spot or safe weight (the other 0).
+#[derive(Clone, Copy)]
+struct DrawableRow {
+    c0: u32,
+    c1: u32,
+    pos: f64,
+    neg: f64,
 }
 
 impl Drawable {
@@ -470,14 +484,21 @@ impl Drawable {
         for &r in &data.by_point {
             let r = r as usize;
             let c0 = if r == 0 { 0 } else { end[r - 1] };
-            if end[r] == c0 || data.w[r] <= 0.0 {
+            let w = data.w[r];
+            if end[r] == c0 || w <= 0.0 {
                 continue;
             }
             let p = data.point[r];
             if d.points.last().is_none_or(|&(q, _)| q != p) {
                 d.points.push((p, d.rows.len() as u32));
             }
-            d.rows.push((r as u32, c0, end[r]));
+            let (pos, neg) = if data.y[r] { (w, 0.0) } else { (0.0, w) };
+            d.rows.push(DrawableRow {
+                c0,
+                c1: end[r],
+                pos,
+                neg,
+            });
             d.points.last_mut().expect("pushed above").1 = d.rows.len() as u32;
         }
         d
@@ -523,7 +544,7 @@ impl Bootstrap {
 
     /// `N` draws with replacement from the `N` copies, as scikit-learn's
     /// bootstrap; `seed` fixes them.
-    pub fn draw(&mut self, data: &Binned, seed: u64, bag: &mut Bag) {
+    pub fn draw(&mut self, seed: u64, bag: &mut Bag) {
         let mut s = Stream::new(seed);
         match &mut self.hits {
             Hits::Small(hits) => {
@@ -558,7 +579,7 @@ impl Bootstrap {
                 if left == 1 {
                     hits[s.below_pair(n).0 as usize] += 1;
                 }
-                tally(data, &self.drawable, hits, bag);
+                tally(&self.drawable, hits, bag);
             }
             Hits::Large(hits) => {
                 hits.fill(0);
@@ -577,14 +598,14 @@ impl Bootstrap {
                         hits[s.below(n as u64) as usize] += 1;
                     }
                 }
-                tally(data, &self.drawable, hits, bag);
+                tally(&self.drawable, hits, bag);
             }
         }
     }
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
-    pub fn all(&mut self, data: &Binned, bag: &mut Bag) {
-        bag.fill(data, &self.drawable, |c0, c1| {
+    pub fn all(&mut self, bag: &mut Bag) {
+        bag.fill(&self.drawable, |c0, c1| {
             let copies = (c1 - c0) as u32;
             (copies, copies)
         });
@@ -597,8 +618,8 @@ impl Bootstrap {
 
 /// Fills `bag` from the copies' hit counts: per pooled row, times drawn
 /// and distinct copies drawn.
-fn tally<H: Copy + Into<u32>>(data: &Binned, rows: &Drawable, hits: &[H], bag: &mut Bag) {
-    bag.fill(data, rows, |c0, c1| {
+fn tally<H: Copy + Into<u32>>(rows: &Drawable, hits: &[H], bag: &mut Bag) {
+    bag.fill(rows, |c0, c1| {
         hits[c0..c1].iter().fold((0, 0), |(times, distinct), &h| {
             let h: u32 = h.into();
             (times + h, distinct + u32::from(h > 0))
@@ -1584,9 +1605,9 @@ pub fn fit(
     for t in 0..params.n_estimators {
         let tree_seed = derive(seed, t as u64);
         if bootstrap {
-            boot.draw(data, derive(tree_seed, 0), &mut bag);
+            boot.draw(derive(tree_seed, 0), &mut bag);
         } else {
-            boot.all(data, &mut bag);
+            boot.all(&mut bag);
         }
         let mut bagged = Bagged::new(data, &bag, &mut ws);
         let mut growing = bagged.tree(&gp, derive(tree_seed, 1));
@@ -1664,7 +1685,7 @@ pub fn cv_probabilities(
     let mut expanded: Vec<Vec<bool>> = vec![Vec::new(); configs.len()];
     for t in 0..max_trees {
         let tree_seed = derive(seed, t as u64);
-        boot.draw(data, derive(tree_seed, 0), &mut bag);
+        boot.draw(derive(tree_seed, 0), &mut bag);
         // One bag for every group, and the same node streams: the groups'
         // trees share the nodes they have in common.
         let mut bagged = Bagged::routing(data, &bag, &mut ws, &routed, &points);

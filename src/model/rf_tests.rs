@@ -319,7 +319,7 @@ fn grown_loose_and_cut_equals_grown_tight() {
                 let (mut expanded, mut frontier) = (Vec::new(), Vec::new());
                 for (t, tight_tree) in tight.trees.iter().enumerate() {
                     let ts = derive(9, t as u64);
-                    boot.draw(&data, derive(ts, 0), &mut bag);
+                    boot.draw(derive(ts, 0), &mut bag);
                     let gp = GrowParams {
                         criterion,
                         min_samples_leaf: msl as u32,
@@ -375,7 +375,7 @@ fn a_tree_grown_for_one_point_searches_only_its_path() {
     let mult = vec![1u32; r.len()];
     let mut boot = Bootstrap::new(&data, &data.pool_multiplicity(&mult));
     let (mut bag, mut ws) = (Bag::default(), Workspace::default());
-    boot.draw(&data, 3, &mut bag);
+    boot.draw(3, &mut bag);
     let gp = GrowParams {
         criterion: Criterion::Gini,
         min_samples_leaf: 1,
@@ -439,7 +439,7 @@ fn routing_through_the_bag_ends_every_point_where_routing_alone_does() {
     };
     let (mut expanded, mut frontier) = (Vec::new(), Vec::new());
     for seed in 0..6 {
-        boot.draw(&data, seed, &mut bag);
+        boot.draw(seed, &mut bag);
         for (depth, leaves) in [(None, None), (Some(3), None), (None, Some(6))] {
             let p = TreeParams {
                 max_depth: depth,
@@ -554,7 +554,7 @@ fn bootstrap_draws_n_copies_with_replacement() {
     let mut distinct_total = 0u64;
     let trees = 2000;
     for t in 0..trees {
-        boot.draw(&data, derive(1, t), &mut bag);
+        boot.draw(derive(1, t), &mut bag);
         let (w, c) = bag_totals(&bag);
         drawn_total += w;
         distinct_total += c;

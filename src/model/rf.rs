@@ -620,6 +620,11 @@ impl Bootstrap {
 /// and distinct copies drawn.
 fn tally<H: Copy + Into<u32>>(rows: &Drawable, hits: &[H], bag: &mut Bag) {
     bag.fill(rows, |c0, c1| {
+        if c1 == c0 + 1 {
+            // One copy (every DS row): no loop.
+            let h: u32 = hits[c0].into();
+            return (h, u32::from(h > 0));
+        }
         hits[c0..c1].iter().fold((0, 0), |(times, distinct), &h| {
             let h: u32 = h.into();
             (times + h, distinct + u32::from(h > 0))

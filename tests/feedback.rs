@@ -282,6 +282,18 @@ fn predict_run(config: &Path, data: &Path, states: &Path, out: &Path) -> Output 
 
 /// [`predict_run`] with `extra` options.
 fn predict_run_with(config: &Path, data: &Path, states: &Path, out: &Path, extra: &[&str]) -> Output {
+    predict_run_at("3000", config, data, states, out, extra)
+}
+
+/// [`predict_run_with`] with the model of `budget` (run 0, method=ds).
+fn predict_run_at(
+    budget: &str,
+    config: &Path,
+    data: &Path,
+    states: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> Output {
     let mut args = vec![
         "predict",
         "--model",
@@ -289,7 +301,7 @@ fn predict_run_with(config: &Path, data: &Path, states: &Path, out: &Path, extra
         "--run",
         "0",
         "--budget",
-        "3000",
+        budget,
     ];
     args.extend(extra);
     args.extend([
@@ -1013,23 +1025,7 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
     // predict keeps the integer key an integer, so its output joins back
     // onto the states file (a text key would not join an integer one).
     let out = dir.0.join("int-predictions.parquet");
-    let p = blindspots(
-        &c,
-        &data,
-        &[
-            "predict",
-            "--model",
-            "method=ds",
-            "--run",
-            "0",
-            "--budget",
-            "4",
-            "--states",
-            int_states.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let p = predict_run_at("4", &c, &data, &int_states, &out, &[]);
     assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
     let t = table::read_user_table(&out, &fs::read(&out).unwrap(), &[]).unwrap();
     assert_eq!(

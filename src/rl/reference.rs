@@ -14,6 +14,8 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
     let n_actions = d.n_actions();
     let mut q = vec![0.0f64; d.n_states() * n_actions];
     let mut seen = vec![false; q.len()];
+    // Each cell's line, for the gap check below.
+    let mut line_of = vec![0usize; q.len()];
     for (n, line) in numbered_lines(text) {
         let (id, rest) = parse_state(d, n, line)?;
         let fields: Vec<&str> = rest.split(',').map(str::trim).collect();
@@ -41,6 +43,7 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
             ));
         }
         q[i] = v;
+        line_of[i] = n;
     }
     if let Some(i) = seen.iter().position(|&s| !s) {
         return Err(format!(
@@ -51,7 +54,39 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
             i % n_actions
         ));
     }
+    if let Some((hi, lo)) = infinite_gap(&q, n_actions) {
+        return Err(format!(
+            "line {}: {}",
+            line_of[lo].max(line_of[hi]),
+            gap_message(d, &q, hi, lo)
+        ));
+    }
     Ok(q)
+}
+
+/// The cells (highest, lowest) of the first state whose Q values are so far
+/// apart that their gap is not a finite number (each value finite, the
+/// difference beyond `f64::MAX`): the oracle's gaps would be infinite.
+pub fn infinite_gap(q: &[f64], n_actions: usize) -> Option<(usize, usize)> {
+    q.chunks(n_actions).enumerate().find_map(|(s, row)| {
+        let hi = (0..row.len()).max_by(|&a, &b| row[a].total_cmp(&row[b]))?;
+        let lo = (0..row.len()).min_by(|&a, &b| row[a].total_cmp(&row[b]))?;
+        (!(row[hi] - row[lo]).is_finite()).then_some((s * n_actions + hi, s * n_actions + lo))
+    })
+}
+
+/// What is wrong with the cells [`infinite_gap`] found.
+pub fn gap_message<D: Domain>(d: &D, q: &[f64], hi: usize, lo: usize) -> String {
+    let na = d.n_actions();
+    format!(
+        "state {:?} has Q values {:e} (action {}) and {:e} (action {}), whose gap is beyond the largest number; expected Q values less than {:e} apart within a state",
+        d.state(hi / na),
+        q[hi],
+        hi % na,
+        q[lo],
+        lo % na,
+        f64::MAX
+    )
 }
 
 /// Visit counts per state of `source` from a `state_counts.csv` text: one

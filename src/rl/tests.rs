@@ -89,6 +89,22 @@ fn parse_errors_name_the_line() {
         let err = parse_reference_q(&c, &format!("{text}\n{full}")).unwrap_err();
         assert!(err.starts_with(want), "`{text}` gave `{err}`, wanted `{want}`");
     }
+    // Finite values whose gap is not (the oracle's gaps would be infinite):
+    // refused, naming the later of the two lines.
+    let far = full
+        .replace("[0, 0, 0],0,0\n", "[0, 0, 0],0,1e308\n")
+        .replace("[0, 0, 0],2,1\n", "[0, 0, 0],2,-1e308\n");
+    let err = parse_reference_q(&c, &far).unwrap_err();
+    assert!(
+        err.starts_with("line 3: state [0, 0, 0] has Q values 1e308 (action 0) and -1e308 (action 2), whose gap is beyond the largest number"),
+        "{err}"
+    );
+    let near = full.replace("[0, 0, 0],0,0\n", "[0, 0, 0],0,1e308\n");
+    assert_eq!(
+        parse_reference_q(&c, &near).unwrap()[0],
+        1e308,
+        "a large Q value alone is fine"
+    );
     // An empty or truncated table is refused, not read as zeros.
     let err = parse_reference_q(&c, "").unwrap_err();
     assert!(

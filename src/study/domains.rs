@@ -107,6 +107,8 @@ pub fn q_from_columns<D: Domain>(
     let na = d.n_actions();
     let mut q = vec![0.0; d.n_states() * na];
     let mut seen = vec![false; q.len()];
+    // Each cell's row, for the gap check below.
+    let mut row_of = vec![0usize; q.len()];
     let mut state = vec![0i32; comps.len()];
     for row in 0..actions.len() {
         for (c, col) in comps.iter().enumerate() {
@@ -142,6 +144,7 @@ pub fn q_from_columns<D: Domain>(
             );
         }
         q[cell] = values[row];
+        row_of[cell] = row;
     }
     if let Some(missing) = seen.iter().position(|v| !v) {
         bail!(
@@ -150,5 +153,53 @@ pub fn q_from_columns<D: Domain>(
             missing % na
         );
     }
+    if let Some((hi, lo)) = crate::rl::infinite_gap(&q, na) {
+        bail!(
+            "{origin}: {}: {}",
+            place(row_of[lo].max(row_of[hi])),
+            crate::rl::gap_message(d, &q, hi, lo)
+        );
+    }
     Ok(q)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::{Catcher, World};
+
+    /// Every state and action of Catcher's source, Q = its index, with
+    /// `value` overriding some (row, value) pairs.
+    fn q_columns(value: &[(usize, f64)]) -> anyhow::Result<Vec<f64>> {
+        let d = Catcher::new(World::Source);
+        let na = d.n_actions();
+        let n = d.n_states() * na;
+        let names = d.component_names();
+        let comps: Vec<Vec<i32>> = (0..names.len())
+            .map(|c| (0..n).map(|r| d.state(r / na)[c]).collect())
+            .collect();
+        let comps: Vec<&[i32]> = comps.iter().map(Vec::as_slice).collect();
+        let actions: Vec<i32> = (0..n).map(|r| (r % na) as i32).collect();
+        let mut values: Vec<f64> = (0..n).map(|r| r as f64).collect();
+        for &(r, v) in value {
+            values[r] = v;
+        }
+        q_from_columns(&d, &comps, &actions, &values, "q.parquet", &|r| {
+            format!("row {r}")
+        })
+    }
+
+    #[test]
+    fn q_values_whose_gap_is_infinite_are_refused_naming_the_row() {
+        assert_eq!(
+            q_columns(&[(4, 1e308)]).unwrap()[4],
+            1e308,
+            "one large value is fine"
+        );
+        let err = q_columns(&[(4, 1e308), (5, -1e308)]).unwrap_err().to_string();
+        assert!(
+            err.starts_with("q.parquet: row 5: state [0, 0, 50] has Q values 1e308 (action 1) and -1e308 (action 2), whose gap is beyond the largest number"),
+            "{err}"
+        );
+    }
 }

@@ -7,7 +7,7 @@
 
 mod reference;
 
-pub use reference::{gap_message, infinite_gap, parse_reference_q, parse_reference_visits};
+pub use reference::{infinite_gap, parse_reference_q, parse_reference_visits};
 
 use crate::domain::{Domain, TabularModel, projection_table};
 use rand::Rng;

@@ -54,39 +54,34 @@ pub fn parse_reference_q<D: Domain>(d: &D, text: &str) -> Result<Vec<f64>, Strin
             i % n_actions
         ));
     }
-    if let Some((hi, lo)) = infinite_gap(&q, n_actions) {
+    if let Some((cells, message)) = infinite_gap(d, &q) {
         return Err(format!(
-            "line {}: {}",
-            line_of[lo].max(line_of[hi]),
-            gap_message(d, &q, hi, lo)
+            "line {}: {message}",
+            cells.map(|c| line_of[c]).into_iter().max().expect("two cells")
         ));
     }
     Ok(q)
 }
 
-/// The cells (highest, lowest) of the first state whose Q values are so far
-/// apart that their gap is not a finite number (each value finite, the
-/// difference beyond `f64::MAX`): the oracle's gaps would be infinite.
-pub fn infinite_gap(q: &[f64], n_actions: usize) -> Option<(usize, usize)> {
-    q.chunks(n_actions).enumerate().find_map(|(s, row)| {
+/// The first state whose Q values are each finite but so far apart that
+/// their gap is not (beyond `f64::MAX`: the oracle's gaps would be
+/// infinite): its highest and lowest cells, and what is wrong, for the
+/// caller to place by the later of the two cells' lines or rows.
+pub fn infinite_gap<D: Domain>(d: &D, q: &[f64]) -> Option<([usize; 2], String)> {
+    let na = d.n_actions();
+    let (s, hi, lo) = q.chunks(na).enumerate().find_map(|(s, row)| {
         let hi = (0..row.len()).max_by(|&a, &b| row[a].total_cmp(&row[b]))?;
         let lo = (0..row.len()).min_by(|&a, &b| row[a].total_cmp(&row[b]))?;
-        (!(row[hi] - row[lo]).is_finite()).then_some((s * n_actions + hi, s * n_actions + lo))
-    })
-}
-
-/// What is wrong with the cells [`infinite_gap`] found.
-pub fn gap_message<D: Domain>(d: &D, q: &[f64], hi: usize, lo: usize) -> String {
-    let na = d.n_actions();
-    format!(
-        "state {:?} has Q values {:e} (action {}) and {:e} (action {}), whose gap is beyond the largest number; expected Q values less than {:e} apart within a state",
-        d.state(hi / na),
-        q[hi],
-        hi % na,
-        q[lo],
-        lo % na,
+        (!(row[hi] - row[lo]).is_finite()).then_some((s, hi, lo))
+    })?;
+    let message = format!(
+        "state {:?} has Q values {:e} (action {hi}) and {:e} (action {lo}), whose gap is beyond the largest number; expected Q values less than {:e} apart within a state",
+        d.state(s),
+        q[s * na + hi],
+        q[s * na + lo],
         f64::MAX
-    )
+    );
+    Some(([s * na + hi, s * na + lo], message))
 }
 
 /// Visit counts per state of `source` from a `state_counts.csv` text: one

@@ -153,12 +153,9 @@ pub fn q_from_columns<D: Domain>(
             missing % na
         );
     }
-    if let Some((hi, lo)) = crate::rl::infinite_gap(&q, na) {
-        bail!(
-            "{origin}: {}: {}",
-            place(row_of[lo].max(row_of[hi])),
-            crate::rl::gap_message(d, &q, hi, lo)
-        );
+    if let Some((cells, message)) = crate::rl::infinite_gap(d, &q) {
+        let row = cells.map(|c| row_of[c]).into_iter().max().expect("two cells");
+        bail!("{origin}: {}: {message}", place(row));
     }
     Ok(q)
 }

@@ -1011,18 +1011,37 @@ impl<'a> Bagged<'a> {
         if n_bins <= 2 * (e - s) {
             ws.hist.clear();
             ws.hist.resize(n_bins, Totals::default());
+            // Rows of one bin often follow each other (points are in
+            // lattice order): their sums are kept in registers until the
+            // bin changes rather than stored and reloaded per row. Each bin
+            // still adds its rows in ascending order, from 0.
+            let hist = &mut ws.hist;
+            let mut cur = col[ws.idx[s] as usize] as usize;
+            let mut acc = Totals::default();
             for &k in &ws.idx[s..e] {
                 let k = k as usize;
-                let (h, t) = (&mut ws.hist[col[k] as usize], &rows[k]);
-                h.count += t.count;
-                h.pos += t.pos;
-                h.neg += t.neg;
-            }
-            for (c, t) in ws.hist.iter().enumerate() {
-                if t.count > 0 {
-                    ws.bin_store.push((c as u32, *t));
+                let c = col[k] as usize;
+                if c != cur {
+                    hist[cur] = acc;
+                    cur = c;
+                    acc = hist[c];
                 }
+                let t = &rows[k];
+                acc.count += t.count;
+                acc.pos += t.pos;
+                acc.neg += t.neg;
             }
+            hist[cur] = acc;
+            // Every bin written, kept when nonempty: no branch on which
+            // bins the node holds.
+            ws.bin_store.resize(at + n_bins, (0, Totals::default()));
+            let out = &mut ws.bin_store[at..];
+            let mut kept = 0;
+            for (c, t) in ws.hist.iter().enumerate() {
+                out[kept] = (c as u32, *t);
+                kept += usize::from(t.count > 0);
+            }
+            ws.bin_store.truncate(at + kept);
         } else {
             // More bins than half the rows (small nodes, or features with
             // many values): sort the rows by bin (and by position, so each
@@ -1336,7 +1355,10 @@ impl Growing<'_, '_> {
         perm.clear();
         perm.extend(0..d);
         let mut rng = Stream::new(node_seed);
-        let mut best: Option<Split> = None;
+        // The best candidate so far: feature, the codes of the node's bins
+        // on either side of the threshold, cost and left-side sums. Its
+        // threshold is worked out for the winner only, after the scan.
+        let mut best: Option<(usize, u32, u32, f64, Totals)> = None;
         let msl = params.min_samples_leaf.max(1);
         for i in 0..d {
             let j = i + rng.below((d - i) as u64) as usize;
@@ -1363,33 +1385,8 @@ impl Growing<'_, '_> {
                     break;
                 }
                 let cost = child_cost(params.criterion, left) + child_cost(params.criterion, right);
-                if best.as_ref().is_none_or(|b| cost < b.cost) {
-                    let v = &data.values[f];
-                    let (lo, hi) = (v[bins[k].0 as usize], v[bins[k + 1].0 as usize]);
-                    // Halves first, as scikit-learn: `lo + hi` overflows
-                    // to infinity near f64::MAX (and is the same midpoint
-                    // everywhere else).
-                    let mut threshold = lo / 2.0 + hi / 2.0;
-                    if threshold >= hi {
-                        // Adjacent floats: the midpoint rounded up onto
-                        // `hi` (scikit-learn then takes `lo`).
-                        threshold = lo;
-                    }
-                    // Rows go left when `x <= threshold`, as in
-                    // scikit-learn: in bins, when the bin is at most the
-                    // last one not above the threshold. That is the node's
-                    // `lo` bin for the node's rows, and decides the rows
-                    // with values between `lo` and `hi` that the node
-                    // lacks, the one at the midpoint itself going left.
-                    let bin = v.partition_point(|&u| u <= threshold) as u32 - 1;
-                    best = Some(Split {
-                        feature: f,
-                        bin,
-                        threshold,
-                        cost,
-                        left,
-                        right: Totals::default(),
-                    });
+                if best.is_none_or(|b| cost < b.3) {
+                    best = Some((f, bins[k].0, bins[k + 1].0, cost, left));
                 }
             }
             if i + 1 >= params.max_features && best.is_some() {
@@ -1397,17 +1394,42 @@ impl Growing<'_, '_> {
             }
         }
         self.bagged.ws.perm = perm;
-        if let Some(b) = best.as_mut() {
-            let (at, len) = self.bagged.bins(r, b.feature);
+        best.map(|(feature, lo, hi, cost, left)| {
+            let v = &data.values[feature];
+            let (lo, hi) = (v[lo as usize], v[hi as usize]);
+            // Halves first, as scikit-learn: `lo + hi` overflows to
+            // infinity near f64::MAX (and is the same midpoint everywhere
+            // else).
+            let mut threshold = lo / 2.0 + hi / 2.0;
+            if threshold >= hi {
+                // Adjacent floats: the midpoint rounded up onto `hi`
+                // (scikit-learn then takes `lo`).
+                threshold = lo;
+            }
+            // Rows go left when `x <= threshold`, as in scikit-learn: in
+            // bins, when the bin is at most the last one not above the
+            // threshold. That is the node's `lo` bin for the node's rows,
+            // and decides the rows with values between `lo` and `hi` that
+            // the node lacks, the one at the midpoint itself going left.
+            let bin = v.partition_point(|&u| u <= threshold) as u32 - 1;
+            let mut right = Totals::default();
+            let (at, len) = self.bagged.bins(r, feature);
             for &(code, t) in &self.bagged.ws.bin_store[at..at + len] {
-                if code > b.bin {
-                    b.right.count += t.count;
-                    b.right.pos += t.pos;
-                    b.right.neg += t.neg;
+                if code > bin {
+                    right.count += t.count;
+                    right.pos += t.pos;
+                    right.neg += t.neg;
                 }
             }
-        }
-        best
+            Split {
+                feature,
+                bin,
+                threshold,
+                cost,
+                left,
+                right,
+            }
+        })
     }
 
     /// Which nodes stay split under `cut`, growing the tree where the cut

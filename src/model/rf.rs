@@ -10,6 +10,8 @@
 //!   however often it was drawn. Identical rows (same features, label and
 //!   weight) are pooled into one row carrying their number of copies; the
 //!   draw is still over copies, so this changes nothing but the speed.
+//!   Where pooled rows have many copies each (all-labels cells), the draw
+//!   is made per pooled row with the same law ([`pooled`]).
 //! - **Per-split feature sampling.** At every node the features are drawn
 //!   in random order; the first `max_features` are searched, and when none
 //!   of them has a valid split, drawing goes on one feature at a time until
@@ -49,6 +51,8 @@
 //! differ: a node's row set, its per-feature bins and its partition are
 //! computed once per bag ([`Bagged`]) and shared. A row set keeps its rows
 //! in ascending order, so its sums do not depend on which tree made it.
+
+mod pooled;
 
 use std::fmt;
 
@@ -426,9 +430,9 @@ impl Bag {
     }
 
     /// Fills the bag from the drawable rows' (times drawn, distinct copies
-    /// drawn), given their copies: points in ascending order, each summing
-    /// its rows in ascending order.
-    fn fill(&mut self, rows: &Drawable, drawn: impl Fn(usize, usize) -> (u32, u32)) {
+    /// drawn), given each row's index and copies: points in ascending
+    /// order, each summing its rows in ascending order.
+    fn fill(&mut self, rows: &Drawable, drawn: impl Fn(usize, &DrawableRow) -> (u32, u32)) {
         // Every point's slot written, and kept when drawn: no branch on
         // which points were drawn (that is random).
         let n = rows.points.len();
@@ -438,8 +442,8 @@ impl Bag {
         let mut start = 0;
         for &(p, end) in &rows.points {
             let mut a = Totals::default();
-            for r in &rows.rows[start..end as usize] {
-                let (times, distinct) = drawn(r.c0 as usize, r.c1 as usize);
+            for (i, r) in rows.rows[start..end as usize].iter().enumerate() {
+                let (times, distinct) = drawn(start + i, r);
                 let times = f64::from(times);
                 // One of the two weights is 0: the sum gains exactly 0.
                 a.pos += times * r.pos;
@@ -515,6 +519,9 @@ pub struct Bootstrap {
     /// the L1 cache), else in 32.
     hits: Hits,
     drawable: Drawable,
+    /// The draw per pooled row, where rows have many copies each
+    /// ([`pooled`]); else every copy is drawn.
+    pooled: Option<pooled::PooledDraw>,
 }
 
 enum Hits {
@@ -524,6 +531,12 @@ enum Hits {
 
 impl Bootstrap {
     pub fn new(data: &Binned, pool_mult: &[u64]) -> Bootstrap {
+        Self::with_pooled(data, pool_mult, None)
+    }
+
+    /// [`Bootstrap::new`], drawing per pooled row or per copy as `pooled`
+    /// says, or whichever is faster (`None`).
+    pub(crate) fn with_pooled(data: &Binned, pool_mult: &[u64], pooled: Option<bool>) -> Bootstrap {
         let mut end = Vec::with_capacity(pool_mult.len());
         let mut at = 0u64;
         for &m in pool_mult {
@@ -531,14 +544,22 @@ impl Bootstrap {
             end.push(u32::try_from(at).expect("fewer than 2^32 copies"));
         }
         let n = at as usize;
+        let drawable = Drawable::new(data, &end);
+        let pooled = match pooled {
+            _ if n == 0 => None,
+            Some(false) => None,
+            Some(true) => Some(pooled::PooledDraw::new(&drawable, n as u32)),
+            None => Some(pooled::PooledDraw::new(&drawable, n as u32)).filter(|p| p.worthwhile()),
+        };
         Bootstrap {
-            drawable: Drawable::new(data, &end),
+            drawable,
             end,
-            hits: if n < 1 << 16 {
-                Hits::Small(vec![0; n])
-            } else {
-                Hits::Large(vec![0; n])
+            hits: match (&pooled, n < 1 << 16) {
+                (Some(_), _) => Hits::Small(Vec::new()),
+                (None, true) => Hits::Small(vec![0; n]),
+                (None, false) => Hits::Large(vec![0; n]),
             },
+            pooled,
         }
     }
 
@@ -546,58 +567,21 @@ impl Bootstrap {
     /// bootstrap; `seed` fixes them.
     pub fn draw(&mut self, seed: u64, bag: &mut Bag) {
         let mut s = Stream::new(seed);
+        if let Some(p) = &mut self.pooled {
+            p.draw(&mut s);
+            let (times, distinct) = (&p.times, &p.distinct);
+            bag.fill(&self.drawable, |r, _| (times[r], distinct[r]));
+            return;
+        }
         match &mut self.hits {
             Hits::Small(hits) => {
                 hits.fill(0);
-                let n = hits.len() as u32;
-                let mut left = hits.len();
-                // Four 16-bit or three 21-bit draws from each 64-bit output.
-                if Stream::lanes_worthwhile::<4>(n) {
-                    let lanes = Lanes::<4>::new(n);
-                    while left >= 4 {
-                        for c in s.lanes(&lanes) {
-                            hits[c as usize] += 1;
-                        }
-                        left -= 4;
-                    }
-                } else if n > 0 {
-                    let lanes = Lanes::<3>::new(n);
-                    while left >= 3 {
-                        for c in s.lanes(&lanes) {
-                            hits[c as usize] += 1;
-                        }
-                        left -= 3;
-                    }
-                }
-                // Two 32-bit draws from each 64-bit output.
-                while left >= 2 {
-                    let (a, b) = s.below_pair(n);
-                    hits[a as usize] += 1;
-                    hits[b as usize] += 1;
-                    left -= 2;
-                }
-                if left == 1 {
-                    hits[s.below_pair(n).0 as usize] += 1;
-                }
+                uniform_draws(&mut s, hits.len(), hits.len(), |c| hits[c] += 1);
                 tally(&self.drawable, hits, bag);
             }
             Hits::Large(hits) => {
                 hits.fill(0);
-                let n = hits.len();
-                if let Ok(n32) = u32::try_from(n) {
-                    for _ in 0..n / 2 {
-                        let (a, b) = s.below_pair(n32);
-                        hits[a as usize] += 1;
-                        hits[b as usize] += 1;
-                    }
-                    if n % 2 == 1 {
-                        hits[s.below_pair(n32).0 as usize] += 1;
-                    }
-                } else {
-                    for _ in 0..n {
-                        hits[s.below(n as u64) as usize] += 1;
-                    }
-                }
+                uniform_draws(&mut s, hits.len(), hits.len(), |c| hits[c] += 1);
                 tally(&self.drawable, hits, bag);
             }
         }
@@ -605,8 +589,8 @@ impl Bootstrap {
 
     /// Every copy once (no bootstrap): weight = copies × sample weight.
     pub fn all(&mut self, bag: &mut Bag) {
-        bag.fill(&self.drawable, |c0, c1| {
-            let copies = (c1 - c0) as u32;
+        bag.fill(&self.drawable, |_, r| {
+            let copies = r.c1 - r.c0;
             (copies, copies)
         });
     }
@@ -616,10 +600,53 @@ impl Bootstrap {
     }
 }
 
+/// `count` draws uniform in `0..n`, each passed to `hit`: four 16-bit or
+/// three 21-bit draws from each 64-bit output where `n` allows, then two
+/// 32-bit ones, or one of 64 bits when `n` needs them.
+#[inline]
+fn uniform_draws(s: &mut Stream, n: usize, count: usize, mut hit: impl FnMut(usize)) {
+    let mut left = count;
+    let Ok(n32) = u32::try_from(n) else {
+        for _ in 0..count {
+            hit(s.below(n as u64) as usize);
+        }
+        return;
+    };
+    if n < 1 << 16 {
+        if Stream::lanes_worthwhile::<4>(n32) {
+            let lanes = Lanes::<4>::new(n32);
+            while left >= 4 {
+                for c in s.lanes(&lanes) {
+                    hit(c as usize);
+                }
+                left -= 4;
+            }
+        } else if n > 0 {
+            let lanes = Lanes::<3>::new(n32);
+            while left >= 3 {
+                for c in s.lanes(&lanes) {
+                    hit(c as usize);
+                }
+                left -= 3;
+            }
+        }
+    }
+    while left >= 2 {
+        let (a, b) = s.below_pair(n32);
+        hit(a as usize);
+        hit(b as usize);
+        left -= 2;
+    }
+    if left == 1 {
+        hit(s.below_pair(n32).0 as usize);
+    }
+}
+
 /// Fills `bag` from the copies' hit counts: per pooled row, times drawn
 /// and distinct copies drawn.
 fn tally<H: Copy + Into<u32>>(rows: &Drawable, hits: &[H], bag: &mut Bag) {
-    bag.fill(rows, |c0, c1| {
+    bag.fill(rows, |_, r| {
+        let (c0, c1) = (r.c0 as usize, r.c1 as usize);
         if c1 == c0 + 1 {
             // One copy (every DS row): no loop.
             let h: u32 = hits[c0].into();

@@ -490,7 +490,9 @@ impl<C: ModelStudy> Stage<C> for Fit {
         //    weight is visit × its summed multiplicity.
         // 7: a row goes left when `x <= threshold` (scikit-learn's rule; it
         //    was `<`), so a held-out state at a split's midpoint goes left.
-        7
+        // 8: a bootstrap over rows of many copies each (al cells) is drawn
+        //    per row, not per copy (same law, other draws).
+        8
     }
     fn partition_keys(&self) -> &'static [&'static str] {
         C::KEYS

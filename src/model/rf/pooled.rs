@@ -33,7 +33,7 @@ use std::sync::OnceLock;
 use super::{Drawable, Stream};
 
 /// Copies drawn at once at most: a row with more is drawn in chunks.
-pub(super) const CHUNK: usize = 16;
+const CHUNK: usize = 16;
 
 /// λ = 1 - step / STEPS.
 const STEPS: u32 = 64;
@@ -41,7 +41,7 @@ const STEPS: u32 = 64;
 /// The step `j` of λ = 1 - j / 64 for `n` copies: the smallest with
 /// `N (1 - λ) >= 4 sqrt(N)`, so that the first pass exceeds `N` with
 /// probability about 3e-5. (`j² N >= 16 · 64²`, in integers.)
-pub(super) fn lambda_step(n: u64) -> u32 {
+fn lambda_step(n: u64) -> u32 {
     let target = 16 * u64::from(STEPS) * u64::from(STEPS);
     let mut j = 1u32;
     while u64::from(j) * u64::from(j) * n < target && j < STEPS - 1 {
@@ -54,7 +54,7 @@ pub(super) fn lambda_step(n: u64) -> u32 {
 /// first pass draws once per chunk, the top-up about `j N / 64` times,
 /// where the per-copy draw takes three copies per random number but then
 /// counts each.
-pub(super) fn worthwhile(n: u64, chunks: usize) -> bool {
+fn worthwhile(n: u64, chunks: usize) -> bool {
     let j = lambda_step(n);
     j <= STEPS / 2 && (chunks as u64 + u64::from(j) * n / u64::from(STEPS) + 32) * 2 < n
 }
@@ -71,7 +71,7 @@ struct Slot {
 /// The joint law of `(T, D)` for `m` copies, as an alias table: outcome
 /// `T << 8 | D`.
 #[derive(Debug)]
-pub(super) struct Joint {
+struct Joint {
     shift: u32,
     mask: u64,
     slots: Vec<Slot>,
@@ -123,7 +123,7 @@ impl Joint {
     /// The outcome for the random 64 bits `x`: the slot from the top bits,
     /// the choice within it from the others.
     #[inline]
-    pub(super) fn sample(&self, x: u64) -> u32 {
+    fn sample(&self, x: u64) -> u32 {
         let s = &self.slots[(x >> self.shift) as usize];
         if x & self.mask < s.accept { s.own } else { s.other }
     }
@@ -142,7 +142,7 @@ fn exp_neg(x: f64) -> f64 {
 
 /// The tables of step `j`, `m = 1..=CHUNK` at index `m - 1`, built once per
 /// process.
-pub(super) fn tables(j: u32) -> &'static [Joint] {
+fn tables(j: u32) -> &'static [Joint] {
     static TABLES: [OnceLock<Vec<Joint>>; STEPS as usize] = [const { OnceLock::new() }; STEPS as usize];
     TABLES[j as usize].get_or_init(|| build(f64::from(STEPS - j) / f64::from(STEPS)))
 }

@@ -375,13 +375,15 @@ mod tests {
         }
     }
 
-    #[test]
-    fn both_draws_have_the_law_of_n_draws_with_replacement() {
+    /// Draws `draws` bags over points of 1, 3, 16, 21 (two chunks) and 7
+    /// copies, one of 5 copies of weight 0 (drawn, but never in a tree)
+    /// and one of `filler` copies, per copy or per pooled row; checks each
+    /// of the first five rows' (times, distinct) against its exact law and
+    /// returns `N` and the covariance of the times of the rows of 16 and
+    /// 21 copies.
+    fn check_law(filler: u32, pooled: bool, draws: u64) -> (usize, f64) {
         use crate::model::rf::{Bag, Binned, Bootstrap};
-        // Points with 1, 3, 16, 21 (two chunks) and 7 copies, one of 5
-        // copies of weight 0 (drawn, but never in a tree) and one of 340,
-        // so that λ is 51/64.
-        let copies = [1u32, 3, 16, 21, 7, 5, 340];
+        let copies = [1u32, 3, 16, 21, 7, 5, filler];
         let x: Vec<f64> = (0..7).map(f64::from).collect();
         let y = [true, false, true, false, true, false, true];
         let w = [1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0];
@@ -392,59 +394,73 @@ mod tests {
         for k in 0..7 {
             row_of_point[data.point_of(k)] = k;
         }
-        let draws = 200_000u64;
-        assert_eq!(lambda_step(n as u64), 13);
-        assert!(
-            Bootstrap::new(&data, &mult).pooled.is_some(),
-            "393 copies in 29 chunks"
-        );
-        for force in [false, true] {
-            let mut boot = Bootstrap::with_pooled(&data, &mult, Some(force));
-            let mut bag = Bag::default();
-            let mut seen: Vec<Vec<Vec<u64>>> = copies[..5]
-                .iter()
-                .map(|&m| vec![vec![0; m as usize + 1]; n + 1])
-                .collect();
-            let (mut sum_ab, mut sum_a, mut sum_b) = (0.0, 0.0, 0.0);
-            for seed in 0..draws {
-                boot.draw(seed, &mut bag);
-                if let Some(p) = &boot.pooled {
-                    assert_eq!(p.times.iter().sum::<u32>() as usize, n, "every draw is N copies");
-                }
-                let mut times = [0u32; 5];
-                for (&point, t) in bag.points.iter().zip(&bag.rows) {
-                    let k = row_of_point[point as usize];
-                    if k >= 5 {
-                        continue;
-                    }
-                    let (time, distinct) = ((t.pos + t.neg) as u32, t.count);
-                    times[k] = time;
-                    seen[k][time as usize][distinct as usize] += 1;
-                }
-                // Rows never drawn are not in the bag.
-                for (k, &t) in times.iter().enumerate() {
-                    if t == 0 {
-                        seen[k][0][0] += 1;
-                    }
-                }
-                let (a, b) = (f64::from(times[2]), f64::from(times[3]));
-                sum_ab += a * b;
-                sum_a += a;
-                sum_b += b;
+        let mut boot = Bootstrap::with_pooled(&data, &mult, Some(pooled));
+        let mut bag = Bag::default();
+        let mut seen: Vec<Vec<Vec<u64>>> = copies[..5]
+            .iter()
+            .map(|&m| vec![vec![0; m as usize + 1]; n + 1])
+            .collect();
+        let (mut sum_ab, mut sum_a, mut sum_b) = (0.0, 0.0, 0.0);
+        for seed in 0..draws {
+            boot.draw(seed, &mut bag);
+            if let Some(p) = &boot.pooled {
+                assert_eq!(p.times.iter().sum::<u32>() as usize, n, "every draw is N copies");
             }
-            for (k, &m) in copies[..5].iter().enumerate() {
-                let exact = exact_joint(n, m as usize, 120);
-                fits(&seen[k], &exact, draws)
-                    .unwrap_or_else(|e| panic!("pooled {force}, row of {m} copies: {e}"));
+            let mut times = [0u32; 5];
+            for (&point, t) in bag.points.iter().zip(&bag.rows) {
+                let k = row_of_point[point as usize];
+                if k >= 5 {
+                    continue;
+                }
+                let (time, distinct) = ((t.pos + t.neg) as u32, t.count);
+                times[k] = time;
+                seen[k][time as usize][distinct as usize] += 1;
             }
+            // Rows never drawn are not in the bag.
+            for (k, &t) in times.iter().enumerate() {
+                if t == 0 {
+                    seen[k][0][0] += 1;
+                }
+            }
+            let (a, b) = (f64::from(times[2]), f64::from(times[3]));
+            sum_ab += a * b;
+            sum_a += a;
+            sum_b += b;
+        }
+        for (k, &m) in copies[..5].iter().enumerate() {
+            let exact = exact_joint(n, m as usize, 120);
+            fits(&seen[k], &exact, draws)
+                .unwrap_or_else(|e| panic!("N {n}, pooled {pooled}, row of {m} copies: {e}"));
+        }
+        let d = draws as f64;
+        (n, sum_ab / d - (sum_a / d) * (sum_b / d))
+    }
+
+    #[test]
+    fn both_draws_have_the_law_of_n_draws_with_replacement() {
+        // 393 copies, λ = 51/64: drawn per pooled row unless told.
+        let boot_of = |filler| {
+            let copies = [1u32, 3, 16, 21, 7, 5, filler];
+            let x: Vec<f64> = (0..7).map(f64::from).collect();
+            let data = crate::model::rf::Binned::new(&x, 1, &[true; 7], &[1.0; 7]).unwrap();
+            crate::model::rf::Bootstrap::new(&data, &data.pool_multiplicity(&copies))
+                .pooled
+                .is_some()
+        };
+        assert!(boot_of(340), "393 copies in 29 chunks");
+        assert_eq!(lambda_step(393), 13);
+        for pooled in [false, true] {
+            let (n, cov) = check_law(340, pooled, 200_000);
             // The multinomial's negative dependence (independent Poisson
             // counts would have none): Cov(T_a, T_b) = -N p_a p_b = -0.855,
             // with a standard error of 0.04 here.
-            let d = draws as f64;
-            let cov = sum_ab / d - (sum_a / d) * (sum_b / d);
             let want = -(n as f64) * (16.0 / n as f64) * (21.0 / n as f64);
-            assert!((cov - want).abs() < 0.25, "pooled {force}: cov {cov} vs {want}");
+            assert!((cov - want).abs() < 0.25, "pooled {pooled}: cov {cov} vs {want}");
         }
+        // As many copies as an all-labels fold at budget 7500 (λ = 60/64),
+        // per pooled row.
+        assert_eq!(lambda_step(6853), 4);
+        check_law(6800, true, 50_000);
     }
 
     #[test]

@@ -549,7 +549,8 @@ impl Bootstrap {
             _ if n == 0 => None,
             Some(false) => None,
             Some(true) => Some(pooled::PooledDraw::new(&drawable, n as u32)),
-            None => Some(pooled::PooledDraw::new(&drawable, n as u32)).filter(|p| p.worthwhile()),
+            None => pooled::PooledDraw::worthwhile_for(&drawable, n as u32)
+                .then(|| pooled::PooledDraw::new(&drawable, n as u32)),
         };
         Bootstrap {
             drawable,

@@ -217,6 +217,20 @@ pub(super) struct PooledDraw {
 }
 
 impl PooledDraw {
+    /// Whether drawing `n` copies of which `rows` can be drawn into a tree
+    /// is cheaper per pooled row (counted before anything is built).
+    pub(super) fn worthwhile_for(rows: &Drawable, n: u32) -> bool {
+        let chunks = |m: u64| m.div_ceil(CHUNK as u64) as usize;
+        let in_rows: u64 = rows.rows.iter().map(|r| u64::from(r.c1 - r.c0)).sum();
+        let count = rows
+            .rows
+            .iter()
+            .map(|r| chunks(u64::from(r.c1 - r.c0)))
+            .sum::<usize>()
+            + chunks(u64::from(n) - in_rows);
+        worthwhile(u64::from(n), count)
+    }
+
     /// The draw over `n` copies of which `rows` can be drawn into a tree.
     pub(super) fn new(rows: &Drawable, n: u32) -> PooledDraw {
         let sink = rows.rows.len() as u32;
@@ -248,11 +262,6 @@ impl PooledDraw {
             times: vec![0; rows.rows.len() + 1],
             distinct: vec![0; rows.rows.len() + 1],
         }
-    }
-
-    /// Whether this draw is cheaper than drawing every copy.
-    pub(super) fn worthwhile(&self) -> bool {
-        worthwhile(u64::from(self.n), self.chunks.len())
     }
 
     /// One bootstrap: `times` and `distinct` of every drawable row.

@@ -798,7 +798,6 @@ pub struct Workspace {
     /// Per range and criterion, the search with the smallest
     /// `min_samples_leaf` run on it so far ([`Searched`]).
     searched: Vec<[Searched; 2]>,
-    hist: Vec<Totals>,
     sorted: Vec<(u32, u32)>,
     perm: Vec<usize>,
     spill: Vec<u32>,
@@ -1037,36 +1036,37 @@ impl<'a> Bagged<'a> {
         let m = rows.len();
         let col = &ws.codes[f * m..(f + 1) * m];
         if n_bins <= 2 * (e - s) {
-            ws.hist.clear();
-            ws.hist.resize(n_bins, Totals::default());
+            // The histogram is built where its nonempty bins are kept, then
+            // compacted in place.
+            ws.bin_store.resize(at + n_bins, (0, Totals::default()));
+            let hist = &mut ws.bin_store[at..];
             // Rows of one bin often follow each other (points are in
             // lattice order): their sums are kept in registers until the
             // bin changes rather than stored and reloaded per row. Each bin
             // still adds its rows in ascending order, from 0.
-            let hist = &mut ws.hist;
             let mut cur = col[ws.idx[s] as usize] as usize;
             let mut acc = Totals::default();
             for &k in &ws.idx[s..e] {
                 let k = k as usize;
                 let c = col[k] as usize;
                 if c != cur {
-                    hist[cur] = acc;
+                    hist[cur].1 = acc;
                     cur = c;
-                    acc = hist[c];
+                    acc = hist[c].1;
                 }
                 let t = &rows[k];
                 acc.count += t.count;
                 acc.pos += t.pos;
                 acc.neg += t.neg;
             }
-            hist[cur] = acc;
-            // Every bin written, kept when nonempty: no branch on which
-            // bins the node holds.
-            ws.bin_store.resize(at + n_bins, (0, Totals::default()));
-            let out = &mut ws.bin_store[at..];
+            hist[cur].1 = acc;
+            // Every bin moved down, kept when nonempty: no branch on which
+            // bins the node holds (a bin is read before any write reaches
+            // it, as `kept <= c`).
             let mut kept = 0;
-            for (c, t) in ws.hist.iter().enumerate() {
-                out[kept] = (c as u32, *t);
+            for c in 0..n_bins {
+                let t = hist[c].1;
+                hist[kept] = (c as u32, t);
                 kept += usize::from(t.count > 0);
             }
             ws.bin_store.truncate(at + kept);

@@ -10,7 +10,8 @@
 //! peak memory, also written to target/bench/pipeline.json; and model
 //! learning per tree and per cell (Catcher R-AM, DS and all-labels, at the
 //! largest budget), ours next to linfa-trees, and per learner an
-//! all-labels cell's time against a DS cell's.
+//! all-labels cell's time against a DS cell's (the two cells timed in
+//! turns, rep by rep, so that the machine's load falls on both alike).
 
 use std::time::Instant;
 
@@ -547,70 +548,89 @@ fn model_cells(data: &std::path::Path, budget: i32) {
             linfa / ours
         );
     }
-    // Per learner, (method, median, fastest) of its cells, for the ratio line.
-    let mut cells: Vec<(Learner, &str, f64, f64)> = Vec::new();
-    for method in ["ds", "al"]
+    // The cells' inputs, per method.
+    let methods: Vec<&str> = ["ds", "al"]
         .into_iter()
         .filter(|&m| only_cell.as_ref().is_none_or(|c| c == m))
+        .collect();
+    let inputs: Vec<_> = methods
+        .iter()
+        .map(|method| {
+            let (rows, copies) = cell_rows(
+                data,
+                &format!("domain=catcher/oracle=strict/type=R-AM/method={method}"),
+                budget,
+            );
+            let each = expand(&rows, &copies);
+            let visit = vec![1.0 / rows.len() as f64; rows.len()];
+            (rows, copies, each, visit)
+        })
+        .collect();
+    // Per learner, (method, median, fastest) of its cells, for the ratio line.
+    let mut cells: Vec<(Learner, &str, f64, f64)> = Vec::new();
+    let mut lines: Vec<String> = inputs
+        .iter()
+        .zip(&methods)
+        .map(|((rows, _, each, _), method)| {
+            format!(
+                "model cell, Catcher R-AM {method} budget {budget}, {} rows ({} distinct):",
+                each.len(),
+                rows.len()
+            )
+        })
+        .collect();
+    for learner in [Learner::Forest, Learner::LinfaTrees]
+        .into_iter()
+        .filter(|&l| l == Learner::Forest || std::env::var_os("BENCH_SKIP_LINFA").is_none())
     {
-        let (rows, copies) = cell_rows(
-            data,
-            &format!("domain=catcher/oracle=strict/type=R-AM/method={method}"),
-            budget,
-        );
-        let each = expand(&rows, &copies);
-        let visit = vec![1.0 / rows.len() as f64; rows.len()];
-        let mut line = format!(
-            "model cell, Catcher R-AM {method} budget {budget}, {} rows ({} distinct):",
-            each.len(),
-            rows.len()
-        );
-        for learner in [Learner::Forest, Learner::LinfaTrees]
-            .into_iter()
-            .filter(|&l| l == Learner::Forest || std::env::var_os("BENCH_SKIP_LINFA").is_none())
-        {
-            let settings = LearnerSettings {
-                learner,
-                max_features: MaxFeatures::Sqrt,
-            };
-            let reps = match learner {
-                // BENCH_REPS=N overrides (e.g. a few under valgrind).
-                Learner::Forest if only_cell.is_some() => std::env::var("BENCH_REPS")
-                    .ok()
-                    .and_then(|v| v.parse().ok())
-                    .unwrap_or(151),
-                Learner::Forest => 15,
-                Learner::LinfaTrees => 3,
-            };
-            let all = times(reps, |r| {
+        let settings = LearnerSettings {
+            learner,
+            max_features: MaxFeatures::Sqrt,
+        };
+        let reps = match learner {
+            // BENCH_REPS=N overrides (e.g. a few under valgrind).
+            Learner::Forest if only_cell.is_some() => std::env::var("BENCH_REPS")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(151),
+            Learner::Forest => 51,
+            Learner::LinfaTrees => 3,
+        };
+        // The methods' cells take turns, rep by rep, so that the machine's
+        // load falls on both alike and their ratio means something.
+        let mut all = vec![Vec::with_capacity(reps); methods.len()];
+        for r in 0..reps {
+            for ((rows, copies, each, visit), times) in inputs.iter().zip(&mut all) {
+                let started = Instant::now();
                 let mut rng = SeedPath::new(r as u64).rng();
                 // As the stages do: roles per copy, summed per row.
-                let prep = model::prepare(&each, OversampleMode::Ours, &mut rng).pooled(&copies);
-                let (m, _) = model::fit_prepared(&rows, &prep, &visit, 10, &settings, &mut rng).unwrap();
+                let prep = model::prepare(each, OversampleMode::Ours, &mut rng).pooled(copies);
+                let (m, _) = model::fit_prepared(rows, &prep, visit, 10, &settings, &mut rng).unwrap();
                 std::hint::black_box(model::calibrate_prepared(
-                    &rows,
+                    rows,
                     &prep,
                     &m,
                     CalibrationRule::Authors,
                 ));
-            });
-            let fastest = all.iter().copied().fold(f64::INFINITY, f64::min);
-            let t = median(all);
+                times.push(started.elapsed().as_secs_f64());
+            }
+        }
+        for ((method, times), line) in methods.iter().zip(all).zip(&mut lines) {
+            let fastest = times.iter().copied().fold(f64::INFINITY, f64::min);
+            let t = median(times);
             cells.push((learner, method, t, fastest));
-            line += &format!(
+            *line += &format!(
                 " {} {:.1} ms (median of {reps}, fastest {:.1});",
                 learner.name(),
                 t * 1e3,
                 fastest * 1e3
             );
         }
+    }
+    for (method, mut line) in methods.iter().zip(lines) {
         // linfa-trees against ours on this method's rows.
-        if let [
-            ..,
-            (Learner::Forest, _, ours, _),
-            (Learner::LinfaTrees, _, linfa, _),
-        ] = cells[..]
-        {
+        let of = |l: Learner| cells.iter().find(|c| c.0 == l && c.1 == *method).map(|c| c.2);
+        if let (Some(ours), Some(linfa)) = (of(Learner::Forest), of(Learner::LinfaTrees)) {
             line += &format!(" {:.0}x", linfa / ours);
         }
         println!("{line}");

@@ -757,6 +757,14 @@ impl Totals {
     fn w(&self) -> f64 {
         self.pos + self.neg
     }
+
+    /// Adds `t` (rows, then blind-spot and safe weight, each in turn).
+    #[inline]
+    fn add(&mut self, t: &Totals) {
+        self.count += t.count;
+        self.pos += t.pos;
+        self.neg += t.neg;
+    }
 }
 
 fn impurity(c: Criterion, t: Totals) -> f64 {
@@ -979,9 +987,7 @@ impl<'a> Bagged<'a> {
         ws.range_bins.resize(d, (u32::MAX, 0));
         let mut root = Totals::default();
         for t in &bag.rows {
-            root.count += t.count;
-            root.pos += t.pos;
-            root.neg += t.neg;
+            root.add(t);
         }
         Bagged {
             data,
@@ -1055,9 +1061,7 @@ impl<'a> Bagged<'a> {
                     acc = hist[c].1;
                 }
                 let t = &rows[k];
-                acc.count += t.count;
-                acc.pos += t.pos;
-                acc.neg += t.neg;
+                acc.add(t);
             }
             hist[cur].1 = acc;
             // Every bin moved down, kept when nonempty: no branch on which
@@ -1084,9 +1088,7 @@ impl<'a> Bagged<'a> {
                     ws.bin_store.push((c, Totals::default()));
                 }
                 let (t, row) = (&mut ws.bin_store.last_mut().expect("pushed above").1, &rows[k]);
-                t.count += row.count;
-                t.pos += row.pos;
-                t.neg += row.neg;
+                t.add(row);
             }
         }
         let len = ws.bin_store.len() - at;
@@ -1398,9 +1400,7 @@ impl Growing<'_, '_> {
             let mut left = Totals::default();
             for k in 0..bins.len().saturating_sub(1) {
                 let b = bins[k].1;
-                left.count += b.count;
-                left.pos += b.pos;
-                left.neg += b.neg;
+                left.add(&b);
                 if left.count < msl {
                     continue;
                 }
@@ -1444,9 +1444,7 @@ impl Growing<'_, '_> {
             let (at, len) = self.bagged.bins(r, feature);
             for &(code, t) in &self.bagged.ws.bin_store[at..at + len] {
                 if code > bin {
-                    right.count += t.count;
-                    right.pos += t.pos;
-                    right.neg += t.neg;
+                    right.add(&t);
                 }
             }
             Split {

@@ -575,16 +575,8 @@ impl Bootstrap {
             return;
         }
         match &mut self.hits {
-            Hits::Small(hits) => {
-                hits.fill(0);
-                uniform_draws(&mut s, hits.len(), hits.len(), |c| hits[c] += 1);
-                tally(&self.drawable, hits, bag);
-            }
-            Hits::Large(hits) => {
-                hits.fill(0);
-                uniform_draws(&mut s, hits.len(), hits.len(), |c| hits[c] += 1);
-                tally(&self.drawable, hits, bag);
-            }
+            Hits::Small(hits) => per_copy(&mut s, hits, &self.drawable, bag),
+            Hits::Large(hits) => per_copy(&mut s, hits, &self.drawable, bag),
         }
     }
 
@@ -641,6 +633,17 @@ fn uniform_draws(s: &mut Stream, n: usize, count: usize, mut hit: impl FnMut(usi
     if left == 1 {
         hit(s.below_pair(n32).0 as usize);
     }
+}
+
+/// Draws every copy, counting its hits in `hits`, and fills `bag` from them.
+fn per_copy<H>(s: &mut Stream, hits: &mut [H], rows: &Drawable, bag: &mut Bag)
+where
+    H: Copy + Into<u32> + From<u8> + std::ops::AddAssign,
+{
+    hits.fill(H::from(0));
+    let n = hits.len();
+    uniform_draws(s, n, n, |c| hits[c] += H::from(1));
+    tally(rows, hits, bag);
 }
 
 /// Fills `bag` from the copies' hit counts: per pooled row, times drawn

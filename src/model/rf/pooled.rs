@@ -216,49 +216,44 @@ pub(super) struct PooledDraw {
     pub(super) distinct: Vec<u32>,
 }
 
+/// The chunks of a draw over `n` copies of which `rows` can be drawn into a
+/// tree: (drawable row, copies) for each row's copies, at most [`CHUNK`]
+/// to a chunk, then the other copies' (weight 0) under the slot after the
+/// rows.
+fn chunks_of(rows: &Drawable, n: u32) -> impl Iterator<Item = (u32, u8)> + '_ {
+    let in_rows: u32 = rows.rows.iter().map(|r| r.c1 - r.c0).sum();
+    let sink = (rows.rows.len() as u32, n - in_rows);
+    let split = |(row, m): (u32, u32)| {
+        (0..m.div_ceil(CHUNK as u32)).map(move |k| (row, (m - k * CHUNK as u32).min(CHUNK as u32) as u8))
+    };
+    rows.rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (i as u32, r.c1 - r.c0))
+        .chain(std::iter::once(sink))
+        .flat_map(split)
+}
+
 impl PooledDraw {
     /// Whether drawing `n` copies of which `rows` can be drawn into a tree
     /// is cheaper per pooled row (counted before anything is built).
     pub(super) fn worthwhile_for(rows: &Drawable, n: u32) -> bool {
-        let chunks = |m: u64| m.div_ceil(CHUNK as u64) as usize;
-        let in_rows: u64 = rows.rows.iter().map(|r| u64::from(r.c1 - r.c0)).sum();
-        let count = rows
-            .rows
-            .iter()
-            .map(|r| chunks(u64::from(r.c1 - r.c0)))
-            .sum::<usize>()
-            + chunks(u64::from(n) - in_rows);
-        worthwhile(u64::from(n), count)
+        worthwhile(u64::from(n), chunks_of(rows, n).count())
     }
 
     /// The draw over `n` copies of which `rows` can be drawn into a tree.
     pub(super) fn new(rows: &Drawable, n: u32) -> PooledDraw {
         let sink = rows.rows.len() as u32;
-        let mut chunks = Vec::new();
         let mut row_of = vec![sink; n as usize];
-        let mut first = Vec::with_capacity(rows.rows.len() + 1);
-        let mut in_rows = 0u64;
-        let push = |chunks: &mut Vec<(u32, u8)>, row: u32, mut m: u64| {
-            while m > 0 {
-                let c = m.min(CHUNK as u64);
-                chunks.push((row, c as u8));
-                m -= c;
-            }
-        };
         for (i, r) in rows.rows.iter().enumerate() {
-            push(&mut chunks, i as u32, u64::from(r.c1 - r.c0));
             row_of[r.c0 as usize..r.c1 as usize].fill(i as u32);
-            first.push(r.c0);
-            in_rows += u64::from(r.c1 - r.c0);
         }
-        push(&mut chunks, sink, u64::from(n) - in_rows);
-        first.push(0);
         PooledDraw {
             n,
             step: lambda_step(u64::from(n)),
-            chunks,
+            chunks: chunks_of(rows, n).collect(),
             row_of,
-            first,
+            first: rows.rows.iter().map(|r| r.c0).chain([0]).collect(),
             times: vec![0; rows.rows.len() + 1],
             distinct: vec![0; rows.rows.len() + 1],
         }
@@ -384,6 +379,18 @@ mod tests {
         }
     }
 
+    /// The points of [`check_law`]: their copies, binned, and their pooled
+    /// rows' copies.
+    fn law_data(filler: u32) -> ([u32; 7], crate::model::rf::Binned, Vec<u64>) {
+        let copies = [1u32, 3, 16, 21, 7, 5, filler];
+        let x: Vec<f64> = (0..7).map(f64::from).collect();
+        let y = [true, false, true, false, true, false, true];
+        let w = [1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0];
+        let data = crate::model::rf::Binned::new(&x, 1, &y, &w).unwrap();
+        let mult = data.pool_multiplicity(&copies);
+        (copies, data, mult)
+    }
+
     /// Draws `draws` bags over points of 1, 3, 16, 21 (two chunks) and 7
     /// copies, one of 5 copies of weight 0 (drawn, but never in a tree)
     /// and one of `filler` copies, per copy or per pooled row; checks each
@@ -391,13 +398,8 @@ mod tests {
     /// returns `N` and the covariance of the times of the rows of 16 and
     /// 21 copies.
     fn check_law(filler: u32, pooled: bool, draws: u64) -> (usize, f64) {
-        use crate::model::rf::{Bag, Binned, Bootstrap};
-        let copies = [1u32, 3, 16, 21, 7, 5, filler];
-        let x: Vec<f64> = (0..7).map(f64::from).collect();
-        let y = [true, false, true, false, true, false, true];
-        let w = [1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0];
-        let data = Binned::new(&x, 1, &y, &w).unwrap();
-        let mult = data.pool_multiplicity(&copies);
+        use crate::model::rf::{Bag, Bootstrap};
+        let (copies, data, mult) = law_data(filler);
         let n: usize = copies.iter().sum::<u32>() as usize;
         let mut row_of_point = [0usize; 7];
         for k in 0..7 {
@@ -448,15 +450,11 @@ mod tests {
     #[test]
     fn both_draws_have_the_law_of_n_draws_with_replacement() {
         // 393 copies, λ = 51/64: drawn per pooled row unless told.
-        let boot_of = |filler| {
-            let copies = [1u32, 3, 16, 21, 7, 5, filler];
-            let x: Vec<f64> = (0..7).map(f64::from).collect();
-            let data = crate::model::rf::Binned::new(&x, 1, &[true; 7], &[1.0; 7]).unwrap();
-            crate::model::rf::Bootstrap::new(&data, &data.pool_multiplicity(&copies))
-                .pooled
-                .is_some()
-        };
-        assert!(boot_of(340), "393 copies in 29 chunks");
+        let (_, data, mult) = law_data(340);
+        assert!(
+            crate::model::rf::Bootstrap::new(&data, &mult).pooled.is_some(),
+            "393 copies in 29 chunks"
+        );
         assert_eq!(lambda_step(393), 13);
         for pooled in [false, true] {
             let (n, cov) = check_law(340, pooled, 200_000);

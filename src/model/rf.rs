@@ -1425,9 +1425,9 @@ impl Growing<'_, '_> {
             }
         }
         self.bagged.ws.perm = perm;
-        best.map(|(feature, lo, hi, cost, left)| {
+        best.map(|(feature, lo_code, hi_code, cost, left)| {
             let v = &data.values[feature];
-            let (lo, hi) = (v[lo as usize], v[hi as usize]);
+            let (lo, hi) = (v[lo_code as usize], v[hi_code as usize]);
             // Halves first, as scikit-learn: `lo + hi` overflows to
             // infinity near f64::MAX (and is the same midpoint everywhere
             // else).
@@ -1442,7 +1442,10 @@ impl Growing<'_, '_> {
             // threshold. That is the node's `lo` bin for the node's rows,
             // and decides the rows with values between `lo` and `hi` that
             // the node lacks, the one at the midpoint itself going left.
-            let bin = v.partition_point(|&u| u <= threshold) as u32 - 1;
+            // `v[lo] <= threshold < v[hi]`: only the values between them
+            // (none, between a lattice's adjacent values) are searched.
+            let bin = lo_code
+                + v[lo_code as usize + 1..hi_code as usize].partition_point(|&u| u <= threshold) as u32;
             let mut right = Totals::default();
             let (at, len) = self.bagged.bins(r, feature);
             for &(code, t) in &self.bagged.ws.bin_store[at..at + len] {

@@ -783,6 +783,37 @@ fn child_cost(c: Criterion, t: Totals) -> f64 {
     t.w() * impurity(c, t)
 }
 
+/// A node's rows on one feature that share a bin: the bin and their sums.
+/// Laid out without padding, so that a histogram of them is zeroed and
+/// copied in plain 8-byte words.
+#[derive(Clone, Copy, Default)]
+#[repr(C)]
+struct Bin {
+    code: u32,
+    count: u32,
+    pos: f64,
+    neg: f64,
+}
+
+impl Bin {
+    fn new(code: u32, t: Totals) -> Bin {
+        Bin {
+            code,
+            count: t.count,
+            pos: t.pos,
+            neg: t.neg,
+        }
+    }
+
+    fn totals(&self) -> Totals {
+        Totals {
+            count: self.count,
+            pos: self.pos,
+            neg: self.neg,
+        }
+    }
+}
+
 /// Scratch space reused by every tree of a cell.
 #[derive(Default)]
 pub struct Workspace {
@@ -803,7 +834,7 @@ pub struct Workspace {
     /// Per range and feature, its nonempty bins in `bin_store` (offset,
     /// length; offset `u32::MAX` = not computed yet).
     range_bins: Vec<(u32, u32)>,
-    bin_store: Vec<(u32, Totals)>,
+    bin_store: Vec<Bin>,
     /// The splits of ranges taken so far, as lists through `next`.
     memo: Vec<SplitMemo>,
     /// Per range and criterion, the search with the smallest
@@ -1047,7 +1078,7 @@ impl<'a> Bagged<'a> {
         if n_bins <= 2 * (e - s) {
             // The histogram is built where its nonempty bins are kept, then
             // compacted in place.
-            ws.bin_store.resize(at + n_bins, (0, Totals::default()));
+            ws.bin_store.resize(at + n_bins, Bin::default());
             let hist = &mut ws.bin_store[at..];
             // Rows of one bin often follow each other (points are in
             // lattice order): their sums are kept in registers until the
@@ -1059,22 +1090,21 @@ impl<'a> Bagged<'a> {
                 let k = k as usize;
                 let c = col[k] as usize;
                 if c != cur {
-                    hist[cur].1 = acc;
+                    hist[cur] = Bin::new(0, acc);
                     cur = c;
-                    acc = hist[c].1;
+                    acc = hist[c].totals();
                 }
-                let t = &rows[k];
-                acc.add(t);
+                acc.add(&rows[k]);
             }
-            hist[cur].1 = acc;
+            hist[cur] = Bin::new(0, acc);
             // Every bin moved down, kept when nonempty: no branch on which
             // bins the node holds (a bin is read before any write reaches
             // it, as `kept <= c`).
             let mut kept = 0;
             for c in 0..n_bins {
-                let t = hist[c].1;
-                hist[kept] = (c as u32, t);
-                kept += usize::from(t.count > 0);
+                let b = hist[c];
+                hist[kept] = Bin { code: c as u32, ..b };
+                kept += usize::from(b.count > 0);
             }
             ws.bin_store.truncate(at + kept);
         } else {
@@ -1085,14 +1115,15 @@ impl<'a> Bagged<'a> {
             ws.sorted
                 .extend(ws.idx[s..e].iter().map(|&k| (col[k as usize], k)));
             ws.sorted.sort_unstable();
+            let (mut cur, mut acc) = (ws.sorted[0].0, Totals::default());
             for &(c, k) in &ws.sorted {
-                let k = k as usize;
-                if ws.bin_store.len() == at || ws.bin_store.last().is_some_and(|b| b.0 != c) {
-                    ws.bin_store.push((c, Totals::default()));
+                if c != cur {
+                    ws.bin_store.push(Bin::new(cur, acc));
+                    (cur, acc) = (c, Totals::default());
                 }
-                let (t, row) = (&mut ws.bin_store.last_mut().expect("pushed above").1, &rows[k]);
-                t.add(row);
+                acc.add(&rows[k as usize]);
             }
+            ws.bin_store.push(Bin::new(cur, acc));
         }
         let len = ws.bin_store.len() - at;
         ws.range_bins[r * d + f] = (at as u32, len as u32);
@@ -1402,8 +1433,7 @@ impl Growing<'_, '_> {
             // Scan the thresholds between consecutive bins present in the node.
             let mut left = Totals::default();
             for k in 0..bins.len().saturating_sub(1) {
-                let b = bins[k].1;
-                left.add(&b);
+                left.add(&bins[k].totals());
                 if left.count < msl {
                     continue;
                 }
@@ -1417,7 +1447,7 @@ impl Growing<'_, '_> {
                 }
                 let cost = child_cost(params.criterion, left) + child_cost(params.criterion, right);
                 if best.is_none_or(|b| cost < b.3) {
-                    best = Some((f, bins[k].0, bins[k + 1].0, cost, left));
+                    best = Some((f, bins[k].code, bins[k + 1].code, cost, left));
                 }
             }
             if i + 1 >= params.max_features && best.is_some() {
@@ -1448,9 +1478,9 @@ impl Growing<'_, '_> {
                 + v[lo_code as usize + 1..hi_code as usize].partition_point(|&u| u <= threshold) as u32;
             let mut right = Totals::default();
             let (at, len) = self.bagged.bins(r, feature);
-            for &(code, t) in &self.bagged.ws.bin_store[at..at + len] {
-                if code > bin {
-                    right.add(&t);
+            for b in &self.bagged.ws.bin_store[at..at + len] {
+                if b.code > bin {
+                    right.add(&b.totals());
                 }
             }
             Split {

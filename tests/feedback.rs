@@ -367,6 +367,16 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
         &out_path,
         "bad.csv: line 3: column `y` is \"zz\" (a string column)",
     );
+    // An --out that names a folder (not there yet) is refused as such.
+    let good = write(dir, "good.csv", "x,y,speed\n0,0,0\n");
+    let folder = PathBuf::from(format!("{}/", dir.join("new-folder").display()));
+    predict_refused(
+        config,
+        data,
+        &good,
+        &folder,
+        "names a folder (it ends in a path separator); expected a file's path",
+    );
     // A state beyond the states file's values is one the model knows
     // nothing of: refused, or with --allow-unknown never called safe.
     let far = write(dir, "far.csv", "x,y,speed\n0,0,0\n100,0,0\n");
@@ -643,6 +653,31 @@ fn bad_input_files_are_refused_naming_the_file_and_line() {
         &c,
         &data,
         &["feedback.csv: line 3: column `key` is \"zz\", which is no state's key"],
+    );
+    // A time that is none, among numbers or among ISO dates: its own line.
+    let c = small_study(
+        &dir.0,
+        states,
+        "time,key,label\n1.5,a,1\n2,b,0\nyesterday,c,1\n",
+        "",
+    );
+    refused(
+        &c,
+        &data,
+        &["feedback.csv: line 4: column `time` is \"yesterday\""],
+    );
+    let c = small_study(
+        &dir.0,
+        states,
+        "time,key,label\n2024-05-01,a,1\n12345,b,0\n2024-05-02,c,1\n",
+        "",
+    );
+    refused(
+        &c,
+        &data,
+        &[
+            "feedback.csv: line 3: column `time` is \"12345\", no ISO 8601 date-time as the times before it are",
+        ],
     );
     // A log appended twice (times and all) is taken, with a warning.
     let twice = "time,key,label\n1,a,1\n2,b,0\n3,c,1\n";

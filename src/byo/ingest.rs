@@ -237,15 +237,27 @@ fn times(t: &UserTable, name: &str, c: &UserColumn) -> anyhow::Result<Times> {
     match c {
         UserColumn::Int(v) | UserColumn::Time(_, v) => ints(v),
         UserColumn::Str(v) => {
+            // Numbers with a cell that is none (a CSV column read as text):
+            // that cell is what is wrong, not the first number.
+            let first = v.iter().flatten().next();
+            if first.is_some_and(|x| parse_iso_time(x).is_none() && x.parse::<f64>().is_ok()) {
+                return Err(not_numeric(t, name, c, EXPECTED));
+            }
             let mut zoned = None;
             let mut out = Vec::with_capacity(v.len());
             for (i, x) in v.iter().enumerate() {
                 let x = x.as_deref().ok_or_else(|| null(t, name, i, EXPECTED))?;
                 let Some((ns, has_offset)) = parse_iso_time(x) else {
                     bail!(
-                        "{}: {}: column `{name}` is {x:?}, no date-time; expected {EXPECTED}",
+                        "{}: {}: column `{name}` is {x:?}, no ISO 8601 date-time{}; expected {EXPECTED} \
+                         (all of one kind)",
                         t.origin,
-                        t.place(i)
+                        t.place(i),
+                        if out.is_empty() {
+                            ""
+                        } else {
+                            " as the times before it are"
+                        }
                     );
                 };
                 if *zoned.get_or_insert(has_offset) != has_offset {

@@ -246,6 +246,16 @@ pub fn out_target(out: &Path) -> anyhow::Result<PathBuf> {
 /// tables and records live there): writing there would destroy the study's
 /// input or its tables.
 pub fn check_out(out: &Path, data: &Path, config: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
+    if out
+        .as_os_str()
+        .to_string_lossy()
+        .ends_with(std::path::is_separator)
+    {
+        bail!(
+            "--out {}: names a folder (it ends in a path separator); expected a file's path",
+            out.display()
+        );
+    }
     if let Ok(meta) = fs::metadata(out)
         && !meta.is_file()
     {

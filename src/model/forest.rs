@@ -161,10 +161,14 @@ pub struct Tree {
 }
 
 /// Why a node table is not a tree.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TreeError {
     #[error("a tree needs at least one node")]
     Empty,
+    #[error("node {node}: value {value} is no blind-spot fraction; expected a number from 0 to 1")]
+    Value { node: usize, value: f64 },
+    #[error("node {node}: split threshold {threshold} is not a number")]
+    Threshold { node: usize, threshold: f64 },
     #[error("node {node}: split feature {feature} is not one of the {n_features} features")]
     Feature {
         node: usize,
@@ -182,15 +186,32 @@ pub enum TreeError {
 
 impl Tree {
     /// A tree from a node table (a stored forest, say), checked: at least
-    /// one node, split features below `n_features`, and children after
-    /// their parent (pre-order), which also rules out cycles a walk could
-    /// loop on for ever.
+    /// one node, values within 0 and 1 (a NaN would call every state safe),
+    /// split thresholds not NaN, split features below `n_features`, and
+    /// children after their parent (pre-order), which also rules out cycles
+    /// a walk could loop on for ever.
     pub fn from_nodes(nodes: Vec<Node>, n_features: usize) -> Result<Tree, TreeError> {
         if nodes.is_empty() {
             return Err(TreeError::Empty);
         }
         let n = nodes.len();
+        if let Some((i, nd)) = nodes
+            .iter()
+            .enumerate()
+            .find(|(_, nd)| !(0.0..=1.0).contains(&nd.value))
+        {
+            return Err(TreeError::Value {
+                node: i,
+                value: nd.value,
+            });
+        }
         for (i, nd) in nodes.iter().enumerate().filter(|(_, nd)| !nd.is_leaf()) {
+            if nd.threshold.is_nan() {
+                return Err(TreeError::Threshold {
+                    node: i,
+                    threshold: nd.threshold,
+                });
+            }
             if nd.feature as usize >= n_features {
                 return Err(TreeError::Feature {
                     node: i,

@@ -586,6 +586,20 @@ fn a_node_table_is_checked_when_it_becomes_a_tree() {
             ..
         })
     ));
+    // A value that is no fraction (NaN would call every state safe), and a
+    // NaN threshold (every state would go right).
+    for v in [f64::NAN, -0.5, 1.5] {
+        assert!(matches!(
+            Tree::from_nodes(vec![split(0, 1, 2), leaf(0.0), leaf(v)], 2),
+            Err(TreeError::Value { node: 2, .. })
+        ));
+    }
+    let mut nan_split = split(0, 1, 2);
+    nan_split.threshold = f64::NAN;
+    assert!(matches!(
+        Tree::from_nodes(vec![nan_split, leaf(0.0), leaf(1.0)], 2),
+        Err(TreeError::Threshold { node: 0, .. })
+    ));
     // A child before its parent (here a cycle back to the root), and one
     // past the end.
     for (left, right) in [(0, 2), (1, 3)] {

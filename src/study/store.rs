@@ -525,6 +525,11 @@ pub fn read_calibrated<C: crate::pipeline::PipelineConfig>(
             run: t.i32("run")[i],
         };
         match models.index.get(&key).map(|&at| &mut models.order[at].2) {
+            Some(_) if t.f64("threshold")[i].is_nan() => {
+                bail!(
+                    "{origin}: row {i}: the threshold for {key} is NaN; expected a probability (or inf: flag nothing); rerun `blindspots calibrate`"
+                )
+            }
             Some(c) if c.is_none() => *c = Some(t.f64("threshold")[i]),
             _ => bail!("{origin}: row {i}: a threshold for {key} without a model (or a second one)"),
         }

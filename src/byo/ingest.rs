@@ -240,7 +240,7 @@ fn times(t: &UserTable, name: &str, c: &UserColumn) -> anyhow::Result<Times> {
             // Numbers with a cell that is none (a CSV column read as text):
             // that cell is what is wrong, not the first number.
             let first = v.iter().flatten().next();
-            if first.is_some_and(|x| parse_iso_time(x).is_none() && x.parse::<f64>().is_ok()) {
+            if first.is_some_and(|x| parse_iso_time(x).is_none() && crate::table::csv_number(x).is_some()) {
                 return Err(not_numeric(t, name, c, EXPECTED));
             }
             let mut zoned = None;

@@ -1403,4 +1403,5 @@ mod tests {
 }
 
 mod user;
+pub(crate) use user::csv_number;
 pub use user::{UserColumn, UserTable, is_csv, read_user_table};

@@ -79,7 +79,7 @@ impl UserColumn {
         }
         (0..self.len()).find(|&i| {
             !self.is_null(i)
-                && !matches!(self, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| s.parse::<f64>().is_ok()))
+                && !matches!(self, UserColumn::Str(v) if v[i].as_deref().is_some_and(|s| csv_number(s).is_some()))
         })
     }
 
@@ -531,6 +531,19 @@ impl<'a> Records<'a> {
     }
 }
 
+/// The number a CSV field holds: a float, written any way Rust reads one
+/// (`inf` and `nan` too), but not one beyond the range of a float (`1e400`
+/// would read as infinity, and an error would then name `inf`, not what the
+/// file says).
+pub(crate) fn csv_number(f: &str) -> Option<f64> {
+    let x: f64 = f.parse().ok()?;
+    let spelled_infinite = || {
+        let t = f.trim_start_matches(['+', '-']);
+        t.eq_ignore_ascii_case("inf") || t.eq_ignore_ascii_case("infinity")
+    };
+    (!x.is_infinite() || spelled_infinite()).then_some(x)
+}
+
 /// A CSV column typed by what all its non-empty fields parse as.
 fn infer(fields: &[Cow<str>]) -> UserColumn {
     let present = || fields.iter().filter(|f| !f.trim().is_empty()).map(|f| f.trim());
@@ -544,11 +557,11 @@ fn infer(fields: &[Cow<str>]) -> UserColumn {
                 .map(|f| opt(f).map(|v| v.parse().expect("checked")))
                 .collect(),
         )
-    } else if present().all(|f| f.parse::<f64>().is_ok()) {
+    } else if present().all(|f| csv_number(f).is_some()) {
         UserColumn::Float(
             fields
                 .iter()
-                .map(|f| opt(f).map(|v| v.parse().expect("checked")))
+                .map(|f| opt(f).map(|v| csv_number(v).expect("checked")))
                 .collect(),
         )
     } else if present().all(|f| f.eq_ignore_ascii_case("true") || f.eq_ignore_ascii_case("false")) {
@@ -633,6 +646,24 @@ mod tests {
         // Line 4 is blank; the record with a line break starts on line 5.
         assert_eq!(t.place(2), "line 5");
         assert_eq!(t.place(3), "line 7");
+    }
+
+    #[test]
+    fn a_number_beyond_a_floats_range_is_named_as_written() {
+        // `inf` spelled out is a float; `1e400` would read as one only by
+        // overflowing, and is named as the file has it.
+        let t = csv("x,y\n1,-Infinity\n1e400,inf\n").unwrap();
+        assert_eq!(
+            t.column("y"),
+            Some(&UserColumn::Float(vec![
+                Some(f64::NEG_INFINITY),
+                Some(f64::INFINITY)
+            ]))
+        );
+        let x = t.column("x").unwrap();
+        assert!(matches!(x, UserColumn::Str(_)), "{x:?}");
+        let e = t.not_numeric("x", x, "numbers");
+        assert!(e.starts_with("line 3: column `x` is \"1e400\""), "{e}");
     }
 
     #[test]

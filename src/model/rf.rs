@@ -1115,15 +1115,17 @@ impl<'a> Bagged<'a> {
             ws.sorted
                 .extend(ws.idx[s..e].iter().map(|&k| (col[k as usize], k)));
             ws.sorted.sort_unstable();
-            let (mut cur, mut acc) = (ws.sorted[0].0, Totals::default());
-            for &(c, k) in &ws.sorted {
-                if c != cur {
-                    ws.bin_store.push(Bin::new(cur, acc));
-                    (cur, acc) = (c, Totals::default());
+            if let Some(&(first, _)) = ws.sorted.first() {
+                let (mut cur, mut acc) = (first, Totals::default());
+                for &(c, k) in &ws.sorted {
+                    if c != cur {
+                        ws.bin_store.push(Bin::new(cur, acc));
+                        (cur, acc) = (c, Totals::default());
+                    }
+                    acc.add(&rows[k as usize]);
                 }
-                acc.add(&rows[k as usize]);
+                ws.bin_store.push(Bin::new(cur, acc));
             }
-            ws.bin_store.push(Bin::new(cur, acc));
         }
         let len = ws.bin_store.len() - at;
         ws.range_bins[r * d + f] = (at as u32, len as u32);

@@ -367,6 +367,18 @@ fn check_predict(config: &Path, data: &Path, dir: &Path) {
         &out_path,
         "bad.csv: line 3: column `y` is \"zz\" (a string column)",
     );
+    // A data folder that is not there is named as such.
+    let nowhere = dir.join("no-such-data");
+    let run = predict_run(
+        config,
+        &nowhere,
+        &example().join("states.csv"),
+        &dir.join("p.csv"),
+    );
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(err.contains("no-such-data: no such folder"), "{err}");
+    assert!(!nowhere.exists() && !dir.join("p.csv").exists(), "{err}");
     // An --out that names a folder (not there yet) is refused as such.
     let good = write(dir, "good.csv", "x,y,speed\n0,0,0\n");
     let folder = PathBuf::from(format!("{}/", dir.join("new-folder").display()));

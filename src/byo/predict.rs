@@ -9,7 +9,9 @@ use anyhow::{Context, bail};
 use super::FeedbackConfig;
 use crate::cli::{Exit, PredictArgs};
 use crate::study::model::ModelStudy;
-use crate::study::predict::{Decisions, Features, check_model_partition, load_model, parse_partition};
+use crate::study::predict::{
+    Decisions, Features, check_data_folder, check_model_partition, load_model, parse_partition,
+};
 use crate::table::{self, Column, DType, UserColumn};
 use crate::ui::Ui;
 
@@ -39,6 +41,7 @@ fn feature_ranges(cfg: &FeedbackConfig, data: &Path) -> anyhow::Result<Vec<(f64,
 
 pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
     let part = parse_partition(&a.model, FeedbackConfig::KEYS)?;
+    check_data_folder(data)?;
     check_model_partition(super::status(cfg, data, ui)?, FeedbackConfig::KEYS, ui, &part)?;
     let names = &cfg.input.features;
     let model = load_model(data, &part, names.len(), a)?;

@@ -44,9 +44,22 @@ pub(crate) fn parse_partition(s: &str, keys_expected: &[&str]) -> anyhow::Result
 
 pub fn predict(cfg: &StudyConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> anyhow::Result<Exit> {
     let part = parse_partition(&a.model, &KEYS)?;
+    check_data_folder(data)?;
     check_model_partition(super::status(cfg, data, ui)?, &KEYS, ui, &part)?;
     let d = part.get("domain").parse::<DomainName>()?;
     crate::with_domain!(d, |source, _target| predict_with(&source, data, ui, a, &part))
+}
+
+/// A model is read from a data folder a run wrote: one that is not there
+/// is named as such (rather than every model in it being "not fitted").
+pub(crate) fn check_data_folder(data: &Path) -> anyhow::Result<()> {
+    if !data.is_dir() {
+        bail!(
+            "--data {}: no such folder; expected the data folder a run of this study wrote (`blindspots run` writes it)",
+            data.display()
+        );
+    }
+    Ok(())
 }
 
 /// The model partition must be one of the study's, and its `fit` and

@@ -225,7 +225,9 @@ impl PipelineConfig for FeedbackConfig {
         if self.study != StudyKind::Feedback {
             return Err(src.error_at(
                 "study",
-                "expected study = \"feedback\" in a feedback study".into(),
+                "expected study = \"feedback\": the file says this is a feedback study, and the kind of study \
+                 is the file's, not an override's (the paper's study has a config of its own, as pipeline.toml)"
+                    .into(),
             ));
         }
         self.cluster.check(src)?;

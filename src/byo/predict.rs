@@ -60,7 +60,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
     let cols = &features.cols;
     let range = feature_ranges(cfg, data)?;
     let n = t.n_rows;
-    let mut decisions = Decisions::with_capacity(n);
+    let mut decisions = Decisions::with_capacity(n, names.len());
     let mut x = vec![0.0; names.len()];
     for i in 0..n {
         let mut ok = true;
@@ -97,7 +97,7 @@ pub fn predict(cfg: &FeedbackConfig, data: &Path, ui: &Ui, a: &PredictArgs) -> a
             }
         }
         if ok {
-            decisions.score(&model, &x);
+            decisions.score(&x);
         } else {
             decisions.unknown();
         }

@@ -274,12 +274,56 @@ impl Forest {
         self.trees.iter().map(|t| t.predict(x)).sum::<f64>() / self.trees.len() as f64
     }
 
-    /// [`Forest::predict_proba`] of every row of a row-major matrix.
+    /// [`Forest::predict_proba`] of every row of a row-major matrix, the
+    /// same values bit for bit: tree by tree, each tree's rows sent down it
+    /// together (a node's rows split in one branch-free pass, rather than
+    /// each row walking the tree alone and mispredicting its branches), and
+    /// each row adding its trees' values in their order.
     pub fn predict_many(&self, x: &[f64], n_features: usize) -> Vec<f64> {
         assert!(n_features > 0 && x.len().is_multiple_of(n_features));
-        x.chunks_exact(n_features)
-            .map(|row| self.predict_proba(row))
-            .collect()
+        let n = x.len() / n_features;
+        if self.trees.is_empty() {
+            return vec![0.0; n];
+        }
+        // From -0.0, as `Sum` for f64 starts.
+        let mut sum = vec![-0.0; n];
+        let mut idx: Vec<u32> = Vec::with_capacity(n);
+        let (mut left, mut right) = (vec![0u32; n], vec![0u32; n]);
+        let mut stack: Vec<(usize, usize, usize)> = Vec::new();
+        for tree in &self.trees {
+            idx.clear();
+            idx.extend(0..n as u32);
+            stack.push((0, 0, n));
+            while let Some((node, s, e)) = stack.pop() {
+                let nd = &tree.nodes[node];
+                if nd.is_leaf() {
+                    for &i in &idx[s..e] {
+                        sum[i as usize] += nd.value;
+                    }
+                    continue;
+                }
+                let (f, t) = (nd.feature as usize, nd.threshold);
+                let (mut l, mut r) = (0, 0);
+                for &i in &idx[s..e] {
+                    // `x <= t` goes left, as in [`Tree::leaf_of`] (NaN right).
+                    let go = usize::from(x[i as usize * n_features + f] <= t);
+                    left[l] = i;
+                    right[r] = i;
+                    l += go;
+                    r += 1 - go;
+                }
+                idx[s..s + l].copy_from_slice(&left[..l]);
+                idx[s + l..e].copy_from_slice(&right[..r]);
+                if l > 0 {
+                    stack.push((nd.left as usize, s, s + l));
+                }
+                if r > 0 {
+                    stack.push((nd.right as usize, s + l, e));
+                }
+            }
+        }
+        let k = self.trees.len() as f64;
+        sum.iter().map(|v| v / k).collect()
     }
 }
 

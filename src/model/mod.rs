@@ -118,10 +118,24 @@ fn proba(kind: ModelKind, forest: &Forest, x: &[f64]) -> f64 {
     }
 }
 
+/// [`proba`] of every row of a row-major matrix.
+fn proba_many(kind: ModelKind, forest: &Forest, x: &[f64], n_features: usize) -> Vec<f64> {
+    match kind {
+        ModelKind::Constant(b) => vec![f64::from(u8::from(b)); x.len() / n_features.max(1)],
+        _ => forest.predict_many(x, n_features),
+    }
+}
+
 impl Fitted {
     /// P(blind spot) of one state (a constant model gives 0 or 1).
     pub fn predict_proba(&self, x: &[f64]) -> f64 {
         proba(self.kind, &self.forest, x)
+    }
+
+    /// [`Fitted::predict_proba`] of every row of a row-major matrix (the
+    /// same values, faster than one row at a time).
+    pub fn predict_many(&self, x: &[f64], n_features: usize) -> Vec<f64> {
+        proba_many(self.kind, &self.forest, x, n_features)
     }
 
     /// The model `M = {C, t}` that flags `P >= threshold`.
@@ -150,6 +164,12 @@ impl Model {
     /// P(blind spot) of one state (a constant model gives 0 or 1).
     pub fn predict_proba(&self, x: &[f64]) -> f64 {
         proba(self.kind, &self.forest, x)
+    }
+
+    /// [`Model::predict_proba`] of every row of a row-major matrix (the
+    /// same values, faster than one row at a time).
+    pub fn predict_many(&self, x: &[f64], n_features: usize) -> Vec<f64> {
+        proba_many(self.kind, &self.forest, x, n_features)
     }
 
     /// Whether the model flags `x` as a blind spot (`P >= threshold`).
@@ -473,15 +493,22 @@ pub fn calibrate_prepared(
     }
     // Copies trained on, and of those the blind spots.
     let (mut n_train, mut n_train_pos) = (0u64, 0u64);
-    let mut holdout: Vec<f64> = Vec::new();
+    // The hold-out rows, predicted together.
+    let mut held: Vec<usize> = Vec::new();
+    let mut x: Vec<f64> = Vec::new();
     for i in 0..rows.len() {
         let (c, h) = (prep.copies[i], prep.holdout[i]);
         n_train += u64::from(c - h);
         n_train_pos += if rows.y[i] { u64::from(c - h) } else { 0 };
         if h > 0 {
-            let p = model.predict_proba(rows.row(i));
-            holdout.extend(std::iter::repeat_n(p, h as usize));
+            held.push(i);
+            x.extend_from_slice(rows.row(i));
         }
+    }
+    let p = model.predict_many(&x, rows.n_features);
+    let mut holdout: Vec<f64> = Vec::new();
+    for (&i, &p) in held.iter().zip(&p) {
+        holdout.extend(std::iter::repeat_n(p, prep.holdout[i] as usize));
     }
     let prior = n_train_pos as f64 / n_train as f64;
     let threshold = calibrate_with(&holdout, prior, rule);

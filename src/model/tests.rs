@@ -609,3 +609,60 @@ fn a_node_table_is_checked_when_it_becomes_a_tree() {
         ));
     }
 }
+
+#[test]
+fn predicting_many_rows_at_once_gives_each_rows_value_bit_for_bit() {
+    // Random trees over 2 features, with thresholds on the rows' own values
+    // (so rows sit at a threshold and go left), and rows with NaN (right).
+    let mut rng = Pcg64Mcg::seed_from_u64(7);
+    let mut random_tree = |depth: u32| {
+        let mut nodes = Vec::new();
+        let mut stack = vec![(0usize, 0u32)];
+        nodes.push(Node {
+            feature: -1,
+            threshold: 0.0,
+            left: -1,
+            right: -1,
+            value: 0.0,
+        });
+        while let Some((i, d)) = stack.pop() {
+            if d < depth && rng.random::<f64>() < 0.8 {
+                nodes[i].feature = rng.random_range(0..2);
+                nodes[i].threshold = f64::from(rng.random_range(0..6)) / 2.0;
+                for side in 0..2 {
+                    let c = nodes.len();
+                    nodes.push(Node {
+                        feature: -1,
+                        threshold: 0.0,
+                        left: -1,
+                        right: -1,
+                        value: 0.0,
+                    });
+                    if side == 0 {
+                        nodes[i].left = c as i32;
+                    } else {
+                        nodes[i].right = c as i32;
+                    }
+                    stack.push((c, d + 1));
+                }
+            } else {
+                nodes[i].value = rng.random::<f64>();
+            }
+        }
+        Tree { nodes }
+    };
+    let forest = Forest {
+        trees: (0..25).map(|t| random_tree(1 + t % 6)).collect(),
+    };
+    let mut x: Vec<f64> = (0..400).map(|k| f64::from(k % 7) / 2.0).collect();
+    x[5] = f64::NAN;
+    x[8] = f64::NAN;
+    x[9] = f64::NAN;
+    let many = forest.predict_many(&x, 2);
+    assert_eq!(many.len(), 200);
+    for (i, row) in x.chunks_exact(2).enumerate() {
+        assert_eq!(many[i].to_bits(), forest.predict_proba(row).to_bits(), "row {i}");
+    }
+    // An empty forest says 0, as one row at a time.
+    assert_eq!(Forest::default().predict_many(&x, 2), vec![0.0; 200]);
+}

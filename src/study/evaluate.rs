@@ -119,13 +119,15 @@ fn evaluate<D: Domain>(ctx: &Ctx<'_, StudyConfig>, source: &D, target: &D) -> an
         ctx.cfg.evaluate.oil_episodes.0,
         ctx.cfg.evaluate.max_steps.0 as usize,
     );
-    let features: Vec<Vec<f64>> = (0..n_sim)
-        .map(|s| source.state(s).iter().map(|&c| f64::from(c)).collect())
+    // Every state's components, row-major, predicted together per cell.
+    let n_features = source.component_names().len();
+    let features: Vec<f64> = (0..n_sim)
+        .flat_map(|s| source.state(s).iter().map(|&c| f64::from(c)).collect::<Vec<_>>())
         .collect();
     let keys: Vec<CellKey> = models.keys().copied().collect();
     let seed = ctx.seed();
     let evaluate_cell = |key: &CellKey, m: &Model| -> CellEval {
-        let p: Vec<f64> = features.iter().map(|x| m.predict_proba(x)).collect();
+        let p: Vec<f64> = m.predict_many(&features, n_features);
         let pred: Vec<bool> = p.iter().map(|&p| p >= m.threshold).collect();
         let none = vec![false; n_sim];
         let seen_cell = seen.get(key).unwrap_or(&none);

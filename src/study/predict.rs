@@ -207,25 +207,42 @@ pub(crate) struct Decisions {
     ask: Vec<bool>,
     valid: Vec<bool>,
     n_unknown: usize,
+    /// The scored rows' features, row-major, predicted together when the
+    /// decisions are written.
+    x: Vec<f64>,
+    n_features: usize,
 }
 
 impl Decisions {
-    pub(crate) fn with_capacity(n: usize) -> Self {
+    pub(crate) fn with_capacity(n: usize, n_features: usize) -> Self {
         Decisions {
             p: Vec::with_capacity(n),
             ask: Vec::with_capacity(n),
             valid: Vec::with_capacity(n),
             n_unknown: 0,
+            x: Vec::with_capacity(n * n_features),
+            n_features,
         }
     }
 
     /// A row the model scores: its P, and whether the agent asks for help
-    /// (P reaches the calibrated threshold).
-    pub(crate) fn score(&mut self, model: &Model, x: &[f64]) {
-        let prob = model.predict_proba(x);
-        self.p.push(Some(prob));
-        self.ask.push(prob >= model.threshold);
+    /// (P reaches the calibrated threshold), once all rows are in.
+    pub(crate) fn score(&mut self, x: &[f64]) {
+        assert_eq!(x.len(), self.n_features, "one value per feature");
+        self.x.extend_from_slice(x);
+        self.p.push(None);
+        self.ask.push(false);
         self.valid.push(true);
+    }
+
+    /// The scored rows' P and decisions.
+    fn decide(&mut self, model: &Model) {
+        let p = model.predict_many(&self.x, self.n_features);
+        let valid = self.valid.iter().enumerate().filter(|(_, v)| **v);
+        for ((i, _), &prob) in valid.zip(&p) {
+            self.p[i] = Some(prob);
+            self.ask[i] = prob >= model.threshold;
+        }
     }
 
     /// A row unknown to the model (`--allow-unknown`): no P, so never
@@ -242,7 +259,7 @@ impl Decisions {
     /// to `--out`, atomically, and says what it wrote; `unknown` names
     /// the rows `Decisions::unknown` marked (one, several).
     pub(crate) fn write(
-        self,
+        mut self,
         a: &PredictArgs,
         ui: &Ui,
         head: (Vec<(String, DType, bool)>, Vec<Column>),
@@ -250,6 +267,7 @@ impl Decisions {
         unknown: [&str; 2],
         model: &Model,
     ) -> anyhow::Result<Exit> {
+        self.decide(model);
         let (mut specs, mut columns) = head;
         let n = self.valid.len();
         let n_ask = self
@@ -309,7 +327,7 @@ fn predict_with<D: Domain>(
     let features = Features::read(&t, names, &expected, a.allow_unknown)?;
     let n = t.n_rows;
     let mut x = vec![0.0; names.len()];
-    let mut decisions = Decisions::with_capacity(n);
+    let mut decisions = Decisions::with_capacity(n, names.len());
     let mut ids = Vec::with_capacity(n);
     for i in 0..n {
         let mut empty = None;
@@ -349,7 +367,7 @@ fn predict_with<D: Domain>(
             continue;
         };
         ids.push(id as i32);
-        decisions.score(&model, &x);
+        decisions.score(&x);
     }
     let (mut specs, mut columns) = (
         vec![("row".to_string(), DType::I64, false)],

@@ -568,7 +568,7 @@ fn push_linfa_node(node: &TreeNode<f64, bool>, out: &mut Vec<Node>) -> i32 {
     index as i32
 }
 
-fn leaf(value: f64) -> Node {
+pub(super) fn leaf(value: f64) -> Node {
     Node {
         feature: -1,
         threshold: 0.0,

@@ -618,26 +618,14 @@ fn predicting_many_rows_at_once_gives_each_rows_value_bit_for_bit() {
     let mut random_tree = |depth: u32| {
         let mut nodes = Vec::new();
         let mut stack = vec![(0usize, 0u32)];
-        nodes.push(Node {
-            feature: -1,
-            threshold: 0.0,
-            left: -1,
-            right: -1,
-            value: 0.0,
-        });
+        nodes.push(forest::leaf(0.0));
         while let Some((i, d)) = stack.pop() {
             if d < depth && rng.random::<f64>() < 0.8 {
                 nodes[i].feature = rng.random_range(0..2);
                 nodes[i].threshold = f64::from(rng.random_range(0..6)) / 2.0;
                 for side in 0..2 {
                     let c = nodes.len();
-                    nodes.push(Node {
-                        feature: -1,
-                        threshold: 0.0,
-                        left: -1,
-                        right: -1,
-                        value: 0.0,
-                    });
+                    nodes.push(forest::leaf(0.0));
                     if side == 0 {
                         nodes[i].left = c as i32;
                     } else {

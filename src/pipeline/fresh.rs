@@ -98,7 +98,10 @@ impl fmt::Display for StaleReason {
             StaleReason::InputUnused(name) => write!(f, "input {name} no longer used"),
             StaleReason::OutputMissing(name) => write!(f, "output {name} missing"),
             StaleReason::OutputUnrecorded(name) => write!(f, "output {name} not recorded"),
-            StaleReason::OutputAltered(name) => write!(f, "output {name} altered since it was written"),
+            StaleReason::OutputAltered(name) => write!(
+                f,
+                "output {name} altered since it was written (edited, or a run was stopped while rewriting its partition)"
+            ),
             StaleReason::UnexpectedFile(name) => {
                 write!(
                     f,

@@ -33,7 +33,10 @@ fn kind(r: &StaleReason) -> String {
         StaleReason::InputUnused(n) => format!("input {} no longer used", table(n)),
         StaleReason::OutputMissing(n) => format!("output {} missing", table(n)),
         StaleReason::OutputUnrecorded(n) => format!("output {} not recorded", table(n)),
-        StaleReason::OutputAltered(n) => format!("output {} altered since it was written", table(n)),
+        StaleReason::OutputAltered(n) => format!(
+            "output {} altered since it was written (edited, or a run was stopped while rewriting its partition)",
+            table(n)
+        ),
         StaleReason::UnexpectedFile(n) => {
             format!(
                 "unexpected file in {} (a rerun or gc removes it; -v names it)",

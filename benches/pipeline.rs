@@ -9,7 +9,7 @@
 //! no-op run of the whole study; one table of stage × time × cells/s ×
 //! peak memory, also written to target/bench/pipeline.json; and model
 //! learning per tree and per cell (Catcher R-AM, DS and all-labels, at the
-//! largest budget), ours next to linfa-trees, and per learner an
+//! largest budget or `BENCH_BUDGET`), ours next to linfa-trees, and per learner an
 //! all-labels cell's time against a DS cell's (the two cells timed in
 //! turns, rep by rep, so that the machine's load falls on both alike).
 
@@ -87,6 +87,19 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(5);
+    // BENCH_BUDGET=N: the model cells at budget N (one of pipeline.toml's)
+    // rather than the largest.
+    let budgets = cfg.collect.budgets.values();
+    let budget = match std::env::var("BENCH_BUDGET") {
+        Err(_) => *budgets.iter().max().expect("pipeline.toml lists budgets"),
+        Ok(v) => match v.parse::<u64>() {
+            Ok(b) if budgets.contains(&b) => b,
+            _ => {
+                eprintln!("BENCH_BUDGET={v}: not one of pipeline.toml's budgets ({budgets:?})");
+                std::process::exit(2);
+            }
+        },
+    };
     if !only_model {
         let mut rows = stages(&cfg_path, &data, runs, &cfg);
         noop(&cfg, &data, runs);
@@ -97,10 +110,7 @@ fn main() {
         print_table(&rows, runs, &cfg);
         write_json(&rows, runs);
     }
-    model_cells(
-        &data,
-        cfg.collect.budgets.values().into_iter().max().unwrap() as i32,
-    );
+    model_cells(&data, budget as i32);
     if keep.is_none() {
         let _ = std::fs::remove_dir_all(&data);
     }

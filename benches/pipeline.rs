@@ -9,9 +9,10 @@
 //! no-op run of the whole study; one table of stage × time × cells/s ×
 //! peak memory, also written to target/bench/pipeline.json; and model
 //! learning per tree and per cell (Catcher R-AM, DS and all-labels, at the
-//! largest budget or `BENCH_BUDGET`), ours next to linfa-trees, and per learner an
-//! all-labels cell's time against a DS cell's (the two cells timed in
-//! turns, rep by rep, so that the machine's load falls on both alike).
+//! largest budget or at `BENCH_BUDGET`), ours next to linfa-trees, and per
+//! learner an all-labels cell's time against a DS cell's (the two cells
+//! timed in turns, rep by rep, so that the machine's load falls on both
+//! alike).
 
 use std::time::Instant;
 

@@ -128,6 +128,29 @@ fn the_example_recovers_its_observers_and_blind_spots() {
     assert!(ds > 0.85, "DS F1 {ds:.3}");
     assert!(ds > al, "DS F1 {ds:.3} against AL {al:.3}");
 
+    // The example's README quotes the report's learning curve as it is.
+    let readme = fs::read_to_string(example().join("README.md")).unwrap();
+    let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    let curve_f1 = |m: &str, budget: i32| {
+        let row = format!("| {m} | {budget} | ");
+        let line = report
+            .lines()
+            .find(|l| l.starts_with(&row))
+            .unwrap_or_else(|| panic!("no learning-curve row {row} in REPORT.md"));
+        line[row.len()..].split(" |").next().unwrap().to_string()
+    };
+    for (m, budget, quoted) in [
+        ("ds", 250, "DS {} at 250 labels"),
+        ("ds", 3000, ", {} at 3000;"),
+        ("al", 3000, "all-labels {} at 3000"),
+    ] {
+        let said = quoted.replace("{}", &curve_f1(m, budget));
+        assert!(
+            readme.contains(&said),
+            "examples/icy-gridworld/README.md should say `{said}`"
+        );
+    }
+
     // A rerun has nothing to do.
     let out = blindspots(&config, &data, &["run"]);
     assert!(out.status.success());

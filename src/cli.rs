@@ -159,7 +159,8 @@ fn parse_shard(s: &str) -> Result<(u32, u32), String> {
 
 #[derive(Args, Debug)]
 struct RunArgs {
-    /// Run only this stage
+    /// Run this stage's stale partitions, after the stale partitions of
+    /// earlier stages they read from (with --single: this stage only)
     #[arg(long, value_name = "STAGE")]
     stage: Option<String>,
     /// With --stage: also run every stage downstream of it
@@ -907,6 +908,7 @@ fn dispatch<C: PipelineConfig>(
         }
     };
     if dry_run {
+        session.check_folder()?;
         let plan = session.dry_run(&selection)?;
         let total: usize = plan.iter().map(|(_, would, _)| would.len()).sum();
         for (stage, would, of) in plan.iter().filter(|(_, would, _)| !would.is_empty()) {

@@ -268,6 +268,18 @@ impl<C: PipelineConfig> Session<'_, C> {
         }
     }
 
+    /// What a run checks of the data folder before it plans anything (and
+    /// `run --dry-run` too, so that it never promises a run `run` refuses):
+    /// the folder is this study's or none's ([`Session::claim_data`]), and
+    /// not a folder of the user's own files ([`Session::refuse_foreign_files`]).
+    pub fn check_folder(&self) -> anyhow::Result<()> {
+        self.claim_data(false)?;
+        if !self.pipeline.study().is_empty() {
+            self.refuse_foreign_files()?;
+        }
+        Ok(())
+    }
+
     /// Refuses a folder the tool never wrote to (no records at all) that
     /// holds files where the study's tables go: the user's own, which a
     /// run or `gc` would remove as strays.
@@ -346,10 +358,7 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// Runs the selected stale partitions in data-flow order, after
     /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
-        self.claim_data(false)?;
-        if !self.pipeline.study().is_empty() {
-            self.refuse_foreign_files()?;
-        }
+        self.check_folder()?;
         let would = self.dry_run(sel)?;
         if let Some(max) = sel.max_memory
             && let Some(peak) = self.peak_of(&would)

@@ -1616,3 +1616,21 @@ fn a_config_other_than_pipeline_toml_has_a_data_folder_of_its_own() {
         2
     );
 }
+
+#[test]
+fn the_quick_study_is_pipeline_toml_with_fewer_runs_and_budgets() {
+    // studies/quick.toml says it is a copy of pipeline.toml but for these
+    // two settings: an edit to one file alone shows here.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let read = |p: &str| -> toml::Table {
+        toml::from_str(&fs::read_to_string(root.join(p)).unwrap()).unwrap_or_else(|e| panic!("{p}: {e}"))
+    };
+    let (mut full, mut quick) = (read("pipeline.toml"), read("studies/quick.toml"));
+    for t in [&mut full, &mut quick] {
+        for (section, key) in [("split", "runs"), ("collect", "budgets")] {
+            let s = t.get_mut(section).and_then(|s| s.as_table_mut()).unwrap();
+            assert!(s.remove(key).is_some(), "no {section}.{key}");
+        }
+    }
+    assert_eq!(full, quick);
+}

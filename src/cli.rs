@@ -497,6 +497,24 @@ fn build<C: PipelineConfig>(pipeline: &Pipeline<C>, about: &'static str, extras:
             );
         cmd = cmd.subcommand(compare);
     }
+    // The other kind of study's own commands, so that a user reading this
+    // help learns they exist and how to reach them.
+    let own: Vec<String> = cmd.get_subcommands().map(|s| s.get_name().to_string()).collect();
+    let other: Vec<&str> = extras
+        .elsewhere
+        .0
+        .iter()
+        .filter(|n| !own.contains(n))
+        .map(String::as_str)
+        .collect();
+    if !other.is_empty() {
+        cmd = cmd.after_help(format!(
+            "These are the commands of the study --config names. {} {} of {}: run them with --config naming such a file (its `--help` lists them).",
+            other.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", "),
+            if other.len() == 1 { "is a command" } else { "are commands" },
+            extras.elsewhere.1
+        ));
+    }
     cmd
 }
 

@@ -1288,6 +1288,20 @@ fn a_command_of_the_other_kind_of_study_is_named_as_such() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("`ingest` is a command of a feedback study"), "{err}");
+    // Each kind's --help names the other kind's commands, and where they are.
+    let out = blindspots(&paper, &data, &["--help"]);
+    let help = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success());
+    assert!(
+        help.contains("`ingest` is a command of a feedback study"),
+        "{help}"
+    );
+    let out = blindspots(&config, &data, &["--help"]);
+    let help = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        help.contains("`train`, `visits`") && help.contains("are commands of the paper's study"),
+        "{help}"
+    );
     assert!(!data.exists(), "nothing is written");
 }
 

@@ -86,7 +86,7 @@ impl Ui {
         let bar = ProgressBar::with_draw_target(Some(work.max(1)), ProgressDrawTarget::stderr());
         bar.set_style(
             ProgressStyle::with_template(
-                "run [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta:>4}  {wide_msg}",
+                "run [{bar:20}] {percent:>3}% {elapsed_precise} eta {eta:>4}  {wide_msg}",
             )
             .expect("static template")
             .progress_chars("=> "),

@@ -86,7 +86,15 @@ pub fn status_lines(rows: &[Status]) -> Vec<String> {
         let mut groups: Vec<(String, usize, &str)> = Vec::new();
         for r in &stale_here {
             let mut seen: Vec<String> = Vec::new();
-            for reason in &r.reasons {
+            // A partition never run needs no other reason (its stale
+            // upstream ones would only repeat the stages above).
+            let never = [StaleReason::NeverRun];
+            let reasons: &[StaleReason] = if r.reasons.contains(&StaleReason::NeverRun) {
+                &never
+            } else {
+                &r.reasons
+            };
+            for reason in reasons {
                 let k = kind(reason);
                 if seen.contains(&k) {
                     continue;
@@ -137,6 +145,30 @@ mod tests {
     fn all_fresh_is_one_line() {
         let rows = vec![row("a", "k=1", vec![]), row("b", "", vec![])];
         assert_eq!(status_lines(&rows), ["all 2 partitions are fresh"]);
+    }
+
+    #[test]
+    fn a_partition_never_run_is_summed_up_by_that_alone() {
+        let upstream = StaleReason::UpstreamStale {
+            stage: "train".into(),
+            partition: Partition(vec![("k".into(), "1".into())]),
+        };
+        let rows = vec![
+            row("train", "k=1", vec![StaleReason::NeverRun]),
+            row("visits", "k=1", vec![StaleReason::NeverRun, upstream.clone()]),
+            row("visits", "k=2", vec![upstream]),
+        ];
+        assert_eq!(
+            status_lines(&rows),
+            [
+                "stale  train      1 of 1 partition",
+                "         never run  (k=1)",
+                "stale  visits     2 of 2 partitions",
+                "         never run  (k=1)",
+                "         upstream train is stale  (k=2)",
+                "3 of 3 partitions stale (`status -v` lists each, `status --json` gives everything)",
+            ]
+        );
     }
 
     #[test]

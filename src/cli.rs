@@ -854,6 +854,9 @@ fn dispatch<C: PipelineConfig>(
         }
         "status" => {
             let args = StatusArgs::from_arg_matches(sub)?;
+            // A folder `run` would refuse is named as such, not listed as
+            // never run.
+            session.check_folder()?;
             let rows = session.status();
             let all_fresh = rows.iter().all(|r| r.fresh);
             let code = if all_fresh { Exit::Success } else { Exit::Stale };

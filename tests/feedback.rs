@@ -574,8 +574,15 @@ fn a_folder_the_tool_never_wrote_is_not_taken_with_the_users_files_in_it() {
     fs::create_dir_all(data.join("report")).unwrap();
     fs::write(data.join("report/notes.md"), "mine\n").unwrap();
     fs::write(data.join("README.md"), "mine too\n").unwrap();
-    // (A dry run says so too, rather than list a run `run` would refuse.)
-    for args in [&["run"][..], &["run", "--dry-run"], &["gc"], &["gc", "--dry-run"]] {
+    // (A dry run and status say so too, rather than list as never run
+    // what `run` would refuse to run.)
+    for args in [
+        &["run"][..],
+        &["run", "--dry-run"],
+        &["status"],
+        &["gc"],
+        &["gc", "--dry-run"],
+    ] {
         let out = blindspots(&config, &data, args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");

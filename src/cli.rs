@@ -856,7 +856,7 @@ fn dispatch<C: PipelineConfig>(
             let args = StatusArgs::from_arg_matches(sub)?;
             // A folder `run` would refuse is named as such, not listed as
             // never run.
-            session.check_folder()?;
+            session.refuse_foreign_folder()?;
             let rows = session.status();
             let all_fresh = rows.iter().all(|r| r.fresh);
             let code = if all_fresh { Exit::Success } else { Exit::Stale };
@@ -929,7 +929,7 @@ fn dispatch<C: PipelineConfig>(
         }
     };
     if dry_run {
-        session.check_folder()?;
+        session.refuse_foreign_folder()?;
         let plan = session.dry_run(&selection)?;
         let total: usize = plan.iter().map(|(_, would, _)| would.len()).sum();
         for (stage, would, of) in plan.iter().filter(|(_, would, _)| !would.is_empty()) {

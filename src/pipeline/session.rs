@@ -268,16 +268,16 @@ impl<C: PipelineConfig> Session<'_, C> {
         }
     }
 
-    /// What a run checks of the data folder before it plans anything (and
-    /// `run --dry-run` too, so that it never promises a run `run` refuses):
-    /// the folder is this study's or none's ([`Session::claim_data`]), and
-    /// not a folder of the user's own files ([`Session::refuse_foreign_files`]).
-    pub fn check_folder(&self) -> anyhow::Result<()> {
-        self.claim_data(false)?;
-        if !self.pipeline.study().is_empty() {
-            self.refuse_foreign_files()?;
+    /// What a run checks of the data folder beyond [`Session::claim_data`]
+    /// (which every command that reads the folder runs first), and
+    /// `run --dry-run` and `status` too, so that they never promise or list
+    /// a run `run` refuses: a study's folder is not one of the user's own
+    /// files ([`Session::refuse_foreign_files`]).
+    pub fn refuse_foreign_folder(&self) -> anyhow::Result<()> {
+        if self.pipeline.study().is_empty() {
+            return Ok(());
         }
-        Ok(())
+        self.refuse_foreign_files()
     }
 
     /// Refuses a folder the tool never wrote to (no records at all) that
@@ -358,7 +358,8 @@ impl<C: PipelineConfig> Session<'_, C> {
     /// Runs the selected stale partitions in data-flow order, after
     /// checking the run's memory estimate against `sel.max_memory`.
     pub fn run(&self, sel: &Selection) -> anyhow::Result<Summary> {
-        self.check_folder()?;
+        self.claim_data(false)?;
+        self.refuse_foreign_folder()?;
         let would = self.dry_run(sel)?;
         if let Some(max) = sel.max_memory
             && let Some(peak) = self.peak_of(&would)
